@@ -1,0 +1,3 @@
+from ecpid.cli import main
+
+raise SystemExit(main())
