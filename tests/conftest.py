@@ -1,0 +1,53 @@
+"""Shared test helpers: small scenarios written on the fly."""
+
+import textwrap
+
+import pytest
+
+from ecpid.scenario import load_scenario
+
+PAN_STEP = """
+    extends = "{controllers}"
+    name = "{name}"
+    description = "short pan-tilt step for tests"
+    model = "pan_tilt"
+    duration = {duration}
+    seed = 3
+    [physics]
+    control_period = 0.01
+    [loops.pan]
+    measure = "pan"
+    actuator = "pan_torque"
+    setpoint = {{ type = "steps", initial = 0.0, times = [0.1], values = [0.4] }}
+    gains = {{ kp = 2.9, ki = 1.5, kd = 3.5 }}
+    [loops.tilt]
+    measure = "tilt"
+    actuator = "tilt_torque"
+    setpoint = {{ type = "constant", value = 0.2 }}
+    gains = {{ kp = 2.9, ki = 1.5, kd = 3.5 }}
+"""
+
+
+@pytest.fixture
+def write_scenario(tmp_path):
+    """Write a scenario file (the short pan-tilt step unless ``text`` is given)."""
+    from ecpid.resources import scenarios_dir
+
+    def write(text=None, *, name="pan_test", duration=1.0, extra=""):
+        body = textwrap.dedent(text if text is not None else PAN_STEP).format(
+            controllers=scenarios_dir() / "_controllers.toml", name=name, duration=duration)
+        path = tmp_path / f"{name}.toml"
+        path.write_text(body + textwrap.dedent(extra))
+        return path
+
+    return write
+
+
+@pytest.fixture
+def short_scenario(write_scenario):
+    """Load the short pan-tilt step, optionally with extra TOML and overrides."""
+
+    def load(extra="", overrides=None, **kwargs):
+        return load_scenario(str(write_scenario(extra=extra, **kwargs)), overrides)
+
+    return load
