@@ -61,6 +61,21 @@ class LoopTrace:
 
 
 @dataclass
+class Frames:
+    """Plant state snapshots for replay (3D scene, camera), at ``frame_rate`` or faster.
+
+    ``qpos[j]`` and ``mocap_pos[j]`` are the state at ``time[j]``; ``count`` rows are
+    filled. Replaying them through ``mj_forward`` reproduces every body pose.
+    """
+
+    time: np.ndarray
+    qpos: np.ndarray
+    mocap_pos: np.ndarray
+    substeps: int  # physics steps between frames
+    count: int = 0
+
+
+@dataclass
 class ControllerRun:
     """One controller's run of a scenario: traces, metrics and how it ended."""
 
@@ -75,6 +90,7 @@ class ControllerRun:
     wall_time_s: float = 0.0
     metrics: dict[str, dict[str, float | None]] = field(default_factory=dict)
     segments: dict[str, list[dict[str, float | None]]] = field(default_factory=dict)
+    frames: Frames | None = None
 
     def trimmed(self, name: str) -> LoopTrace:
         """Loop trace cut to the steps actually simulated."""
@@ -203,11 +219,14 @@ def run_scenario(
     controllers: list[str] | None = None,
     on_run_done: Callable[[ControllerRun, ScenarioResult], None] | None = None,
     progress: Callable[[int], None] | None = None,
+    frame_rate: float | None = None,
 ) -> ScenarioResult:
     """Run the scenario's controllers (all, or the named ones) one after another.
 
     ``on_run_done`` is called after each controller finishes (to record it at once);
-    ``progress`` with the number of control steps just simulated. A Ctrl-C stops the
+    ``progress`` with the number of control steps just simulated. With ``frame_rate``
+    (Hz) the plant state is also captured at least that often (``run.frames``), on
+    physics steps that divide the control period evenly. A Ctrl-C stops the
     run: the controller in progress keeps its partial traces, the rest do not run,
     and the result says ``interrupted``.
     """
@@ -218,6 +237,8 @@ def run_scenario(
     result = ScenarioResult(scenario, scenario.seed, params, {})
     for name in names:
         run = _new_run(scenario, name, plan, plant)
+        if frame_rate is not None:
+            run.frames = _new_frames(scenario, plant, frame_rate)
         result.runs[name] = run
         try:
             _simulate(scenario, run, plan, plant, progress)
@@ -242,6 +263,24 @@ def _new_run(scenario: Scenario, name: str, plan: _Plan, plant) -> ControllerRun
             internals=np.full((n, len(internal)), np.nan),
             internal_names=tuple(internal), limits=_loop_limits(plant, loop))
     return ControllerRun(name=name, time=plan.time, loops=loops)
+
+
+def frame_substeps(scenario: Scenario, frame_rate: float) -> int:
+    """Physics steps between captured frames: the largest divisor of the control
+    substeps that still gives at least ``frame_rate`` frames per second."""
+    nsub = scenario.control_substeps
+    for stride in range(nsub, 0, -1):
+        if nsub % stride == 0 and stride * scenario.timestep * frame_rate <= 1.0 + 1e-9:
+            return stride
+    return 1
+
+
+def _new_frames(scenario: Scenario, plant, frame_rate: float) -> Frames:
+    stride = frame_substeps(scenario, frame_rate)
+    n = scenario.n_control_steps * (scenario.control_substeps // stride) + 1
+    model = plant.model
+    return Frames(time=np.full(n, np.nan), qpos=np.zeros((n, model.nq)),
+                  mocap_pos=np.zeros((n, model.nmocap, 3)), substeps=stride)
 
 
 def _loop_limits(plant, loop) -> tuple[float, float]:
@@ -276,6 +315,10 @@ def _simulate(scenario: Scenario, run: ControllerRun, plan: _Plan, plant, progre
         angle.append(loop.angle)
 
     nsub = s.control_substeps
+    frames = run.frames
+    if frames is not None:
+        chunk = frames.substeps
+        chunks = nsub // chunk
     ctrl_array = data.ctrl
     xfrc = data.xfrc_applied
     bodies = plan.wrench_bodies
@@ -326,7 +369,16 @@ def _simulate(scenario: Scenario, run: ControllerRun, plan: _Plan, plant, progre
                 qfrc[joint_dofs] = plan.joint_torque[k]
             if wind is not None:
                 model.opt.wind[:] = wind[k]
-            mujoco.mj_step(model, data, nstep=nsub)
+            if frames is None:
+                mujoco.mj_step(model, data, nstep=nsub)
+            else:
+                for _ in range(chunks):
+                    j = frames.count
+                    frames.time[j] = data.time
+                    frames.qpos[j] = data.qpos
+                    frames.mocap_pos[j] = data.mocap_pos
+                    frames.count = j + 1
+                    mujoco.mj_step(model, data, nstep=chunk)
             run.steps_done = k + 1
             for w in warnings:
                 if w.number:
@@ -340,6 +392,10 @@ def _simulate(scenario: Scenario, run: ControllerRun, plan: _Plan, plant, progre
             if progress is not None and (k + 1) % report_every == 0:
                 progress(report_every)
     finally:
+        if frames is not None and frames.count < len(frames.time):  # the state the run ended in
+            j = frames.count
+            frames.time[j], frames.qpos[j], frames.mocap_pos[j] = data.time, data.qpos, data.mocap_pos
+            frames.count = j + 1
         run.wall_time_s = time.perf_counter() - started
         model.opt.wind[:] = 0.0
         xfrc[:] = 0.0
