@@ -1,0 +1,205 @@
+"""Discrete PID controller with named presets.
+
+``preset="textbook"`` is the authors' baseline (``shared/reference/README.md`` section 3)::
+
+    I += e*dt;  D = (e - e_prev)/dt  (e_prev starts at 0);  u = kp*e + ki*I + kd*D
+
+and nothing else: no limits, no anti-windup, derivative on the error, no filter.
+
+``preset="fair"`` is what a practitioner would deploy:
+
+* output limits = ``output_limits`` intersected with the actuator limits the runner gives;
+* anti-windup by clamping (conditional integration: while integrating would push the
+  output beyond a limit, the integrator goes no further than to where the output reaches
+  the limit, then holds); back-calculation on request;
+* derivative on the measurement (no kick on setpoint steps), through a first-order
+  low-pass filter of time constant ``Tf = max(|kd| / (N |kp|), dt)`` with N = 10
+  (``Tf = dt`` when kp = 0);
+* bumpless start: the first update after construction or ``reset()`` takes its
+  derivative state from the current measurement, so the derivative starts at 0.
+
+Each of these is a keyword argument; a preset only sets their defaults.
+
+Discretisation: the integral term is a forward sum including the current error,
+``i += ki*e*dt``; the filtered derivative is backward Euler,
+``d = (Tf*d_prev + kd*(s - s_prev)) / (Tf + dt)`` with s = e or s = -measurement, which is
+the plain difference ``kd*(s - s_prev)/dt`` at Tf = 0.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ecpid.controllers.base import Controller, check_finite, check_limits, check_positive
+
+PRESETS = {
+    "textbook": dict(derivative_on="error", derivative_filter=0.0, anti_windup="none",
+                     use_actuator_limits=False, bumpless=False),
+    "fair": dict(derivative_on="measurement", derivative_filter="auto", anti_windup="clamping",
+                 use_actuator_limits=True, bumpless=True),
+}
+DERIVATIVE_SOURCES = ("error", "measurement")
+ANTI_WINDUP = ("none", "clamping", "back_calculation")
+#: Derivative filter divisor N of the "auto" filter, Tf = |kd| / (N |kp|).
+FILTER_N = 10.0
+
+
+class PID(Controller):
+    """PID controller u = p + i + d (clipped to the output limits, if any).
+
+    Args:
+        kp, ki, kd: gains: u per unit error, u per error*s, u per error/s.
+        dt: control period (s).
+        preset: "textbook" or "fair" (module docstring); sets the defaults of the options.
+        derivative_on: "error" or "measurement" (no derivative kick on setpoint steps).
+        derivative_filter: low-pass time constant Tf of the derivative (s), 0 for none, or
+            "auto" for max(|kd| / (10 |kp|), dt).
+        anti_windup: "none", "clamping" (conditional integration) or "back_calculation".
+        tracking_time: back-calculation time constant Tt (s, >= dt); None gives
+            max(sqrt(Ti*Td), dt) (Ti = kp/ki, Td = kd/kp; Ti alone when kd = 0).
+        output_limits: (low, high) limits of u, actuator units; intersected with the
+            actuator limits when use_actuator_limits.
+        use_actuator_limits: clip u to the limits told by ``set_actuator_limits``.
+        bumpless: start the derivative from the first measurement instead of from 0.
+
+    Options left None take the preset's value. Attributes mirror the arguments and are
+    read-only after construction. Signals: p, i, d, the three terms of u (before clipping).
+    """
+
+    signal_names = ("p", "i", "d")
+
+    def __init__(self, kp: float, ki: float, kd: float, *, dt: float, preset: str = "textbook",
+                 derivative_on: str | None = None, derivative_filter: float | str | None = None,
+                 anti_windup: str | None = None, tracking_time: float | None = None,
+                 output_limits: tuple[float, float] | None = None,
+                 use_actuator_limits: bool | None = None, bumpless: bool | None = None):
+        super().__init__(dt=dt)
+        self.kp, self.ki, self.kd = (check_finite(n, g) for n, g in
+                                     (("kp", kp), ("ki", ki), ("kd", kd)))
+        if preset not in PRESETS:
+            raise ValueError(f"preset must be one of {tuple(PRESETS)}, got {preset!r}")
+        self.preset = preset
+        defaults = PRESETS[preset]
+
+        def option(name, value, choices=None):
+            value = defaults[name] if value is None else value
+            if choices is not None and value not in choices:
+                raise ValueError(f"{name} must be one of {choices}, got {value!r}")
+            return value
+
+        self.derivative_on = option("derivative_on", derivative_on, DERIVATIVE_SOURCES)
+        self.anti_windup = option("anti_windup", anti_windup, ANTI_WINDUP)
+        self.use_actuator_limits = _check_bool("use_actuator_limits",
+                                               option("use_actuator_limits", use_actuator_limits))
+        self.bumpless = _check_bool("bumpless", option("bumpless", bumpless))
+        self.output_limits = check_limits("output_limits", output_limits)
+
+        tf = option("derivative_filter", derivative_filter)
+        if tf == "auto":
+            tf = max(abs(self.kd) / (FILTER_N * abs(self.kp)), self.dt) if self.kp else self.dt
+        elif isinstance(tf, str):
+            raise ValueError(f"derivative_filter must be a time constant (s) or 'auto', got {tf!r}")
+        else:
+            tf = check_finite("derivative_filter", tf)
+            if tf < 0.0:
+                raise ValueError(f"derivative_filter must be >= 0 s, got {tf}")
+        #: Derivative filter time constant Tf (s).
+        self.derivative_filter = tf
+
+        if tracking_time is None:
+            tracking_time = self._default_tracking_time()
+        else:
+            tracking_time = check_positive("tracking_time", tracking_time)
+            if tracking_time < self.dt:
+                raise ValueError(f"tracking_time must be >= dt ({self.dt} s), got {tracking_time}")
+        #: Back-calculation time constant Tt (s); used with anti_windup="back_calculation".
+        self.tracking_time = tracking_time
+
+        # Per-step constants.
+        self._ki_dt = self.ki * self.dt
+        # Written to stay finite for the "auto" Tf = inf of a tiny kp (decay 1, gain 0).
+        self._d_decay = 1.0 / (1.0 + self.dt / tf) if tf > 0.0 else 0.0
+        self._d_gain = self.kd / (tf + self.dt)
+        self._on_measurement = self.derivative_on == "measurement"
+        self._clamping = self.anti_windup == "clamping"
+        self._back_gain = self.dt / tracking_time if self.anti_windup == "back_calculation" else 0.0
+        self._update_limits()
+        self.reset()
+
+    def _default_tracking_time(self) -> float:
+        kp, ki, kd = abs(self.kp), abs(self.ki), abs(self.kd)
+        if kp == 0.0 or ki == 0.0:
+            return self.dt
+        # sqrt(Ti * Td) = sqrt(kd / ki), computed without Td = kd / kp, which can overflow.
+        return max(math.sqrt(kd / ki) if kd > 0.0 else kp / ki, self.dt)
+
+    def set_actuator_limits(self, low: float, high: float) -> None:
+        super().set_actuator_limits(low, high)
+        self._update_limits()
+
+    def _update_limits(self) -> None:
+        low, high = self.output_limits or (-math.inf, math.inf)
+        if self.use_actuator_limits:
+            low = max(low, self.actuator_limits[0])
+            high = min(high, self.actuator_limits[1])
+            if not low < high:
+                raise ValueError(f"output_limits {self.output_limits} do not overlap the "
+                                 f"actuator limits {self.actuator_limits}")
+        #: Limits u is clipped to (actuator units).
+        self.limits = (low, high)
+        self._low, self._high = low, high
+
+    def reset(self) -> None:
+        self._integral = 0.0      # the integral term i itself (actuator units)
+        self._derivative = 0.0    # the filtered derivative term d
+        self._source_prev = 0.0   # previous derivative source sample
+        self._started = not self.bumpless
+        self.signals[:] = 0.0
+
+    def update(self, setpoint: float, measurement: float) -> float:
+        """Advance one control period and return the control signal u."""
+        y = float(measurement)
+        e = float(setpoint) - y
+        source = -y if self._on_measurement else e
+        if not self._started:
+            self._source_prev = source
+            self._started = True
+        d = self._d_decay * self._derivative + self._d_gain * (source - self._source_prev)
+        self._derivative = d
+        self._source_prev = source
+
+        p = self.kp * e
+        i = self._integral + self._ki_dt * e
+        u = p + i + d
+        high, low = self._high, self._low
+        if u > high or u < low:
+            if self._clamping:
+                # Integrate no further than to where u reaches the limit it exceeds.
+                if u > high and i > self._integral:
+                    i = max(self._integral, high - p - d)
+                elif u < low and i < self._integral:
+                    i = min(self._integral, low - p - d)
+                u = min(max(p + i + d, low), high)
+                self._integral = i
+            else:
+                saturated = min(max(u, low), high)
+                self._integral = i + self._back_gain * (saturated - u)
+                u = saturated
+        else:
+            self._integral = i
+
+        signals = self.signals
+        signals[0] = p
+        signals[1] = i
+        signals[2] = d
+        return u
+
+    def __repr__(self) -> str:
+        return (f"PID(kp={self.kp}, ki={self.ki}, kd={self.kd}, dt={self.dt}, "
+                f"preset={self.preset!r})")
+
+
+def _check_bool(name: str, value) -> bool:
+    if not isinstance(value, bool):
+        raise ValueError(f"{name} must be true or false, got {value!r}")
+    return value
