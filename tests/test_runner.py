@@ -121,6 +121,6 @@ def test_recording_holds_the_loops_and_matches_results(short_scenario, tmp_path)
             path_m = loop_entity(loop, controller, "measured")
             assert path_m in series
             np.testing.assert_array_equal(np.concatenate(series[path_m]),
-                                          result.runs[controller].loops[loop].measured)
+                                          result.runs[controller].trimmed(loop).measured)
     assert "/internals/pan/ecpidunn/kp" in series
     assert (tmp_path / s.name / "results.json").is_file()

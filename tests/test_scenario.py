@@ -68,7 +68,7 @@ def test_minimal_scenario_is_valid(tmp_path):
 
 
 def test_unknown_key_names_path_and_suggests(tmp_path):
-    message = _error(tmp_path, MINIMAL + "durration = 3\n")
+    message = _error(tmp_path, "durration = 3\n" + MINIMAL)
     assert "durration" in message and "did you mean 'duration'" in message
 
 
