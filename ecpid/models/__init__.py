@@ -1,0 +1,114 @@
+"""MJCF models, their named parameters and the plant adapters the runner drives.
+
+``build_model`` loads ``models/<name>.xml`` with ``dm_control.mjcf``, writes the named
+parameters into it as structural edits (the wheelbase moves the axles, the mass
+changes the chassis inertial, ...), and compiles it to a ``mujoco.MjModel``.
+``make_plant`` wraps a built model in its :class:`Plant` adapter.
+
+Models and their default physics timestep (``model.opt.timestep``):
+
+* ``ackermann_car``: 0.002 s, divides the 0.1 s control period (see ``ackermann``).
+* ``pan_tilt``: 0.001 s, divides the 0.01 s control period (see ``pan_tilt``).
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping
+from types import ModuleType
+
+import mujoco
+
+with warnings.catch_warnings():
+    # dm_control probes GLFW for on-screen rendering when imported; without a display
+    # that probe warns, though mjcf (all we use) never renders.
+    warnings.filterwarnings("ignore", message=r".*DISPLAY")
+    from dm_control import mjcf
+
+from ecpid.controllers.base import check_positive
+from ecpid.errors import one_of, suggest
+from ecpid.models import ackermann, pan_tilt
+from ecpid.models.ackermann import CarPlant, ackermann_angles
+from ecpid.models.pan_tilt import PanTiltPlant, aim_angles
+from ecpid.models.plant import Parameter, Plant, resolve_parameters
+from ecpid.resources import models_dir
+
+_KINDS: dict[str, tuple[ModuleType, type[Plant]]] = {
+    "ackermann_car": (ackermann, CarPlant),
+    "pan_tilt": (pan_tilt, PanTiltPlant),
+}
+
+MODEL_NAMES: tuple[str, ...] = tuple(_KINDS)
+
+__all__ = [
+    "MODEL_NAMES",
+    "CarPlant",
+    "PanTiltPlant",
+    "Parameter",
+    "Plant",
+    "ackermann_angles",
+    "aim_angles",
+    "build_model",
+    "default_timestep",
+    "make_plant",
+    "model_parameters",
+    "parameter_info",
+]
+
+
+def _kind(name: str) -> tuple[ModuleType, type[Plant]]:
+    try:
+        return _KINDS[name]
+    except (KeyError, TypeError):
+        raise ValueError(
+            f"unknown model '{name}'{suggest(str(name), MODEL_NAMES)}; "
+            f"valid models: {one_of(MODEL_NAMES)}"
+        ) from None
+
+
+def parameter_info(name: str) -> dict[str, Parameter]:
+    """Every parameter of model ``name``: default, SI unit, meaning and allowed range."""
+    return dict(_kind(name)[0].PARAMETERS)
+
+
+def model_parameters(name: str) -> dict[str, float]:
+    """Default values of the parameters of model ``name`` (units: ``parameter_info``)."""
+    return {key: p.default for key, p in _kind(name)[0].PARAMETERS.items()}
+
+
+def default_timestep(name: str) -> float:
+    """The physics timestep (s) model ``name`` is built with unless told otherwise."""
+    return _kind(name)[0].TIMESTEP
+
+
+def _resolve(name: str, params: Mapping[str, float] | None, timestep: float | None):
+    module, _ = _kind(name)
+    values = resolve_parameters(name, module.PARAMETERS, params)
+    step = module.TIMESTEP if timestep is None else check_positive("timestep", timestep)
+    return module, values, step
+
+
+def build_model(
+    name: str, params: Mapping[str, float] | None = None, *, timestep: float | None = None
+) -> mujoco.MjModel:
+    """Compile model ``name`` with ``params`` (defaults for the rest) and ``timestep`` (s).
+
+    Unknown names or parameters and out-of-range values raise ``ValueError``.
+    """
+    module, values, step = _resolve(name, params, timestep)
+    return _compile(module, values, step)
+
+
+def make_plant(
+    name: str, params: Mapping[str, float] | None = None, *, timestep: float | None = None
+) -> Plant:
+    """Build model ``name`` and wrap it in its plant adapter, reset to the default state."""
+    module, values, step = _resolve(name, params, timestep)
+    return _kind(name)[1](_compile(module, values, step), values)
+
+
+def _compile(module: ModuleType, values: dict[str, float], timestep: float) -> mujoco.MjModel:
+    root = mjcf.from_path(str(models_dir() / module.XML))
+    module.apply(root, values, timestep)
+    return mujoco.MjModel.from_xml_string(root.to_xml_string(), root.get_assets())
+

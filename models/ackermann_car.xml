@@ -1,0 +1,198 @@
+<!--
+Ackermann-steered, rear-wheel-drive car for the ecpid testbed.
+
+Frames: REP 103, chassis +x forward, +y left, +z up. The chassis frame origin is the
+rear-axle centre at wheel-centre height (the kinematic bicycle's reference point).
+
+The numbers below are the defaults written out by ecpid.models (build_model recomputes
+every derived value from the named parameters; a test checks this file equals the
+defaults). Design, sources and reasoning: docstring of ecpid/models/ackermann.py.
+
+  mass 2140 kg total (paper), wheelbase 2.5 m (paper), track 1.6 m, wheel radius 0.33 m
+  wheels 20 kg, spin inertia 0.45*m*r^2 = 0.980 kg m^2; front knuckles 15 kg
+  centre of mass at mid-wheelbase, 0.55 m above ground
+  whole-car inertia about the COM: roll 770, pitch 3177, yaw 3344 kg m^2
+  steering servo: kp 800 N m/rad, I_steer 1.913 kg m^2, natural frequency 20.4 rad/s,
+    critically damped (kv = 2*sqrt(kp*I_steer) = 78.25 N m s/rad)
+  drag b = 0.33 N s^2/m^2 (paper): MuJoCo ellipsoid fluid model on the massless sphere
+    drag_proxy, blunt coefficient b / (rho*pi*R^2), rho = 1.204 kg/m^3, R = 0.2 m;
+    all other bodies carry zero-coefficient fluid geoms (class no_fluid) so MuJoCo's
+    inertia-box fluid model stays off for them
+  steering: virtual hinge steer_bicycle (phi) + position servo "steer"; knuckles follow
+    phi through quartic joint equalities fitted to exact Ackermann angles
+  drive: tendon rear_differential, coef r/2 on each rear wheel = open differential;
+    actuator "drive" control = total traction force at the rear contact patches (N)
+  tyres: sphere contacts in explicit pairs with the road, Coulomb friction 1.0, no rolling
+    friction; governor: passive brakes on the differential past 250 km/h wheel speed
+  timestep 0.002 s, implicitfast, Newton, elliptic friction cones
+-->
+<mujoco model="ackermann_car">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="0.002" integrator="implicitfast" solver="Newton" cone="elliptic"
+          density="1.204" viscosity="0"/>
+
+  <visual>
+    <global offwidth="640" offheight="480"/>
+    <headlight ambient="0.3 0.3 0.3" diffuse="0.6 0.6 0.6"/>
+  </visual>
+
+  <default>
+    <joint damping="0" frictionloss="0" armature="0"/>
+    <!-- Shapes only; mass comes from each body's inertial. -->
+    <default class="visual">
+      <geom contype="0" conaffinity="0" group="1" mass="0"/>
+    </default>
+    <!-- An ellipsoid-fluid geom with zero coefficients switches the inertia-box fluid
+         model off for its body; its added mass at this size is ~1e-9 kg. -->
+    <default class="no_fluid">
+      <geom type="sphere" size="0.001" fluidshape="ellipsoid" fluidcoef="0 0 0 0 0"
+            contype="0" conaffinity="0" group="5" mass="0" rgba="0 0 0 0"/>
+    </default>
+    <!-- Tyre shape: one contact point under the wheel centre. Its contact with the road
+         is the explicit pair below, so the tyre takes no part in bitmask collisions. -->
+    <default class="tyre">
+      <geom type="sphere" contype="0" conaffinity="0" group="3" mass="0"
+            rgba="0.1 0.1 0.1 0.3"/>
+    </default>
+    <default class="rim">
+      <geom type="cylinder" zaxis="0 1 0" contype="0" conaffinity="0" group="1" mass="0"
+            rgba="0.15 0.15 0.15 1"/>
+    </default>
+  </default>
+
+  <asset>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.55 0.7 0.9" rgb2="0.1 0.15 0.25"
+             width="256" height="256"/>
+    <texture name="grid" type="2d" builtin="checker" rgb1="0.35 0.37 0.4" rgb2="0.3 0.32 0.35"
+             width="512" height="512"/>
+    <material name="grid" texture="grid" texrepeat="1 1" texuniform="true"/>
+  </asset>
+
+  <worldbody>
+    <light name="sun" directional="true" pos="0 0 50" dir="0.3 0.2 -1"/>
+    <!-- Collision bits: road contype 1 / conaffinity 2, car geoms contype 2 /
+         conaffinity 1, so the car touches the road and never itself. -->
+    <geom name="ground" type="plane" size="0 0 1" contype="1" conaffinity="2"
+          friction="1 0 0" material="grid"/>
+
+    <body name="chassis" pos="0 0 0.33">
+      <freejoint name="chassis_free"/>
+      <inertial pos="1.2315265 0 0.2319213" mass="2029.999" diaginertia="691.96059 2994.2602 3098.3538"/>
+      <site name="rear_axle" size="0.05" rgba="1 1 0 1"/>
+      <!-- Lower body: collides with the road only if the car rolls over. -->
+      <geom name="body_shell" type="box" pos="1.225 0 0.12" size="2.225 0.68 0.3"
+            contype="2" conaffinity="1" mass="0" rgba="0.7 0.1 0.1 1"/>
+      <geom name="cabin" class="visual" type="box" pos="1.125 0 0.64" size="1.335 0.63 0.22"
+            rgba="0.2 0.25 0.35 1"/>
+      <geom name="drag_proxy" type="sphere" pos="1.25 0 0.22" size="0.2" fluidshape="ellipsoid"
+            fluidcoef="2.1811101 0 0 0 0" contype="0" conaffinity="0" group="5" mass="0"
+            rgba="0 0.6 1 0.3"/>
+      <camera name="chase" pos="-7 0 2.5" xyaxes="0 -1 0 0.3 0 1" mode="track"/>
+
+      <!-- Virtual steering body at the front-axle centre: its hinge is phi. -->
+      <body name="steer_body" pos="2.5 0 0">
+        <joint name="steer_bicycle" type="hinge" axis="0 0 1" armature="0.6"/>
+        <inertial pos="0 0 0" mass="0.001" diaginertia="1e-6 1e-6 1e-6"/>
+        <geom class="no_fluid"/>
+      </body>
+
+      <!-- Kingpins are vertical through the wheel centres: zero scrub, zero trail. -->
+      <body name="knuckle_left" pos="2.5 0.8 0">
+        <joint name="steer_left" type="hinge" axis="0 0 1"/>
+        <inertial pos="0 0 0" mass="15" diaginertia="0.1 0.1 0.1"/>
+        <geom class="no_fluid"/>
+        <body name="wheel_front_left">
+          <joint name="wheel_fl" type="hinge" axis="0 1 0"/>
+          <inertial pos="0 0 0" mass="20" diaginertia="0.5567167 0.9801 0.5567167"/>
+          <geom name="tyre_front_left" class="tyre" size="0.33"/>
+          <geom name="rim_front_left" class="rim" size="0.33 0.1"/>
+          <geom class="no_fluid"/>
+        </body>
+      </body>
+      <body name="knuckle_right" pos="2.5 -0.8 0">
+        <joint name="steer_right" type="hinge" axis="0 0 1"/>
+        <inertial pos="0 0 0" mass="15" diaginertia="0.1 0.1 0.1"/>
+        <geom class="no_fluid"/>
+        <body name="wheel_front_right">
+          <joint name="wheel_fr" type="hinge" axis="0 1 0"/>
+          <inertial pos="0 0 0" mass="20" diaginertia="0.5567167 0.9801 0.5567167"/>
+          <geom name="tyre_front_right" class="tyre" size="0.33"/>
+          <geom name="rim_front_right" class="rim" size="0.33 0.1"/>
+          <geom class="no_fluid"/>
+        </body>
+      </body>
+      <body name="wheel_rear_left" pos="0 0.8 0">
+        <joint name="wheel_rl" type="hinge" axis="0 1 0"/>
+        <inertial pos="0 0 0" mass="20" diaginertia="0.5567167 0.9801 0.5567167"/>
+        <geom name="tyre_rear_left" class="tyre" size="0.33"/>
+        <geom name="rim_rear_left" class="rim" size="0.33 0.1"/>
+        <geom class="no_fluid"/>
+      </body>
+      <body name="wheel_rear_right" pos="0 -0.8 0">
+        <joint name="wheel_rr" type="hinge" axis="0 1 0"/>
+        <inertial pos="0 0 0" mass="20" diaginertia="0.5567167 0.9801 0.5567167"/>
+        <geom name="tyre_rear_right" class="tyre" size="0.33"/>
+        <geom name="rim_rear_right" class="rim" size="0.33 0.1"/>
+        <geom class="no_fluid"/>
+      </body>
+    </body>
+  </worldbody>
+
+  <contact>
+    <!-- Tyre-road contacts: Coulomb friction (tire_friction) in both tangent directions,
+         none rolling or torsional. solreffriction 0.1 s: MuJoCo's soft friction pushes
+         sliding bodies apart in proportion to the friction rows' damping times the slip
+         speed; with the default (solref 0.02 s) a car sliding sideways at 10-40 m/s hops
+         off the road. Five times softer friction damping keeps that under a few mm, at the
+         price of more creep (cornering drag 40 N at 1.1 m/s^2 lateral, slow circle). -->
+    <pair name="road_front_left" geom1="ground" geom2="tyre_front_left" condim="3"
+          friction="1 1 0 0 0" solreffriction="0.1 1"/>
+    <pair name="road_front_right" geom1="ground" geom2="tyre_front_right" condim="3"
+          friction="1 1 0 0 0" solreffriction="0.1 1"/>
+    <pair name="road_rear_left" geom1="ground" geom2="tyre_rear_left" condim="3"
+          friction="1 1 0 0 0" solreffriction="0.1 1"/>
+    <pair name="road_rear_right" geom1="ground" geom2="tyre_rear_right" condim="3"
+          friction="1 1 0 0 0" solreffriction="0.1 1"/>
+  </contact>
+
+  <equality>
+    <!-- knuckle = poly(phi); solref timeconst = 2*timestep, the stiffest resolvable. -->
+    <joint name="ackermann_left" joint1="steer_left" joint2="steer_bicycle" solref="0.004 1"
+           polycoef="0 1.0034556 0.32172793 0.06327725 -0.09139762"/>
+    <joint name="ackermann_right" joint1="steer_right" joint2="steer_bicycle" solref="0.004 1"
+           polycoef="0 1.0034556 -0.32172793 0.06327725 0.09139762"/>
+  </equality>
+
+  <tendon>
+    <!-- Length = mean rear contact-patch travel; force F gives F*r/2 on each wheel. -->
+    <fixed name="rear_differential">
+      <joint joint="wheel_rl" coef="0.165"/>
+      <joint joint="wheel_rr" coef="0.165"/>
+    </fixed>
+  </tendon>
+
+  <actuator>
+    <!-- control = phi (rad); critically damped: kv = 2*sqrt(kp*I_steer). -->
+    <position name="steer" joint="steer_bicycle" kp="800" kv="78.249536" ctrlrange="-0.523599 0.523599"/>
+    <!-- control = total traction force at the rear contact patches (N). -->
+    <motor name="drive" tendon="rear_differential" gear="1" ctrlrange="-22000 22000"/>
+    <!-- Governor (engine rev limit): passive one-sided dampers on the mean rear-wheel
+         surface speed beyond +-rev_limit (69.444 m/s = 250 km/h); force =
+         clamp(kv*(rev_limit - v), -2*force_limit, 0) and its mirror, kv = 20000 N s/m.
+         Without it a drive force above the tyres' grip spins the wheels up without bound. -->
+    <general name="governor_forward" tendon="rear_differential" gainprm="0" biastype="affine"
+             biasprm="1388888.9 0 -20000" forcelimited="true" forcerange="-44000 0"
+             ctrllimited="false"/>
+    <general name="governor_reverse" tendon="rear_differential" gainprm="0" biastype="affine"
+             biasprm="-1388888.9 0 -20000" forcelimited="true" forcerange="0 44000"
+             ctrllimited="false"/>
+  </actuator>
+
+  <sensor>
+    <velocimeter name="chassis_velocity" site="rear_axle"/>
+    <frameangvel name="chassis_angvel" objtype="site" objname="rear_axle"/>
+    <framepos name="chassis_pos" objtype="site" objname="rear_axle"/>
+    <framequat name="chassis_quat" objtype="site" objname="rear_axle"/>
+    <jointpos name="steer_angle" joint="steer_bicycle"/>
+  </sensor>
+</mujoco>
