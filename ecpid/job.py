@@ -47,11 +47,12 @@ def execute(
     if folder is not None and record:
         from ecpid.recording import Recorder  # rerun is only imported when recording
 
-        recorder = Recorder(folder / "recording.rrd", scenario)
+        recorder = Recorder(folder / "recording.rrd", scenario, controllers=controllers)
     try:
         result = run_scenario(
             scenario, controllers=controllers, progress=progress,
             on_run_done=(lambda run, _: recorder.log_run(run)) if recorder else None,
+            frame_rate=recorder.frame_rate if recorder else None,
         )
         if folder is not None:
             write_results(result, folder / "results.json")

@@ -4,28 +4,42 @@ Entity tree (timeline ``sim_time``, seconds of simulated time)::
 
     /loops/<loop>/<controller>/{setpoint,measured,error,command,applied}
     /internals/<loop>/<controller>/<signal>     P/I/D terms; EC-PIDUNN gains and rho
+    /scene/<controller>/...                     3D scene and camera (see ecpid.scene)
     /__properties/scenario                      scenario text, seed, versions
 
-Grouping by loop first lets one plot per loop overlay every controller. Each
+Grouping by loop first lets one plot per loop overlay every controller; each
+series carries its name and its controller's colour (static ``SeriesLines``). Each
 series is sent in one ``send_columns`` call after a controller's run, never one
-log call per scalar. The file is written as the data arrives, so an interrupted
-run leaves a readable recording of what was simulated.
+log call per scalar, and the scene is replayed from the run's frames then. The file
+starts with the default layout (``ecpid.blueprint``) and is written as the data
+arrives, so an interrupted run leaves a readable recording of what was simulated.
 """
 
 from __future__ import annotations
 
+import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 import mujoco
 import numpy as np
 import rerun as rr
+import rerun.blueprint as rrb
 
 from ecpid import __version__
-from ecpid.runner import ControllerRun
+from ecpid import camera as _camera
+from ecpid import controllers as _controllers
+from ecpid import models as _models
+from ecpid import scene as _scene
+from ecpid.runner import ControllerRun, controller_spec, resolved_model_params
 from ecpid.scenario import Scenario
 
-TIMELINE = "sim_time"
+TIMELINE = _scene.TIMELINE
 LOOP_SERIES = ("setpoint", "measured", "error", "command", "applied")
+
+FRAME_RATE = 30.0   # Hz, at least: 3D scene frames
+CAMERA_RATE = 10.0  # Hz, at least: rendered camera images
+JPEG_QUALITY = 80   # a 640x480 frame of the pan-tilt scene is about 10 kB at 80
 
 
 def loop_entity(loop: str, controller: str, series: str) -> str:
@@ -39,26 +53,119 @@ def internal_entity(loop: str, controller: str, signal: str) -> str:
 
 
 class Recorder:
-    """Streams one scenario run, all its controllers, into one ``.rrd`` file."""
+    """Streams one scenario run, all its controllers, into one ``.rrd`` file.
 
-    def __init__(self, path: str | Path, scenario: Scenario):
+    ``controllers`` are the ones that will run (default: all the scenario's). With
+    ``scene`` the model's 3D scene is recorded from each run's frames: pass
+    ``run_scenario(..., frame_rate=recorder.frame_rate)`` (it is None without ``scene``). ``cameras``
+    (default: ``camera.DEFAULT_CAMERAS`` for the model) are rendered offscreen at
+    ``camera_rate`` Hz or faster as JPEG of ``jpeg_quality``; where rendering is not
+    available the rest is recorded and one line on stderr says so.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        scenario: Scenario,
+        *,
+        controllers: Sequence[str] | None = None,
+        scene: bool = True,
+        frame_rate: float = FRAME_RATE,
+        cameras: Sequence[str] | None = None,
+        camera_rate: float = CAMERA_RATE,
+        jpeg_quality: int = JPEG_QUALITY,
+    ):
+        if not frame_rate > 0:
+            raise ValueError(f"frame_rate must be > 0 Hz, got {frame_rate}")
+        if not camera_rate > 0:
+            raise ValueError(f"camera_rate must be > 0 Hz, got {camera_rate}")
+        if not 1 <= jpeg_quality <= 100:
+            raise ValueError(f"jpeg_quality must be in [1, 100], got {jpeg_quality}")
         self.path = Path(path)
         self.scenario = scenario
+        self.controllers = list(scenario.controllers if controllers is None else controllers)
+        self.colors = _scene.controller_colors(self.controllers)
+        self.frame_rate = frame_rate if scene else None
+        self.scene = None
+        if scene:
+            model = _models.build_model(scenario.model, resolved_model_params(scenario),
+                                        timestep=scenario.physics.timestep)
+            if cameras is None:
+                cameras = _camera.DEFAULT_CAMERAS.get(scenario.model, ())
+            self.scene = _scene.SceneRecorder(model, scenario, cameras=cameras, camera_rate=camera_rate,
+                                              jpeg_quality=jpeg_quality)
+            if self.scene.render_problem:
+                print(f"ecpid: recording without camera images: {self.scene.render_problem}",
+                      file=sys.stderr)
+
         self.stream = rr.RecordingStream("ecpid", recording_id=f"{scenario.name}-seed{scenario.seed}",
                                          send_properties=True)
-        self.stream.save(self.path)
+        self.stream.save(self.path, default_blueprint=self._blueprint())
         self.stream.send_recording_name(scenario.name)
         self.stream.send_property("scenario", rr.AnyValues(
             name=scenario.name, description=scenario.description, source=scenario.source,
             text=scenario.text, seed=scenario.seed, ecpid_version=__version__,
             mujoco_version=mujoco.__version__, rerun_version=rr.__version__,
         ))
+        if self.scene is not None:
+            self.scene.log_root(self.stream)
+
+    def _blueprint(self) -> rrb.Blueprint:
+        from ecpid.blueprint import default_blueprint  # it imports this module's entity paths
+
+        s, dt = self.scenario, self.scenario.physics.control_period
+        internals = {loop: {c: _controllers.make_controller(controller_spec(s, c, loop), dt=dt).signal_names
+                            for c in self.controllers} for loop in s.loops}
+        cameras, eye = {}, None
+        if self.scene is not None:
+            model = self.scene.model
+            cameras = {f"{model.camera(cam).name} ({c})": _scene.camera_entity(model, c, cam)
+                       for cam in self.scene.cameras for c in self.controllers}
+            eye = self._eye()
+        return default_blueprint(list(s.loops), self.controllers, internals=internals,
+                                 camera_entities=cameras, eye=eye)
+
+    def _eye(self) -> rrb.EyeControls3D:
+        """Look at the model from behind-left and above; follow a free-flying body."""
+        model = self.scene.model
+        data = mujoco.MjData(model)
+        mujoco.mj_kinematics(model, data)
+        points = data.xpos[1:] if model.nbody > 1 else np.zeros((1, 3))
+        centre = 0.5 * (points.min(axis=0) + points.max(axis=0))
+        span = max(5.0, float(np.max(points.max(axis=0) - points.min(axis=0))))
+        tracked = self.scene.free_body
+        return rrb.EyeControls3D(
+            position=centre + span * np.array([-0.9, -0.9, 0.6]), look_target=centre,
+            tracking_entity=(_scene.body_entity(model, self.controllers[0], tracked)
+                             if tracked is not None else None))
+
+    def _log_styles(self, run: ControllerRun) -> None:
+        """Names and colours of the run's series (static), so plots overlay clearly."""
+        color = self.colors.get(run.name, _scene.PALETTE[0])
+        first = run.name == self.controllers[0]
+        light = tuple(int(c + 0.5 * (255 - c)) for c in color)
+        for loop, trace in run.loops.items():
+            styles = {
+                "setpoint": rr.SeriesLines(names="setpoint" if first else f"setpoint ({run.name})",
+                                           colors=(200, 200, 200), widths=1.5),
+                "measured": rr.SeriesLines(names=run.name, colors=color, widths=2.0),
+                "error": rr.SeriesLines(names=run.name, colors=color, widths=1.5),
+                "command": rr.SeriesLines(names=f"{run.name} command", colors=light, widths=1.0),
+                "applied": rr.SeriesLines(names=f"{run.name} applied", colors=color, widths=2.0),
+            }
+            for series, style in styles.items():
+                self.stream.log(loop_entity(loop, run.name, series), style, static=True)
+            for signal in trace.internal_names:
+                self.stream.log(internal_entity(loop, run.name, signal),
+                                rr.SeriesLines(names=f"{run.name} {signal}", colors=color, widths=1.5),
+                                static=True)
 
     def log_run(self, run: ControllerRun) -> None:
-        """Send one controller's traces, in bulk."""
+        """Send one controller's traces and, if it has frames, its 3D scene, in bulk."""
         n = run.steps_done
         if n == 0:
             return
+        self._log_styles(run)
         time = [rr.TimeColumn(TIMELINE, duration=run.time[:n])]
         for loop in run.loops:
             trace = run.trimmed(loop)
@@ -69,6 +176,8 @@ class Recorder:
                 self.stream.send_columns(internal_entity(loop, run.name, signal), indexes=time,
                                          columns=rr.Scalars.columns(
                                              scalars=np.ascontiguousarray(trace.internals[:, j])))
+        if self.scene is not None and run.frames is not None and run.frames.count:
+            self.scene.log_run(self.stream, run, self.colors.get(run.name, _scene.PALETTE[0]))
 
     def close(self) -> None:
         """Flush and finalise the file (safe to call twice)."""
@@ -76,3 +185,5 @@ class Recorder:
             self.stream.flush()
             self.stream.disconnect()
             self.stream = None
+        if self.scene is not None:
+            self.scene.close()
