@@ -4,7 +4,7 @@
 plant state, at the control period, with ``mj_step(..., nstep)`` physics substeps in
 between. Everything time-dependent (setpoints, disturbances, noise) is sampled on
 the control grid before the loop, so the loop itself only reads sensors, calls the
-controllers, writes ``data.ctrl`` and steps. Traces go to preallocated arrays.
+controllers, writes the plant's controls and steps it. Traces go to preallocated arrays.
 
 Timing convention: at control step k (time ``t_k = k * control_period``) the
 sensors are read, the controllers compute ``u_k``, and ``u_k`` is held on the
@@ -19,7 +19,6 @@ import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import mujoco
 import numpy as np
 
 from ecpid import controllers as _controllers
@@ -31,11 +30,6 @@ from ecpid.scenario import (
 )
 
 _TWO_PI = 2.0 * math.pi
-_BAD_STATE_WARNINGS = (
-    int(mujoco.mjtWarning.mjWARN_BADQACC),
-    int(mujoco.mjtWarning.mjWARN_BADQVEL),
-    int(mujoco.mjtWarning.mjWARN_BADQPOS),
-)
 
 
 @dataclass
@@ -173,10 +167,10 @@ class _Plan:
         self.sensor_delay = [0] * nl
         self.actuator_delay = [0] * nl
         self.wind = None
-        model = plant.model
-        world_wrench = np.zeros((model.nbody, 6, n))
+        nbody, nv = plant.xfrc_applied.shape[0], plant.qfrc_applied.shape[0]
+        world_wrench = np.zeros((nbody, 6, n))
         body_frame: list[tuple[int, int, np.ndarray, np.ndarray]] = []  # (body, offset, axis, values)
-        joint_torque = np.zeros((n, model.nv))
+        joint_torque = np.zeros((n, nv))
         for j, d in enumerate(s.disturbances):
             rng = np.random.default_rng(derive_seed(s.seed, "disturbance", str(j)))
             if isinstance(d, (SensorNoise, ActuatorNoise)):
@@ -193,9 +187,9 @@ class _Plan:
                 wind = np.outer(d.signal.sample(t, rng), direction)
                 self.wind = wind if self.wind is None else self.wind + wind
             elif isinstance(d, JointTorque):
-                joint_torque[:, model.joint(d.joint).dofadr[0]] += d.signal.sample(t, rng)
+                joint_torque[:, plant.joint_dof(d.joint)] += d.signal.sample(t, rng)
             elif isinstance(d, (Force, Torque)):
-                body = model.body(d.body).id
+                body = plant.body_index(d.body)
                 offset = 0 if isinstance(d, Force) else 3
                 axis = np.asarray(d.axis, dtype=float)
                 values = d.signal.sample(t, rng)
@@ -203,7 +197,7 @@ class _Plan:
                     world_wrench[body, offset:offset + 3] += np.outer(axis, values)
                 else:
                     body_frame.append((body, offset, axis, values))
-        used = [b for b in range(model.nbody) if np.any(world_wrench[b])]
+        used = [b for b in range(nbody) if np.any(world_wrench[b])]
         self.wrench_bodies = np.asarray(sorted(set(used) | {b for b, *_ in body_frame}), dtype=int)
         # Row k: the (n_bodies, 6) world-frame wrenches to hold during step k.
         self.world_wrench = np.ascontiguousarray(
@@ -278,9 +272,8 @@ def frame_substeps(scenario: Scenario, frame_rate: float) -> int:
 def _new_frames(scenario: Scenario, plant, frame_rate: float) -> Frames:
     stride = frame_substeps(scenario, frame_rate)
     n = scenario.n_control_steps * (scenario.control_substeps // stride) + 1
-    model = plant.model
-    return Frames(time=np.full(n, np.nan), qpos=np.zeros((n, model.nq)),
-                  mocap_pos=np.zeros((n, model.nmocap, 3)), substeps=stride)
+    return Frames(time=np.full(n, np.nan), qpos=np.zeros((n, len(plant.qpos))),
+                  mocap_pos=np.zeros((n, *np.shape(plant.mocap_pos))), substeps=stride)
 
 
 def _loop_limits(plant, loop) -> tuple[float, float]:
@@ -292,11 +285,7 @@ def _loop_limits(plant, loop) -> tuple[float, float]:
 
 def _simulate(scenario: Scenario, run: ControllerRun, plan: _Plan, plant, progress) -> None:
     s = scenario
-    model, data = plant.model, plant.data
     plant.reset(**s.initial)
-    for w in data.warning:
-        w.number = 0
-    model.opt.wind[:] = 0.0
 
     loop_names = list(s.loops)
     ctrls, readers, act_index, lows, highs, traces, angle = [], [], [], [], [], [], []
@@ -319,12 +308,10 @@ def _simulate(scenario: Scenario, run: ControllerRun, plan: _Plan, plant, progre
     if frames is not None:
         chunk = frames.substeps
         chunks = nsub // chunk
-    ctrl_array = data.ctrl
-    xfrc = data.xfrc_applied
-    bodies = plan.wrench_bodies
-    qfrc, joint_dofs = data.qfrc_applied, plan.joint_dofs
-    wind = plan.wind
-    warnings = [data.warning[i] for i in _BAD_STATE_WARNINGS]
+    ctrl_array = plant.ctrl
+    xfrc, qfrc, plant_wind = plant.xfrc_applied, plant.qfrc_applied, plant.wind
+    bodies, joint_dofs, wind = plan.wrench_bodies, plan.joint_dofs, plan.wind
+    step, unstable, insane, body_rotation = plant.step, plant.unstable, plant.insane, plant.body_rotation
     set_target = plant.set_target if plan.target is not None else None
     report_every = max(1, plan.n // 200)
     loops = list(zip(range(len(loop_names)), ctrls, readers, act_index, lows, highs, traces, angle,
@@ -364,28 +351,23 @@ def _simulate(scenario: Scenario, run: ControllerRun, plan: _Plan, plant, progre
             if len(bodies):
                 xfrc[bodies] = plan.world_wrench[k]
                 for body, offset, axis, values in plan.body_frame:
-                    xfrc[body, offset:offset + 3] += data.xmat[body].reshape(3, 3) @ (axis * values[k])
+                    xfrc[body, offset:offset + 3] += body_rotation(body) @ (axis * values[k])
             if len(joint_dofs):
                 qfrc[joint_dofs] = plan.joint_torque[k]
             if wind is not None:
-                model.opt.wind[:] = wind[k]
+                plant_wind[:] = wind[k]
             if frames is None:
-                mujoco.mj_step(model, data, nstep=nsub)
+                step(nsub)
             else:
                 for _ in range(chunks):
                     j = frames.count
-                    frames.time[j] = data.time
-                    frames.qpos[j] = data.qpos
-                    frames.mocap_pos[j] = data.mocap_pos
+                    frames.time[j] = plant.time
+                    frames.qpos[j] = plant.qpos
+                    frames.mocap_pos[j] = plant.mocap_pos
                     frames.count = j + 1
-                    mujoco.mj_step(model, data, nstep=chunk)
+                    step(chunk)
             run.steps_done = k + 1
-            for w in warnings:
-                if w.number:
-                    _diverge(run, k + 1, f"MuJoCo reported an unstable simulation "
-                                         f"(warning at t={data.time:.4g} s)")
-                    return
-            reason = plant.insane()
+            reason = unstable() or insane()
             if reason is not None:
                 _diverge(run, k + 1, reason)
                 return
@@ -394,12 +376,10 @@ def _simulate(scenario: Scenario, run: ControllerRun, plan: _Plan, plant, progre
     finally:
         if frames is not None and frames.count < len(frames.time):  # the state the run ended in
             j = frames.count
-            frames.time[j], frames.qpos[j], frames.mocap_pos[j] = data.time, data.qpos, data.mocap_pos
+            frames.time[j], frames.qpos[j], frames.mocap_pos[j] = plant.time, plant.qpos, plant.mocap_pos
             frames.count = j + 1
         run.wall_time_s = time.perf_counter() - started
-        model.opt.wind[:] = 0.0
-        xfrc[:] = 0.0
-        qfrc[:] = 0.0
+        plant.clear_loads()
         if progress is not None:
             progress((run.steps_done % report_every) if run.steps_done < plan.n else plan.n % report_every)
 

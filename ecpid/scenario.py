@@ -272,7 +272,7 @@ class Scenario(_Strict):
         """Physics timestep (s): the scenario's, else the model's default."""
         if self.physics.timestep is not None:
             return self.physics.timestep
-        return float(_models.build_model(self.model).opt.timestep)
+        return _models.default_timestep(self.model)
 
     @property
     def n_control_steps(self) -> int:
@@ -533,7 +533,7 @@ def _check_references(s: Scenario) -> None:
     except ValueError as error:
         fail("model_params", str(error))
 
-    timestep = float(plant.model.opt.timestep)
+    timestep = plant.timestep
     ratio = s.physics.control_period / timestep
     if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
         fail("physics.control_period",
@@ -564,8 +564,8 @@ def _check_references(s: Scenario) -> None:
     if s.target is not None and not hasattr(plant, "set_target"):
         fail("target", f"model '{s.model}' has no movable target")
 
-    bodies = {plant.model.body(i).name for i in range(plant.model.nbody)} - {""}
-    joints = {plant.model.joint(i).name for i in range(plant.model.njnt)} - {""}
+    bodies = set(plant.body_names) - {""}
+    joints = set(plant.joint_names) - {""}
     for i, d in enumerate(s.disturbances):
         if isinstance(d, _LoopDisturbance) and d.loop not in s.loops:
             fail(f"disturbances.{i}.loop", f"unknown loop '{d.loop}'{suggest(d.loop, s.loops)}; "

@@ -1,9 +1,10 @@
 """What every model kind shares: parameter declarations and the plant adapter base.
 
 A :class:`Plant` owns one ``mujoco.MjModel`` and one ``mujoco.MjData``. The runner
-reads measured signals through zero-argument closures (``reader``), writes
-``data.ctrl`` and calls ``mujoco.mj_step`` itself, so nothing here runs per physics
-step. Readers compute from ``qpos``/``qvel`` at precomputed addresses and allocate
+reads measured signals through zero-argument closures (``reader``), writes ``ctrl``,
+applies loads (``xfrc_applied``, ``qfrc_applied``, ``wind``) and calls ``step``; that
+is the whole plant protocol, which the ideal-equation twins implement too. Nothing
+here runs per physics step. Readers compute from ``qpos``/``qvel`` at precomputed addresses and allocate
 nothing. They do not read ``sensordata``: ``mj_step`` evaluates sensors before it
 integrates, so after a step ``sensordata`` describes the state one substep earlier,
 while ``qpos``/``qvel`` are the state now. (The models keep their sensors for tools
@@ -21,6 +22,13 @@ import mujoco
 
 from ecpid.controllers.base import check_finite
 from ecpid.errors import one_of, suggest
+
+
+_BAD_STATE_WARNINGS = (
+    int(mujoco.mjtWarning.mjWARN_BADQACC),
+    int(mujoco.mjtWarning.mjWARN_BADQVEL),
+    int(mujoco.mjtWarning.mjWARN_BADQPOS),
+)
 
 
 class Parameter(NamedTuple):
@@ -137,12 +145,94 @@ class Plant:
                     f"valid keys: {one_of(self.initial_state_keys)}"
                 )
             state[key] = check_finite(key, value)
-        mujoco.mj_resetData(self.model, self.data)
+        mujoco.mj_resetData(self.model, self.data)  # also clears the warning counters
+        self.clear_loads()
         self._apply_initial(state)
         mujoco.mj_forward(self.model, self.data)
 
     def _apply_initial(self, state: dict[str, float]) -> None:
         raise NotImplementedError
+
+    # -- the plant protocol the runner drives ----------------------------------
+
+    @property
+    def timestep(self) -> float:
+        """Physics timestep (s)."""
+        return float(self.model.opt.timestep)
+
+    @property
+    def ctrl(self):
+        """Control inputs, indexed by ``actuator_index`` (writable array)."""
+        return self.data.ctrl
+
+    def step(self, nstep: int) -> None:
+        """Advance ``nstep`` physics steps with the current controls and loads."""
+        mujoco.mj_step(self.model, self.data, nstep=nstep)
+
+    def unstable(self) -> str | None:
+        """Why MuJoCo found the simulation unstable since the last reset, else ``None``.
+
+        MuJoCo resets the state itself on a bad acceleration, so the warning counters
+        are the only trace of it.
+        """
+        for warning in _BAD_STATE_WARNINGS:
+            if self.data.warning[warning].number:
+                return (f"MuJoCo reported an unstable simulation ({mujoco.mjtWarning(warning).name}"
+                        f" at t={self.data.time:.4g} s)")
+        return None
+
+    @property
+    def body_names(self) -> tuple[str, ...]:
+        return tuple(self.model.body(i).name for i in range(1, self.model.nbody))
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(self.model.joint(i).name for i in range(self.model.njnt))
+
+    def body_index(self, name: str) -> int:
+        """Row of body ``name`` in ``xfrc_applied``."""
+        return int(self.model.body(name).id)
+
+    def joint_dof(self, name: str) -> int:
+        """Index of hinge ``name`` in ``qfrc_applied``."""
+        return int(self.model.joint(name).dofadr[0])
+
+    @property
+    def xfrc_applied(self):
+        """External wrenches (force N, torque N m), world frame, one row per body."""
+        return self.data.xfrc_applied
+
+    @property
+    def qfrc_applied(self):
+        """Generalised forces added to the joints (N m on hinges)."""
+        return self.data.qfrc_applied
+
+    def body_rotation(self, index: int):
+        """Rotation matrix (3x3, body to world) of body ``index``."""
+        return self.data.xmat[index].reshape(3, 3)
+
+    @property
+    def wind(self):
+        """Wind velocity (m/s, world frame) seen by the fluid model (writable)."""
+        return self.model.opt.wind
+
+    def clear_loads(self) -> None:
+        """Remove external wrenches, joint torques and wind."""
+        self.data.xfrc_applied[:] = 0.0
+        self.data.qfrc_applied[:] = 0.0
+        self.model.opt.wind[:] = 0.0
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    @property
+    def qpos(self):
+        return self.data.qpos
+
+    @property
+    def mocap_pos(self):
+        return self.data.mocap_pos
 
     def _state_finite(self) -> bool:
         # A sum is non-finite if any term is; no temporary arrays are built.
