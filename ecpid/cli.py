@@ -21,7 +21,8 @@ def _scenario_overrides(args) -> list[str]:
 def _load_all(args):
     from ecpid.scenario import load_scenario
 
-    scenarios = [load_scenario(name, _scenario_overrides(args)) for name in args.scenarios]
+    scenarios = [load_scenario(name, _scenario_overrides(args), overlays=args.overlay)
+                 for name in args.scenarios]
     wanted = None
     if args.controllers:
         wanted = [c.strip() for c in args.controllers.split(",") if c.strip()]
@@ -112,6 +113,8 @@ def _add_run_options(p: argparse.ArgumentParser, *, out_default: str | None) -> 
     p.add_argument("--duration", type=float, metavar="S", help="override the duration (s)")
     p.add_argument("--set", action="append", metavar="KEY.PATH=VALUE",
                    help="override any scenario value (validated like the file); repeatable")
+    p.add_argument("--overlay", action="append", metavar="FILE",
+                   help="TOML file merged on top of the scenario (e.g. tuned gains); repeatable")
 
 
 def build_parser() -> argparse.ArgumentParser:

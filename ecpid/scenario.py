@@ -351,10 +351,30 @@ def apply_override(data: dict, path: list[str], value: Any) -> None:
         raise ConfigError(f"cannot set '{'.'.join(path)}': its parent is not a table")
 
 
-def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) -> Scenario:
-    """Read, override and validate a scenario; raise ConfigError with one clear line."""
+def load_scenario(
+    name_or_path: str | Path,
+    overrides: list[str] | None = None,
+    *,
+    overlays: list[str | Path] | None = None,
+) -> Scenario:
+    """Read, overlay, override and validate a scenario; raise ConfigError with one line.
+
+    ``overlays`` are TOML files merged on top of the scenario in order (tables merged,
+    the overlay winning), for instance tuned gains from ``ecpid tune``; ``overrides``
+    (``key.path=value``) are applied last.
+    """
     path = resolve_path(str(name_or_path))
     data, text = _read_with_bases(path, chain=())
+    for overlay in overlays or []:
+        overlay_path = Path(overlay)
+        if not overlay_path.is_file():
+            raise ConfigError("no such overlay file", source=str(overlay_path))
+        extra, extra_text = _read_toml(overlay_path)
+        if "extends" in extra:
+            raise ConfigError("an overlay cannot extend a scenario", source=str(overlay_path),
+                              key="extends")
+        data = _deep_merge(data, extra)
+        text = f"{text}\n# ---- overlay {overlay_path.name} ----\n{extra_text}"
     for override in overrides or []:
         key, value = parse_override(override)
         apply_override(data, key, value)

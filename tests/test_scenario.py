@@ -146,3 +146,16 @@ def test_expectations_are_validated(tmp_path):
     assert "expect.pid.pan.overshot_pct" in message and "overshoot_pct" in message
     message = _error(tmp_path, MINIMAL + "[expect.pdi]\ndiverged = false\n")
     assert "expect.pdi" in message
+
+
+def test_overlay_merges_on_top_and_overrides_win(tmp_path):
+    path = str(_write(tmp_path, MINIMAL))
+    overlay = tmp_path / "tuned.toml"
+    overlay.write_text("[loops.pan.gains]\nkp = 9.0\n[controllers.pid]\npreset = \"fair\"\n")
+    s = load_scenario(path, overlays=[overlay])
+    assert s.loops["pan"].gains.kp == 9.0 and s.controllers["pid"].options["preset"] == "fair"
+    assert s.loops["pan"].gains.ki == 1.5
+    assert load_scenario(path, ["loops.pan.gains.kp=2"], overlays=[overlay]).loops["pan"].gains.kp == 2.0
+    overlay.write_text("[loops.pan.gains]\nkpp = 9.0\n")
+    with pytest.raises(ConfigError, match="kpp"):
+        load_scenario(path, overlays=[overlay])
