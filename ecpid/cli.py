@@ -138,6 +138,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenarios", nargs="*", metavar="SCENARIO", help="default: all shipped scenarios")
     _add_run_options(p, out_default=None)
     p.set_defaults(handler=cmd_check)
+    from ecpid import sweep
+    sweep.add_parser(sub)
     from ecpid.viewer import add_view_parser
     add_view_parser(sub)
     return parser
