@@ -17,6 +17,7 @@ arrives, so an interrupted run leaves a readable recording of what was simulated
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -31,6 +32,7 @@ from ecpid import camera as _camera
 from ecpid import controllers as _controllers
 from ecpid import models as _models
 from ecpid import scene as _scene
+from ecpid.models import ideal as _ideal
 from ecpid.runner import ControllerRun, controller_spec, resolved_model_params
 from ecpid.scenario import Scenario
 
@@ -57,7 +59,9 @@ class Recorder:
 
     ``controllers`` are the ones that will run (default: all the scenario's). With
     ``scene`` the model's 3D scene is recorded from each run's frames: pass
-    ``run_scenario(..., frame_rate=recorder.frame_rate)`` (it is None without ``scene``). ``cameras``
+    ``run_scenario(..., frame_rate=recorder.frame_rate)`` (it is None without ``scene``); for an
+    ideal-plant scenario the MJCF bodies are drawn posed at the ideal states
+    (``ecpid.models.ideal.mujoco_qpos``), one frame per control step. ``cameras``
     (default: ``camera.DEFAULT_CAMERAS`` for the model) are rendered offscreen at
     ``camera_rate`` Hz or faster as JPEG of ``jpeg_quality``; where rendering is not
     available the rest is recorded and one line on stderr says so.
@@ -87,9 +91,13 @@ class Recorder:
         self.colors = _scene.controller_colors(self.controllers)
         self.frame_rate = frame_rate if scene else None
         self.scene = None
+        self._posing = None  # the MuJoCo adapter that poses the MJCF bodies at an ideal state
         if scene:
-            model = _models.build_model(scenario.model, resolved_model_params(scenario),
-                                        timestep=scenario.physics.timestep)
+            params = resolved_model_params(scenario)
+            # The scenario's timestep: frames are counted in its steps (ideal: control periods).
+            model = _models.build_model(scenario.model, params, timestep=scenario.timestep)
+            if scenario.plant == "ideal":
+                self._posing = _models.make_plant(scenario.model, params)
             if cameras is None:
                 cameras = _camera.DEFAULT_CAMERAS.get(scenario.model, ())
             self.scene = _scene.SceneRecorder(model, scenario, cameras=cameras, camera_rate=camera_rate,
@@ -177,6 +185,9 @@ class Recorder:
                                          columns=rr.Scalars.columns(
                                              scalars=np.ascontiguousarray(trace.internals[:, j])))
         if self.scene is not None and run.frames is not None and run.frames.count:
+            if self._posing is not None:
+                qpos = _ideal.mujoco_qpos(self._posing, run.frames.qpos)
+                run = dataclasses.replace(run, frames=dataclasses.replace(run.frames, qpos=qpos))
             self.scene.log_run(self.stream, run, self.colors.get(run.name, _scene.PALETTE[0]))
 
     def close(self) -> None:

@@ -226,7 +226,8 @@ def run_scenario(
     """
     names = list(scenario.controllers) if controllers is None else controllers
     params = resolved_model_params(scenario)
-    plant = _models.make_plant(scenario.model, params, timestep=scenario.physics.timestep)
+    plant = _models.make_plant(scenario.model, params, timestep=scenario.timestep,
+                               backend=scenario.plant)
     plan = _Plan(scenario, plant)
     result = ScenarioResult(scenario, scenario.seed, params, {})
     for name in names:

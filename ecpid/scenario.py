@@ -246,7 +246,7 @@ class Scenario(_Strict):
     name: str
     description: str
     model: str
-    plant: Literal["mujoco"] = "mujoco"
+    plant: Literal["mujoco", "ideal"] = "mujoco"  # MJCF physics, or the paper's equations
     model_params: dict[str, FiniteFloat] = Field(default_factory=dict)
     duration: PositiveFloat
     seed: Annotated[int, Field(ge=0, lt=2**63)] = 0
@@ -269,9 +269,12 @@ class Scenario(_Strict):
 
     @property
     def timestep(self) -> float:
-        """Physics timestep (s): the scenario's, else the model's default."""
+        """Physics timestep (s): the scenario's, else the model's default; for the ideal
+        plant the control period (one Euler step per control step, as the authors)."""
         if self.physics.timestep is not None:
             return self.physics.timestep
+        if self.plant == "ideal":
+            return self.physics.control_period
         return _models.default_timestep(self.model)
 
     @property
@@ -549,7 +552,7 @@ def _check_references(s: Scenario) -> None:
             fail(f"disturbances.{i}.param", f"unknown parameter '{d.param}'"
                                             f"{suggest(d.param, defaults)}; allowed: {one_of(defaults)}")
     try:
-        plant = _models.make_plant(s.model, s.model_params, timestep=s.physics.timestep)
+        plant = _models.make_plant(s.model, s.model_params, timestep=s.timestep, backend=s.plant)
     except ValueError as error:
         fail("model_params", str(error))
 

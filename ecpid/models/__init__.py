@@ -3,7 +3,9 @@
 ``build_model`` loads ``models/<name>.xml`` with ``dm_control.mjcf``, writes the named
 parameters into it as structural edits (the wheelbase moves the axles, the mass
 changes the chassis inertial, ...), and compiles it to a ``mujoco.MjModel``.
-``make_plant`` wraps a built model in its :class:`Plant` adapter.
+``make_plant`` wraps a built model in its :class:`Plant` adapter, or with
+``backend="ideal"`` builds the model's ideal-equation twin instead (``ecpid.models.ideal``:
+the paper's equations, explicit Euler, no MuJoCo), which offers the same names.
 
 Models and their default physics timestep (``model.opt.timestep``):
 
@@ -29,6 +31,7 @@ from ecpid.controllers.base import check_positive
 from ecpid.errors import one_of, suggest
 from ecpid.models import ackermann, pan_tilt
 from ecpid.models.ackermann import CarPlant, ackermann_angles
+from ecpid.models.ideal import IdealCarPlant, IdealPanTiltPlant, IdealPlant, make_ideal_plant
 from ecpid.models.pan_tilt import PanTiltPlant, aim_angles
 from ecpid.models.plant import Parameter, Plant, resolve_parameters
 from ecpid.resources import models_dir
@@ -39,10 +42,16 @@ _KINDS: dict[str, tuple[ModuleType, type[Plant]]] = {
 }
 
 MODEL_NAMES: tuple[str, ...] = tuple(_KINDS)
+#: Plant backends: the MJCF rigid-body model, or the paper's equations.
+BACKENDS: tuple[str, ...] = ("mujoco", "ideal")
 
 __all__ = [
+    "BACKENDS",
     "MODEL_NAMES",
     "CarPlant",
+    "IdealCarPlant",
+    "IdealPanTiltPlant",
+    "IdealPlant",
     "PanTiltPlant",
     "Parameter",
     "Plant",
@@ -100,10 +109,22 @@ def build_model(
 
 
 def make_plant(
-    name: str, params: Mapping[str, float] | None = None, *, timestep: float | None = None
-) -> Plant:
-    """Build model ``name`` and wrap it in its plant adapter, reset to the default state."""
+    name: str,
+    params: Mapping[str, float] | None = None,
+    *,
+    timestep: float | None = None,
+    backend: str = "mujoco",
+) -> Plant | IdealPlant:
+    """Model ``name`` as a plant reset to the default state: the MJCF model in its
+    adapter (``backend="mujoco"``) or its ideal-equation twin (``"ideal"``, whose
+    ``timestep`` defaults to the authors' control period). Both take the same
+    parameter names, validated alike."""
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend '{backend}'{suggest(str(backend), BACKENDS)}; "
+                         f"valid backends: {one_of(BACKENDS)}")
     module, values, step = _resolve(name, params, timestep)
+    if backend == "ideal":
+        return make_ideal_plant(name, values, None if timestep is None else step)
     return _kind(name)[1](_compile(module, values, step), values)
 
 
