@@ -3,7 +3,7 @@
 ``results.json`` (stable; NaN and missing values are ``null``)::
 
     {
-      "scenario": str, "seed": int, "ecpid_version": str, "mujoco_version": str,
+      "scenario": str, "plant": "mujoco" | "ideal", "seed": int, "ecpid_version": str, "mujoco_version": str,
       "interrupted": bool, "model_params": {name: value},
       "controllers": {
         name: {
@@ -62,6 +62,7 @@ def results_dict(result: ScenarioResult) -> dict:
         }
     return _json_value({
         "scenario": result.scenario.name,
+        "plant": result.scenario.plant,
         "seed": result.seed,
         "ecpid_version": __version__,
         "mujoco_version": mujoco.__version__,

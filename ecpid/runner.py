@@ -227,7 +227,8 @@ def run_scenario(
     names = list(scenario.controllers) if controllers is None else controllers
     params = resolved_model_params(scenario)
     plant = _models.make_plant(scenario.model, params, timestep=scenario.timestep,
-                               backend=scenario.plant)
+                               backend=scenario.plant,
+                               integrator=scenario.ideal_integrator if scenario.plant == "ideal" else None)
     plan = _Plan(scenario, plant)
     result = ScenarioResult(scenario, scenario.seed, params, {})
     for name in names:

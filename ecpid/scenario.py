@@ -35,10 +35,12 @@ class _Strict(BaseModel):
 
 
 class Physics(_Strict):
-    """Time stepping: physics timestep (s, default: the model's) and control period (s)."""
+    """Time stepping: physics timestep (s, default: the model's), control period (s),
+    and for ``plant = "ideal"`` the Euler update order (see ``ecpid.models.ideal``)."""
 
     timestep: PositiveFloat | None = None
     control_period: PositiveFloat
+    integrator: Literal["euler", "semi_implicit"] | None = None
 
 
 class TargetSetpoint(_Strict):
@@ -276,6 +278,13 @@ class Scenario(_Strict):
         if self.plant == "ideal":
             return self.physics.control_period
         return _models.default_timestep(self.model)
+
+    @property
+    def ideal_integrator(self) -> str:
+        """Euler update order of the ideal twin. Default ``semi_implicit`` (rates first,
+        then positions): the order consistent with every figure the authors report;
+        classic ``euler`` makes their reference controller unstable on the pan-tilt."""
+        return self.physics.integrator or "semi_implicit"
 
     @property
     def n_control_steps(self) -> int:
@@ -552,10 +561,13 @@ def _check_references(s: Scenario) -> None:
             fail(f"disturbances.{i}.param", f"unknown parameter '{d.param}'"
                                             f"{suggest(d.param, defaults)}; allowed: {one_of(defaults)}")
     try:
-        plant = _models.make_plant(s.model, s.model_params, timestep=s.timestep, backend=s.plant)
+        plant = _models.make_plant(s.model, s.model_params, timestep=s.timestep, backend=s.plant,
+                                   integrator=s.ideal_integrator if s.plant == "ideal" else None)
     except ValueError as error:
         fail("model_params", str(error))
 
+    if s.plant == "mujoco" and s.physics.integrator is not None:
+        fail("physics.integrator", "applies to plant = 'ideal' only (MuJoCo uses the model's integrator)")
     timestep = plant.timestep
     ratio = s.physics.control_period / timestep
     if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:

@@ -8,7 +8,6 @@ the authors report (reference README section 3), never from the twins' own code.
 
 from __future__ import annotations
 
-import functools
 import math
 
 import mujoco
@@ -275,47 +274,47 @@ def car_ideal():
 
 def test_pan_tilt_pid_comes_near_the_authors_rms(pan_tilt_ideal):
     # The authors report one figure, 0.0233 rad (textbook PID, with disturbance), without
-    # saying how the two axes combine. Measured here: pan 0.01641, tilt 0.01806 rad; RMS
-    # of the error vector's norm 0.02441 (4.8 % above theirs), pooled over both axes
-    # 0.01726 (26 % below). Only the norm comes near; it is what is compared.
+    # saying how the two axes combine. Measured here (default semi-implicit update): pan
+    # 0.01633, tilt 0.01802 rad; RMS of the error vector's norm 0.02432 (4.4 % above
+    # theirs); pooled over both axes 26 % below. Only the norm comes near; it is compared.
     run = pan_tilt_ideal.runs["pid"]
     assert not run.diverged
-    assert run.metrics["pan"]["rms_error"] == pytest.approx(0.01641, rel=0.01)
-    assert run.metrics["tilt"]["rms_error"] == pytest.approx(0.01806, rel=0.01)
+    assert run.metrics["pan"]["rms_error"] == pytest.approx(0.01633, rel=0.01)
+    assert run.metrics["tilt"]["rms_error"] == pytest.approx(0.01802, rel=0.01)
     combined = _combined_rms(run, ("pan", "tilt"))
-    assert combined == pytest.approx(0.02441, rel=0.01)  # measured 0.024410, margin 1 %
-    assert combined == pytest.approx(0.0233, rel=0.06)  # the authors', 4.8 % off
+    assert combined == pytest.approx(0.02432, rel=0.01)  # measured 0.024321, margin 1 %
+    assert combined == pytest.approx(0.0233, rel=0.06)  # the authors', 4.4 % off
 
 
-def test_pan_tilt_ecpidunn_needs_the_semi_implicit_update(pan_tilt_ideal, monkeypatch):
-    # Classic Euler: the authors' memoryless law (gain ~353 N m/rad) makes the sampled
-    # loop unstable (|z|^2 = 1.11 pan, 1.04 tilt, see ecpid.models.ideal); it saturates
-    # the +-20 N m torques in a limit cycle. Measured pan RMS 0.536 rad, 240 times the
-    # authors' 0.0022. Algorithm 1 as written (paper mode) overflows at 0.17 s.
-    assert pan_tilt_ideal.runs["ecpidunn"].diverged
+def test_pan_tilt_ecpidunn_matches_only_with_the_semi_implicit_update(pan_tilt_ideal):
+    # Default (semi-implicit, rates first): the authors' memoryless law stays stable,
+    # combined RMS 0.00170 rad, 23 % below the authors' 0.0022.
+    assert pan_tilt_ideal.runs["ecpidunn"].diverged  # paper mode overflows at 0.16 s
     ref = pan_tilt_ideal.runs["ecpidunn_ref"]
+    assert _combined_rms(ref, ("pan", "tilt")) == pytest.approx(0.00170, rel=0.02)
+    # Classic explicit Euler: the law (gain ~353 N m/rad) makes the sampled loop unstable
+    # (|z|^2 = 1.11 pan, 1.04 tilt, see ecpid.models.ideal); it saturates the +-20 N m
+    # torques in a limit cycle: pan RMS 0.536 rad, 240 times the authors' figure. This is
+    # why scenarios default to the semi-implicit order; the PID barely moves (0.02441).
+    classic = run_scenario(load_scenario("pan_tilt_disturbed",
+                                         ["plant=ideal", "physics.integrator=euler"]),
+                           controllers=["pid", "ecpidunn_ref"])
+    ref = classic.runs["ecpidunn_ref"]
     assert ref.metrics["pan"]["rms_error"] == pytest.approx(0.536, rel=0.02)
     assert ref.metrics["pan"]["saturated_fraction"] > 0.5
-    # Semi-implicit Euler (rates first) keeps it stable: combined RMS 0.00170 rad, 23 %
-    # below the authors' 0.0022; the PID moves to 0.02432 (from 0.02441).
-    monkeypatch.setattr(models, "make_ideal_plant",
-                        functools.partial(ideal.make_ideal_plant, integrator="semi_implicit"))
-    semi = run_scenario(load_scenario("pan_tilt_disturbed", ["plant=ideal"]),
-                        controllers=["pid", "ecpidunn_ref"])
-    assert _combined_rms(semi.runs["ecpidunn_ref"], ("pan", "tilt")) == pytest.approx(0.00170, rel=0.02)
-    assert _combined_rms(semi.runs["pid"], ("pan", "tilt")) == pytest.approx(0.02432, rel=0.01)
+    assert _combined_rms(classic.runs["pid"], ("pan", "tilt")) == pytest.approx(0.02441, rel=0.01)
 
 
 def test_car_rms_figures_match_the_authors(car_ideal):
     # Authors (with disturbance): speed PID 5.76, EC-PIDUNN 5.23 m/s; yaw PID 29.26,
     # EC-PIDUNN 28.14 deg. Measured per loop (rms_error): speed 5.763 / 5.229 m/s,
-    # yaw 29.20 / 27.59 deg. The yaw-rate disturbance is the scenario's steering offset
+    # yaw 29.19 / 28.16 deg. The yaw-rate disturbance is the scenario's steering offset
     # (exact at 42 m/s); the reference mode's weights are this project's, seeded.
     pid, ref = car_ideal.runs["pid"], car_ideal.runs["ecpidunn_ref"]
     assert pid.metrics["speed"]["rms_error"] == pytest.approx(5.76, rel=0.002)   # +0.06 %
     assert ref.metrics["speed"]["rms_error"] == pytest.approx(5.23, rel=0.002)   # -0.03 %
     assert math.degrees(pid.metrics["yaw"]["rms_error"]) == pytest.approx(29.26, rel=0.005)  # -0.2 %
-    assert math.degrees(ref.metrics["yaw"]["rms_error"]) == pytest.approx(28.14, rel=0.03)   # -2.0 %
+    assert math.degrees(ref.metrics["yaw"]["rms_error"]) == pytest.approx(28.14, rel=0.005)  # +0.08 %
     assert car_ideal.runs["ecpidunn"].diverged  # paper mode: non-finite output at 1.0 s
 
 

@@ -114,17 +114,23 @@ def make_plant(
     *,
     timestep: float | None = None,
     backend: str = "mujoco",
+    integrator: str | None = None,
 ) -> Plant | IdealPlant:
     """Model ``name`` as a plant reset to the default state: the MJCF model in its
     adapter (``backend="mujoco"``) or its ideal-equation twin (``"ideal"``, whose
     ``timestep`` defaults to the authors' control period). Both take the same
-    parameter names, validated alike."""
+    parameter names, validated alike. ``integrator`` picks the twin's Euler update order
+    (``ideal.INTEGRATORS``; default ``"euler"`` here, scenarios default to
+    ``"semi_implicit"``); the MuJoCo backend has its model's own."""
+    if integrator is not None and backend != "ideal":
+        raise ValueError("integrator applies to backend 'ideal' only")
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend '{backend}'{suggest(str(backend), BACKENDS)}; "
                          f"valid backends: {one_of(BACKENDS)}")
     module, values, step = _resolve(name, params, timestep)
     if backend == "ideal":
-        return make_ideal_plant(name, values, None if timestep is None else step)
+        return make_ideal_plant(name, values, None if timestep is None else step,
+                                integrator=integrator or "euler")
     return _kind(name)[1](_compile(module, values, step), values)
 
 
