@@ -11,10 +11,11 @@ period for this backend (the authors' ``dt``: 0.1 s car, 0.01 s pan-tilt), so th
 control ``u_k`` is held for exactly one step. Controls are clamped to the actuator range
 first, as MuJoCo does. Two update orders (``integrator``):
 
-* ``"euler"`` (default): classic explicit Euler. Every derivative is evaluated at the
+* ``"euler"`` (this module's default; scenarios choose with ``physics.integrator``):
+  classic explicit Euler. Every derivative is evaluated at the
   state and input of step k, then ``s_{k+1} = s_k + dt * f(s_k, u_k)`` for all states
   at once; an angle or position advances with the *old* rate or speed.
-* ``"semi_implicit"``: the rates first, then the rest from the updated ones (pan-tilt:
+* ``"semi_implicit"`` (the scenarios' default, for the evidence below): the rates first, then the rest from the updated ones (pan-tilt:
   ``w``, then the angle with the new ``w``; car: ``v``, then the heading with the new
   ``v``, then ``x, y`` with the new ``v`` and heading): symplectic Euler, as loops
   written ``w += a*dt; th += w*dt`` compute.
