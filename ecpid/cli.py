@@ -18,7 +18,9 @@ def _scenario_overrides(args) -> list[str]:
     return overrides
 
 
-def _load_all(args):
+def load_scenarios(args):
+    """The scenarios and controller selection that run-like commands were given
+    (``run``, ``check``, ``sweep``): one way to read them, validated."""
     from ecpid.scenario import load_scenario
 
     scenarios = [load_scenario(name, _scenario_overrides(args), overlays=args.overlay)
@@ -58,7 +60,7 @@ def _run_all(args, *, record: bool):
     from ecpid.job import execute, prepare_output
     from ecpid.results import format_table
 
-    scenarios, wanted = _load_all(args)
+    scenarios, wanted = load_scenarios(args)
     if args.out is not None:
         for s in scenarios:  # every output folder is checked before anything runs
             prepare_output(args.out, s)
@@ -104,7 +106,8 @@ def cmd_check(args) -> int:
     return 1 if failed else 0
 
 
-def _add_run_options(p: argparse.ArgumentParser, *, out_default: str | None) -> None:
+def add_run_options(p: argparse.ArgumentParser, *, out_default: str | None) -> None:
+    """The options every run-like command shares (``run``, ``check``, ``sweep``)."""
     p.add_argument("--out", default=out_default, metavar="DIR",
                    help=f"output folder (default: {out_default})" if out_default else
                    "output folder (default: none, nothing is written)")
@@ -130,13 +133,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="run scenarios headless; write results.json and recording.rrd")
     p.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="shipped name or path to a .toml")
-    _add_run_options(p, out_default="runs")
+    add_run_options(p, out_default="runs")
     p.add_argument("--no-record", action="store_true", help="do not write recording.rrd")
     p.set_defaults(handler=cmd_run)
 
     p = sub.add_parser("check", help="run scenarios and check their expectations (exit 1 on failure)")
     p.add_argument("scenarios", nargs="*", metavar="SCENARIO", help="default: all shipped scenarios")
-    _add_run_options(p, out_default=None)
+    add_run_options(p, out_default=None)
     p.set_defaults(handler=cmd_check)
     from ecpid import sweep
     sweep.add_parser(sub)

@@ -193,10 +193,10 @@ def run_options(args: argparse.Namespace | None = None, **values) -> argparse.Na
     """The options of ``ecpid run`` (``--set``, ``--seed``, ``--duration``,
     ``--controllers``, ``--overlay``, ...) with their defaults, taken from ``args``
     (parsed ``ecpid sweep`` arguments) where it has them, then from ``values``."""
-    from ecpid.cli import _add_run_options  # the run options, whatever they become
+    from ecpid.cli import add_run_options  # the run options, whatever they become
 
     parser = argparse.ArgumentParser(add_help=False)
-    _add_run_options(parser, out_default=None)
+    add_run_options(parser, out_default=None)
     options = parser.parse_args([])
     for name in vars(options):
         if args is not None and hasattr(args, name):
@@ -216,7 +216,7 @@ def load_point(request: tuple) -> tuple:
     ``seed`` (unless None) replaces ``--seed``. Returns ``(scenario, controllers)``
     or ``(None, (message, source, key))``.
     """
-    from ecpid.cli import _load_all  # the loading and checks of `ecpid run`, not a copy
+    from ecpid.cli import load_scenarios  # the loading and checks of `ecpid run`, not a copy
 
     scenario, options, point_overrides, seed = request
     args = argparse.Namespace(**vars(options))
@@ -225,7 +225,7 @@ def load_point(request: tuple) -> tuple:
     if seed is not None:
         args.seed = seed
     try:
-        (loaded,), names = _load_all(args)
+        (loaded,), names = load_scenarios(args)
     except ConfigError as error:  # sent back as plain fields: any process can rebuild it
         return None, (error.message, error.source, error.key)
     return loaded, names or list(loaded.controllers)
@@ -646,10 +646,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "sweep", help="run a scenario over a grid of values and seeds, in parallel, into one table",
         description="Run the cartesian product of --grid values and seeds; each finished run is "
                     "stored at once, so running the same sweep again only computes what is missing.")
-    from ecpid.cli import _add_run_options  # the options of `ecpid run`, meaning the same
+    from ecpid.cli import add_run_options  # the options of `ecpid run`, meaning the same
 
     p.add_argument("scenario", metavar="SCENARIO", help="shipped name or path to a .toml")
-    _add_run_options(p, out_default="runs")
+    add_run_options(p, out_default="runs")
     p.add_argument("--seeds", type=int, metavar="N", help="seeds 0..N-1 (default: the scenario's seed)")
     p.add_argument("--seed-list", metavar="S1,S2", help="these seeds")
     p.add_argument("--grid", action="append", metavar="KEY.PATH=V1,V2",
