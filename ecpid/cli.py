@@ -145,6 +145,8 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_parser(sub)
     from ecpid.viewer import add_view_parser
     add_view_parser(sub)
+    from ecpid import reproduce
+    reproduce.add_parser(sub)
     return parser
 
 
