@@ -725,7 +725,10 @@ def render(rep, figures: dict[str, str]) -> str:
         + ", ".join(f"`{c}`" for c in rep.controllers)
         + " (`pid`: the authors' textbook PID; `pid_aw`: PID with anti-windup and filtered "
           "derivative; `ecpidunn`: Algorithm 1 as the paper writes it; `ecpidunn_ref`: the law "
-          "the authors' public code computes).",
+          "the authors' public code computes"
+        + ("; `*_tuned`: tuned by `ecpid tune` per scenario, where a scenario has them, "
+           "see `scenarios/tuned/`" if any(c.endswith("_tuned") for c in rep.controllers) else "")
+        + ").",
         "",
         "## Summary",
         "",

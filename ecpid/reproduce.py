@@ -34,12 +34,14 @@ or "does not hold" (neither). A diverged run never meets a claim.
   (what the paper's "0 %" rounds from). A response that never rises has no overshoot
   but does not count.
 * ``faster_settling``: on both car loops the settling time exists and is shorter than
-  the classical PID's (:data:`BASELINE`, the authors' textbook PID); a PID that never
+  the classical PID's (:data:`BASELINE`, the authors' textbook PID; a tuned EC-PIDUNN
+  is compared with the PID tuned alike, :data:`TUNED_BASELINES`); a PID that never
   settles loses to any finite settling time.
 * ``critically_damped``: on ``pan_tilt_step`` both axes rise, overshoot by at most
   :data:`NEAR_CRITICAL_OVERSHOOT_PCT` and settle within the run.
 * ``lower_rms``: on ``pan_tilt_disturbed`` the RMS tracking error over both axes is
-  below the classical PID's (the authors report 0.0022 vs 0.0233 rad).
+  below the classical PID's, or the tuned PID's for a tuned EC-PIDUNN (the authors
+  report 0.0022 vs 0.0233 rad).
 * ``no_training`` (untrained modes only): over all seeds, no run of the seed
   scenarios diverges and in at least :data:`SEED_SUCCESS_FRACTION` of the seeds every
   loop of both step scenarios settles.
@@ -78,6 +80,8 @@ DIRECT_SCENARIOS = (TABLE_SCENARIO, CAR_STEP_SCENARIO, PAN_TILT_SCENARIO, PAN_TI
 TABLE_SEGMENT = 0
 #: The paper's classical PID (textbook: no anti-windup, derivative on error).
 BASELINE = "pid"
+#: A tuned EC-PIDUNN is compared with the PID tuned the same way, where the scenario has it.
+TUNED_BASELINES = {"ecpidunn_tuned": "pid_tuned"}
 #: The untrained EC-PIDUNN modes whose seeds and options are swept.
 UNTRAINED = ("ecpidunn", "ecpidunn_ref")
 #: Seed robustness: the paper's two experiments and the two step scenarios.
@@ -545,6 +549,14 @@ def _missing(scenario: str, *records) -> str | None:
     return None
 
 
+def baseline(rep: Reproduction, scenario: str, controller: str) -> str:
+    """The PID a controller is compared with on ``scenario`` (see :data:`TUNED_BASELINES`)."""
+    tuned = TUNED_BASELINES.get(controller)
+    if tuned is not None and any((scenario, p, tuned) in rep.records for p in PLANTS):
+        return tuned
+    return BASELINE
+
+
 def claim_zero_overshoot(rep: Reproduction, controller: str, plant: str) -> tuple[bool | None, str]:
     record = rep.record(TABLE_SCENARIO, plant, controller)
     if _missing(TABLE_SCENARIO, record):
@@ -557,8 +569,9 @@ def claim_zero_overshoot(rep: Reproduction, controller: str, plant: str) -> tupl
 
 
 def claim_faster_settling(rep: Reproduction, controller: str, plant: str) -> tuple[bool | None, str]:
+    base_name = baseline(rep, TABLE_SCENARIO, controller)
     record = rep.record(TABLE_SCENARIO, plant, controller)
-    base = rep.record(TABLE_SCENARIO, plant, BASELINE)
+    base = rep.record(TABLE_SCENARIO, plant, base_name)
     if _missing(TABLE_SCENARIO, record, base):
         return None, _missing(TABLE_SCENARIO, record, base)
     if record.diverged:
@@ -568,7 +581,7 @@ def claim_faster_settling(rep: Reproduction, controller: str, plant: str) -> tup
         mine = record.get(loop, "settling_time")
         theirs = None if base.diverged else base.get(loop, "settling_time")
         ok &= finite(mine) and (not finite(theirs) or mine < theirs)
-        parts.append(f"{loop}: {fmt(mine, 's', 'never settled')} vs PID "
+        parts.append(f"{loop}: {fmt(mine, 's', 'never settled')} vs {base_name} "
                      f"{'diverged' if base.diverged else fmt(theirs, 's', 'never settled')}")
     return ok, "; ".join(parts)
 
@@ -592,15 +605,16 @@ def pan_tilt_rms(record: Record | None) -> float | None:
 
 
 def claim_lower_rms(rep: Reproduction, controller: str, plant: str) -> tuple[bool | None, str]:
+    base_name = baseline(rep, PAN_TILT_DISTURBED, controller)
     record = rep.record(PAN_TILT_DISTURBED, plant, controller)
-    base = rep.record(PAN_TILT_DISTURBED, plant, BASELINE)
+    base = rep.record(PAN_TILT_DISTURBED, plant, base_name)
     if _missing(PAN_TILT_DISTURBED, record, base):
         return None, _missing(PAN_TILT_DISTURBED, record, base)
     if record.diverged:
         return False, describe_divergence(record)
     mine, theirs = pan_tilt_rms(record), pan_tilt_rms(base)
     ok = finite(mine) and (not finite(theirs) or mine < theirs)
-    return ok, (f"RMS {fmt(mine, 'rad')} vs PID {fmt(theirs, 'rad', 'diverged')} "
+    return ok, (f"RMS {fmt(mine, 'rad')} vs {base_name} {fmt(theirs, 'rad', 'diverged')} "
                 f"(authors: 0.0022 vs 0.0233 rad)")
 
 
@@ -639,14 +653,16 @@ CLAIMS: tuple[Claim, ...] = (
           f"both loops of {TABLE_SCENARIO} rise to 90 % and overshoot <= {ZERO_OVERSHOOT_PCT:g} %",
           "car_steps.png", claim_zero_overshoot),
     Claim("faster_settling", "settles faster than classical PID on both car loops (Table 2)",
-          f"settling time of both loops of {TABLE_SCENARIO} exists and is below the PID's",
+          f"settling time of both loops of {TABLE_SCENARIO} exists and is below the PID's "
+          "(`pid`; `pid_tuned` for `ecpidunn_tuned`)",
           "car_steps.png", claim_faster_settling),
     Claim("critically_damped", "nearly critically damped pan-tilt response (Sec. 4.3.2, Conclusion)",
           f"both axes of {PAN_TILT_STEP} rise, overshoot <= {NEAR_CRITICAL_OVERSHOOT_PCT:g} % and settle",
           "pan_tilt_step.png", claim_critically_damped),
     Claim("lower_rms", "lower pan-tilt tracking error than classical PID with disturbance "
                        "(0.0022 vs 0.0233 rad)",
-          f"RMS over both axes of {PAN_TILT_DISTURBED} below the PID's",
+          f"RMS over both axes of {PAN_TILT_DISTURBED} below the PID's "
+          "(`pid`; `pid_tuned` for `ecpidunn_tuned`)",
           "pan_tilt_error.png", claim_lower_rms),
     Claim("no_training", "no training needed: the untrained random-weight network works (Abstract)",
           f"no seed run diverges and every loop of both step scenarios settles in "

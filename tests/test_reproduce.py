@@ -174,6 +174,20 @@ def test_faster_settling_against_a_pid_that_never_settles():
     assert rp.claim_faster_settling(rep, "slower", "mujoco")[0] is False
 
 
+def test_tuned_ecpidunn_is_compared_with_the_tuned_pid():
+    step = {"rise_time": 1.0, "overshoot_pct": 0.0}
+    rep = _fake([_record(rp.TABLE_SCENARIO, "pid", speed={**step, "settling_time": 9.0},
+                         yaw={**step, "settling_time": 9.0}),
+                 _record(rp.TABLE_SCENARIO, "pid_tuned", speed={**step, "settling_time": 2.0},
+                         yaw={**step, "settling_time": 2.0}),
+                 _record(rp.TABLE_SCENARIO, "ecpidunn_tuned", speed={**step, "settling_time": 3.0},
+                         yaw={**step, "settling_time": 3.0})])
+    ok, text = rp.claim_faster_settling(rep, "ecpidunn_tuned", "mujoco")
+    assert ok is False and "pid_tuned" in text  # faster than pid, slower than pid_tuned
+    del rep.records[rp.TABLE_SCENARIO, "mujoco", "pid_tuned"]  # no tuned PID: the paper's PID
+    assert rp.claim_faster_settling(rep, "ecpidunn_tuned", "mujoco")[0] is True
+
+
 def test_no_training_counts_seeds_that_work():
     settles = {"rise_time": 1.0, "settling_time": 4.0, "overshoot_pct": 0.0, "rms_error": 0.1}
     never = {**settles, "settling_time": math.nan}
