@@ -279,6 +279,15 @@ class Scenario(_Strict):
             return self.physics.control_period
         return _models.default_timestep(self.model)
 
+    @model_validator(mode="after")
+    def _resolve_integrator(self):
+        # Written into the validated scenario (not left to a code default) so that its
+        # dump, and the sweep cache keyed by it, say which update order ran.
+        if self.plant == "ideal" and self.physics.integrator is None:
+            physics = self.physics.model_copy(update={"integrator": "semi_implicit"})
+            object.__setattr__(self, "physics", physics)
+        return self
+
     @property
     def ideal_integrator(self) -> str:
         """Euler update order of the ideal twin. Default ``semi_implicit`` (rates first,
