@@ -147,6 +147,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_view_parser(sub)
     from ecpid import reproduce
     reproduce.add_parser(sub)
+    from ecpid import tune
+    tune.add_parser(sub)
     return parser
 
 
