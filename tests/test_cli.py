@@ -92,8 +92,11 @@ def test_run_writes_results_and_recording(write_scenario, tmp_path):
 def test_ctrl_c_leaves_readable_recording_and_interrupted_results(tmp_path):
     from rerun.chunk import RrdReader
 
+    # A shell that started pytest in the background ignores SIGINT, and children inherit
+    # that; restore the default so the child sees Ctrl-C as a terminal user's run would.
     proc = subprocess.Popen([*ECPID, "run", "ackermann_paper", "--out", str(tmp_path)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     rrd = tmp_path / "ackermann_paper" / "recording.rrd"
     deadline = time.time() + 60
     while not rrd.exists() and time.time() < deadline:

@@ -190,7 +190,9 @@ def test_killed_sweep_resumes_to_the_uninterrupted_table(write_scenario, tmp_pat
     options = {"seeds": list(range(5))}  # 2 x 5 x 2 = 20 rows, 15 runs
     argv = [*ECPID, "sweep", str(path), "--seeds", "5", "--grid", f"{RHO}={','.join(GRID[RHO])}",
             "--controllers", ",".join(CONTROLLERS), "--jobs", str(jobs), "--out", str(tmp_path / "cli")]
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # Restore default SIGINT in the child: a backgrounded parent shell would ignore it.
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     runs = tmp_path / "cli" / "pan_test-sweep" / "runs"
     deadline = time.monotonic() + 120
     while len(list(runs.glob("*.json"))) < 2 and proc.poll() is None and time.monotonic() < deadline:
