@@ -15,6 +15,9 @@ Models and their default physics timestep (``model.opt.timestep``):
 
 from __future__ import annotations
 
+import copy
+import functools
+import sys
 import warnings
 from collections.abc import Mapping
 from types import ModuleType
@@ -135,7 +138,18 @@ def make_plant(
 
 
 def _compile(module: ModuleType, values: dict[str, float], timestep: float) -> mujoco.MjModel:
-    root = mjcf.from_path(str(models_dir() / module.XML))
-    module.apply(root, values, timestep)
-    return mujoco.MjModel.from_xml_string(root.to_xml_string(), root.get_assets())
+    """A fresh ``MjModel`` (the caller may change it): a copy of a cached compilation.
 
+    Loading, editing and compiling the MJCF takes 17-27 ms, most of a short run; sweeps
+    and tuning build the same model again and again, so the compiled model is kept and
+    copied (under 1 ms).
+    """
+    return copy.copy(_compiled(module.__name__, tuple(sorted(values.items())), timestep))
+
+
+@functools.lru_cache(maxsize=32)
+def _compiled(module_name: str, values: tuple[tuple[str, float], ...], timestep: float) -> mujoco.MjModel:
+    module = sys.modules[module_name]
+    root = mjcf.from_path(str(models_dir() / module.XML))
+    module.apply(root, dict(values), timestep)
+    return mujoco.MjModel.from_xml_string(root.to_xml_string(), root.get_assets())
