@@ -26,13 +26,16 @@ class ConfigError(Exception):
 
 def suggest(name: str, choices: Iterable[str]) -> str:
     """Return ``" (did you mean 'x'?)"`` for a close spelling, else ``""``."""
-    close = difflib.get_close_matches(name, list(choices), n=1, cutoff=0.6)
-    return f" (did you mean '{close[0]}'?)" if close else ""
+    by_lower = {str(c).lower(): str(c) for c in choices}  # "Kp" still finds "kp"
+    close = difflib.get_close_matches(str(name).lower(), list(by_lower), n=1, cutoff=0.6)
+    return f" (did you mean '{by_lower[close[0]]}'?)" if close else ""
 
 
 def one_of(choices: Iterable[str]) -> str:
     """Human-readable list of allowed values: ``'a', 'b' or 'c'``."""
     items = [f"'{c}'" for c in sorted(choices)]
-    if len(items) <= 1:
+    if not items:
+        return "none"
+    if len(items) == 1:
         return "".join(items)
     return ", ".join(items[:-1]) + " or " + items[-1]

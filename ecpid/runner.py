@@ -65,7 +65,8 @@ class Frames:
     time: np.ndarray
     qpos: np.ndarray
     mocap_pos: np.ndarray
-    substeps: int  # physics steps between frames
+    substeps: int  # physics steps between frames within a control step
+    every: int = 1  # control steps between frames, when control is faster than frames
     count: int = 0
 
 
@@ -271,11 +272,26 @@ def frame_substeps(scenario: Scenario, frame_rate: float) -> int:
     return 1
 
 
+def frame_every(scenario: Scenario, frame_rate: float) -> int:
+    """Control steps between captured frames: 1, unless control alone is faster than
+    ``frame_rate``. Then the largest number of steps that still gives ``frame_rate``
+    and divides a tenth of a second, so frames fall on every 0.1 s (the camera's
+    10 Hz images, whole tenths of the timeline): the pan-tilt's 100 Hz control gives
+    a frame every second step, 50 Hz."""
+    per_tenth = round(0.1 / scenario.physics.control_period)
+    if per_tenth < 2 or abs(per_tenth * scenario.physics.control_period - 0.1) > 1e-9:
+        return 1
+    fitting = [d for d in range(1, per_tenth + 1)
+               if per_tenth % d == 0 and d * scenario.physics.control_period * frame_rate <= 1.0 + 1e-9]
+    return max(fitting)
+
+
 def _new_frames(scenario: Scenario, plant, frame_rate: float) -> Frames:
     stride = frame_substeps(scenario, frame_rate)
-    n = scenario.n_control_steps * (scenario.control_substeps // stride) + 1
+    every = frame_every(scenario, frame_rate) if stride == scenario.control_substeps else 1
+    n = -(-scenario.n_control_steps // every) * (scenario.control_substeps // stride) + 1
     return Frames(time=np.full(n, np.nan), qpos=np.zeros((n, len(plant.qpos))),
-                  mocap_pos=np.zeros((n, *np.shape(plant.mocap_pos))), substeps=stride)
+                  mocap_pos=np.zeros((n, *np.shape(plant.mocap_pos))), substeps=stride, every=every)
 
 
 def _loop_limits(plant, loop) -> tuple[float, float]:
@@ -358,7 +374,7 @@ def _simulate(scenario: Scenario, run: ControllerRun, plan: _Plan, plant, progre
                 qfrc[joint_dofs] = plan.joint_torque[k]
             if wind is not None:
                 plant_wind[:] = wind[k]
-            if frames is None:
+            if frames is None or k % frames.every:
                 step(nsub)
             else:
                 for _ in range(chunks):

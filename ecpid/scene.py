@@ -232,7 +232,7 @@ class SceneRecorder:
         """Which of ``rows`` to render: every k-th frame, k the most that keeps ``camera_rate``."""
         if not self.renderers:
             return np.zeros(len(rows), dtype=bool)
-        frame_rate = 1.0 / (frames.substeps * self.model.opt.timestep)
+        frame_rate = 1.0 / (frames.substeps * frames.every * self.model.opt.timestep)
         stride = max(1, int(math.floor(frame_rate / self.camera_rate + 1e-9)))
         return rows % stride == 0
 

@@ -437,6 +437,41 @@ class _Workers:
         self.pool.shutdown(wait=clean, cancel_futures=True)
 
 
+class _InterruptShield:
+    """Holds a Ctrl-C back while the study's database is written, then raises it.
+
+    A KeyboardInterrupt raised inside a SQLite transaction can leave the connection
+    locked, and the clean-up (failing the trials in flight) would then wait on it.
+    Outside the shield (while trials are simulated) Ctrl-C acts at once.
+    """
+
+    def __init__(self):
+        self.depth = 0
+        self.pending = False
+
+    def __enter__(self):
+        import signal
+
+        if self.depth == 0 and threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._hold)
+        self.depth += 1
+        return self
+
+    def _hold(self, signum, frame):
+        self.pending = True
+
+    def __exit__(self, *exc):
+        import signal
+
+        self.depth -= 1
+        if self.depth == 0 and threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, self._previous)
+            if self.pending and exc[0] is None:
+                self.pending = False
+                raise KeyboardInterrupt
+        return False
+
+
 class _Heartbeat:
     """Records the heartbeat of this process's running trials every HEARTBEAT_INTERVAL_S."""
 
@@ -467,7 +502,7 @@ class _Heartbeat:
 
     def close(self) -> None:
         self._stop.set()
-        self._thread.join()
+        self._thread.join(timeout=2 * HEARTBEAT_INTERVAL_S)  # a daemon: never hang on it
 
 
 # --------------------------------------------------------------------------- studies
@@ -695,41 +730,44 @@ def _optimize(study, storage, space: SearchSpace, evaluator: TrialEvaluator, *, 
     heartbeat = _Heartbeat(storage)
     in_flight: list = []
     clean = False
+    shield = _InterruptShield()
     try:
         while True:
-            fail_stale_trials(study)
-            existing = study.get_trials(deepcopy=False)
-            complete = sum(t.state == TrialState.COMPLETE for t in existing)
-            running = sum(t.state == TrialState.RUNNING for t in existing)
-            if bar is not None:
-                bar.n = min(complete, trials)
-                bar.refresh()
-            if complete >= trials:
-                break
-            room = trials - complete - running
-            if room <= 0:  # the rest are running elsewhere; wait for them (or their heartbeat to stop)
-                time.sleep(HEARTBEAT_INTERVAL_S)
-                continue
-            if not any(t.user_attrs.get("start") and t.state != TrialState.FAIL for t in existing):
-                study.enqueue_trial(space.start, user_attrs={"start": True})
-            for i in range(min(jobs, room)):
-                # Seeded by the live trials before it: a resumed study asks what an
-                # uninterrupted one would have asked.
-                study.sampler = _sampler(sampler_seed, complete + running + i)
-                trial = study.ask(distributions)
-                heartbeat.add(trial._trial_id)
-                in_flight.append(trial)
+            with shield:  # a Ctrl-C here waits for the database write to finish
+                fail_stale_trials(study)
+                existing = study.get_trials(deepcopy=False)
+                complete = sum(t.state == TrialState.COMPLETE for t in existing)
+                running = sum(t.state == TrialState.RUNNING for t in existing)
+                if bar is not None:
+                    bar.n = min(complete, trials)
+                    bar.refresh()
+                if complete >= trials:
+                    break
+                room = trials - complete - running
+                if room <= 0:  # the rest are running elsewhere; wait for them (or their heartbeat to stop)
+                    time.sleep(HEARTBEAT_INTERVAL_S)
+                    continue
+                if not any(t.user_attrs.get("start") and t.state != TrialState.FAIL for t in existing):
+                    study.enqueue_trial(space.start, user_attrs={"start": True})
+                for i in range(min(jobs, room)):
+                    # Seeded by the live trials before it: a resumed study asks what an
+                    # uninterrupted one would have asked.
+                    study.sampler = _sampler(sampler_seed, complete + running + i)
+                    trial = study.ask(distributions)
+                    heartbeat.add(trial._trial_id)
+                    in_flight.append(trial)
             evaluations = workers.map([space.entry(t.params) for t in in_flight])
-            for trial, evaluation in zip(in_flight, evaluations):
-                trial.set_user_attr("seeds", evaluation.seeds)
-                trial.set_user_attr("scores", evaluation.scores)
-                trial.set_user_attr("diverged", evaluation.diverged)
-                if any(evaluation.errors):
-                    trial.set_user_attr("errors", evaluation.errors)
-                study.tell(trial, evaluation.value)
-                heartbeat.discard(trial._trial_id)
-            in_flight = []
-            write_history(history_rows(study, space, seeds), history_path)
+            with shield:
+                for trial, evaluation in zip(in_flight, evaluations):
+                    trial.set_user_attr("seeds", evaluation.seeds)
+                    trial.set_user_attr("scores", evaluation.scores)
+                    trial.set_user_attr("diverged", evaluation.diverged)
+                    if any(evaluation.errors):
+                        trial.set_user_attr("errors", evaluation.errors)
+                    study.tell(trial, evaluation.value)
+                    heartbeat.discard(trial._trial_id)
+                in_flight = []
+                write_history(history_rows(study, space, seeds), history_path)
         clean = True
     finally:
         for trial in in_flight:  # interrupted: these are not results

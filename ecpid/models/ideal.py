@@ -80,10 +80,9 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 
-from ecpid.controllers.base import check_finite
-from ecpid.errors import one_of, suggest
+from ecpid.errors import one_of
 from ecpid.models import ackermann, pan_tilt
-from ecpid.models.plant import Plant
+from ecpid.models.plant import Plant, initial_state
 
 #: The authors' control periods (s), the default Euler step of each twin.
 TIMESTEP = {"ackermann_car": 0.1, "pan_tilt": 0.01}
@@ -153,15 +152,7 @@ class IdealPlant:
 
     def reset(self, **initial: float) -> None:
         """Reset to the initial state given by keyword (SI units; others zero), time 0."""
-        state = dict.fromkeys(self.initial_state_keys, 0.0)
-        for key, value in initial.items():
-            if key not in state:
-                raise ValueError(
-                    f"unknown {self.name} initial state '{key}'"
-                    f"{suggest(key, self.initial_state_keys)}; "
-                    f"valid keys: {one_of(self.initial_state_keys)}"
-                )
-            state[key] = check_finite(key, value)
+        state = initial_state(self.name, self.initial_state_keys, initial)
         self._ctrl[:] = 0.0
         self.clear_loads()
         self._steps = 0

@@ -66,6 +66,18 @@ def resolve_parameters(
     return values
 
 
+def initial_state(plant: str, keys: tuple[str, ...], given: Mapping[str, float]) -> dict[str, float]:
+    """Every initial-state key of ``plant``: zero unless ``given``; ``ValueError`` names a
+    key that is unknown or a value that is not finite."""
+    state = dict.fromkeys(keys, 0.0)
+    for key, value in given.items():
+        if key not in state:
+            raise ValueError(f"unknown {plant} initial state '{key}'{suggest(key, keys)}; "
+                             f"valid keys: {one_of(keys)}")
+        state[key] = check_finite(key, value)
+    return state
+
+
 def wrap_to_pi(angle: float) -> float:
     """``angle`` mapped into [-pi, pi)."""
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
@@ -136,15 +148,7 @@ class Plant:
         Keys not given take their defaults (zero). Calls ``mj_forward`` so sensors and
         readers reflect the new state at once.
         """
-        state = dict.fromkeys(self.initial_state_keys, 0.0)
-        for key, value in initial.items():
-            if key not in state:
-                raise ValueError(
-                    f"unknown {self.name} initial state '{key}'"
-                    f"{suggest(key, self.initial_state_keys)}; "
-                    f"valid keys: {one_of(self.initial_state_keys)}"
-                )
-            state[key] = check_finite(key, value)
+        state = initial_state(self.name, self.initial_state_keys, initial)
         mujoco.mj_resetData(self.model, self.data)  # also clears the warning counters
         self.clear_loads()
         self._apply_initial(state)
