@@ -336,7 +336,7 @@ def _simulate(scenario: Scenario, run: ControllerRun, plan: _Plan, plant, progre
                      plan.sensor_delay, plan.actuator_delay))
     setpoints, sensor_add, actuator_add = plan.setpoint, plan.sensor_add, plan.actuator_add
     started = time.perf_counter()
-    k = 0
+    reported = 0
     try:
         for k in range(plan.n):
             if set_target is not None:
@@ -391,6 +391,7 @@ def _simulate(scenario: Scenario, run: ControllerRun, plan: _Plan, plant, progre
                 return
             if progress is not None and (k + 1) % report_every == 0:
                 progress(report_every)
+                reported += report_every
     finally:
         if frames is not None and frames.count < len(frames.time):  # the state the run ended in
             j = frames.count
@@ -398,8 +399,8 @@ def _simulate(scenario: Scenario, run: ControllerRun, plan: _Plan, plant, progre
             frames.count = j + 1
         run.wall_time_s = time.perf_counter() - started
         plant.clear_loads()
-        if progress is not None:
-            progress((run.steps_done % report_every) if run.steps_done < plan.n else plan.n % report_every)
+        if progress is not None:  # the rest of this controller's share, even if it stopped early
+            progress(plan.n - reported)
 
 
 def _diverge(run: ControllerRun, k: int, reason: str) -> None:
