@@ -112,7 +112,9 @@ class Recorder:
         self.stream.send_recording_name(scenario.name)
         self.stream.send_property("scenario", rr.AnyValues(
             name=scenario.name, description=scenario.description, source=scenario.source,
-            text=scenario.text, seed=scenario.seed, ecpid_version=__version__,
+            text=scenario.text, overrides=list(scenario.overrides) or None,
+            overlays=list(scenario.overlays) or None, plant=scenario.plant,
+            seed=scenario.seed, ecpid_version=__version__,
             mujoco_version=mujoco.__version__, rerun_version=rr.__version__,
         ))
         if self.scene is not None:

@@ -3,7 +3,8 @@
 ``results.json`` (stable; NaN and missing values are ``null``)::
 
     {
-      "scenario": str, "plant": "mujoco" | "ideal", "seed": int, "ecpid_version": str, "mujoco_version": str,
+      "scenario": str, "plant": "mujoco" | "ideal", "source": file, "overrides": [--set ...],
+      "overlays": [files], "seed": int, "ecpid_version": str, "mujoco_version": str,
       "interrupted": bool, "model_params": {name: value},
       "controllers": {
         name: {
@@ -63,6 +64,9 @@ def results_dict(result: ScenarioResult) -> dict:
     return _json_value({
         "scenario": result.scenario.name,
         "plant": result.scenario.plant,
+        "source": result.scenario.source,
+        "overrides": list(result.scenario.overrides),
+        "overlays": list(result.scenario.overlays),
         "seed": result.seed,
         "ecpid_version": __version__,
         "mujoco_version": mujoco.__version__,

@@ -260,9 +260,12 @@ class Scenario(_Strict):
     disturbances: list[Disturbance] = Field(default_factory=list)
     expect: dict[str, ControllerExpectation] = Field(default_factory=dict)
 
-    # Where it came from, for messages and recordings (not part of the file's schema).
+    # Where it came from, for messages, results and recordings; not keys of the file
+    # (``validate`` refuses them there) and not part of the dump.
     source: str = Field(default="<memory>", exclude=True)
     text: str = Field(default="", exclude=True, repr=False)
+    overrides: tuple[str, ...] = Field(default=(), exclude=True)
+    overlays: tuple[str, ...] = Field(default=(), exclude=True)
 
     @property
     def control_substeps(self) -> int:
@@ -399,7 +402,8 @@ def load_scenario(
     for override in overrides or []:
         key, value = parse_override(override)
         apply_override(data, key, value)
-    return validate(data, source=str(path), text=text)
+    return validate(data, source=str(path), text=text, overrides=overrides or (),
+                    overlays=[str(o) for o in overlays or ()])
 
 
 def _read_toml(path: Path) -> tuple[dict, str]:
@@ -445,12 +449,22 @@ def _deep_merge(base: dict, top: dict) -> dict:
     return out
 
 
-def validate(data: dict, *, source: str = "<memory>", text: str = "") -> Scenario:
-    """Validate a scenario given as a plain dict (the parsed TOML)."""
+_PROVENANCE = ("source", "text", "overrides", "overlays")
+
+
+def validate(data: dict, *, source: str = "<memory>", text: str = "", overrides=(),
+             overlays=()) -> Scenario:
+    """Validate a scenario given as a plain dict (the parsed TOML); ``source``, ``text``,
+    ``overrides`` and ``overlays`` say where it came from."""
+    for key in _PROVENANCE:
+        if key in data:
+            raise ConfigError(f"unknown key '{key}'", source=source, key=key)
     try:
-        scenario = Scenario.model_validate({**data, "source": source, "text": text})
+        scenario = Scenario.model_validate(data)
     except ValidationError as error:
         raise _config_error(error, source) from None
+    scenario = scenario.model_copy(update={"source": source, "text": text,
+                                           "overrides": tuple(overrides), "overlays": tuple(overlays)})
     _check_references(scenario)
     return scenario
 
@@ -513,7 +527,7 @@ def _allowed_keys(loc: list[str]) -> set[str]:
             return set()
     node = _unwrap(node)
     if isinstance(node, type) and issubclass(node, BaseModel):
-        return {n for n in node.model_fields if n not in {"source", "text"}}
+        return {n for n in node.model_fields if n not in _PROVENANCE}
     return set()
 
 

@@ -160,3 +160,12 @@ def test_overlay_merges_on_top_and_overrides_win(tmp_path):
     overlay.write_text("[loops.pan.gains]\nkpp = 9.0\n")
     with pytest.raises(ConfigError, match="kpp"):
         load_scenario(path, overlays=[overlay])
+
+
+def test_provenance_is_kept_and_cannot_be_written_in_the_file(tmp_path):
+    path = str(_write(tmp_path, MINIMAL))
+    s = load_scenario(path, ["duration=0.2"])
+    assert s.source == path and s.overrides == ("duration=0.2",) and "minimal" in s.text
+    assert "overrides" not in s.model_dump()  # not part of what a sweep hashes twice
+    message = _error(tmp_path, 'source = "elsewhere"\n' + MINIMAL)
+    assert "unknown key 'source'" in message
