@@ -327,3 +327,15 @@ def _trapezoid(values: np.ndarray, t: np.ndarray) -> float:
 
 def _rms(values: np.ndarray) -> float:
     return float(np.sqrt(np.mean(values * values)))
+
+
+def combined_rms(*rms_errors: float) -> float:
+    """RMS of the norm of an error vector from its components' RMS values (same samples):
+    ``sqrt(sum(rms_k^2))``, e.g. the pan-tilt pointing error from the pan and tilt RMS.
+
+    This is the combination that comes near the authors' single pan-tilt figure
+    (0.0233 rad for PID); the pooled RMS over both axes, ``sqrt(mean(rms_k^2))``, is
+    smaller by ``sqrt(2)``. NaN if any component is NaN.
+    """
+    return math.sqrt(sum(r * r for r in rms_errors))
+

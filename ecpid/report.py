@@ -502,8 +502,9 @@ def section_pan_tilt(rep, figures) -> list[str]:
         "RMS of the tracking error over the whole 6.28 s run (`pan_tilt_paper`, and "
         "`pan_tilt_disturbed` with the authors' torques 0.1 sin 2t on pan and 0.05 cos 3t on "
         "tilt). The authors report one figure per controller, with disturbance, without saying "
-        "whether it is one axis or both; \"both axes\" is the RMS over the samples of both "
-        "axes, `sqrt((pan^2 + tilt^2) / 2)`.",
+        "whether it is one axis or both; \"both axes\" is the RMS of the pointing error "
+        "vector, `sqrt(pan^2 + tilt^2)` (`ecpid.metrics.combined_rms`), the combination that "
+        "comes near the authors' PID figure.",
         "",
         table(header, rows),
         "",
@@ -694,7 +695,7 @@ def findings(rep) -> list[str]:
 
 def _ideal_integrator(rep) -> str:
     result = rep.runs.get((rp.TABLE_SCENARIO, "ideal"))
-    return result.scenario.ideal_integrator.replace("_", "-") if result is not None else "n/a"
+    return result.scenario.physics.integrator.replace("_", "-") if result is not None else "n/a"
 
 
 def render(rep, figures: dict[str, str]) -> str:
@@ -758,11 +759,10 @@ def render(rep, figures: dict[str, str]) -> str:
 
 def write_report(rep, folder: str | Path | None = None) -> Path:
     """Write ``report.md`` and its figures into ``folder`` (default: the settings' out)."""
+    from ecpid.results import write_atomic
     folder = Path(folder if folder is not None else rep.settings.out)
     folder.mkdir(parents=True, exist_ok=True)
     figures = make_figures(rep, folder)
     path = folder / "report.md"
-    tmp = folder / ".report.md.tmp"
-    tmp.write_text(render(rep, figures), encoding="utf-8")
-    tmp.replace(path)
+    write_atomic(path, render(rep, figures))
     return path

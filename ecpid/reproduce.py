@@ -178,33 +178,9 @@ def make_settings(*, out: str | Path = DEFAULT_OUT, seeds: int | None = None,
 def plant_overrides(plant: str) -> list[str]:
     """The ``--set`` overrides that select ``plant`` (``ideal`` or ``mujoco``).
 
-    The ideal twin's integrator is pinned to the project's default explicitly, so a
-    stored sweep run (hashed on the scenario's values) can never stand for another
-    integrator."""
-    overrides = [f'plant="{plant}"']
-    if plant == "ideal":
-        from ecpid.scenario import load_scenario
-
-        integrator = load_scenario(TABLE_SCENARIO, overrides).ideal_integrator
-        overrides.append(f'physics.integrator="{integrator}"')
-    return overrides
-
-
-def toml_value(value: Any) -> str:
-    """``value`` (numbers, strings, bools, lists, dicts) as an inline TOML value."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (int, float)):
-        if not math.isfinite(value):
-            raise ValueError(f"value must be finite, got {value}")
-        return repr(value)
-    if isinstance(value, str):
-        return json.dumps(value)  # a JSON string is a valid TOML basic string
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(toml_value(v) for v in value) + "]"
-    if isinstance(value, dict):
-        return "{" + ", ".join(f"{k} = {toml_value(v)}" for k, v in value.items()) + "}"
-    raise ValueError(f"value of type {type(value).__name__} has no TOML form")
+    The ideal twin's integrator needs no pinning: the validated scenario carries the
+    resolved order, so a stored sweep run (hashed on it) never stands for another one."""
+    return [f'plant="{plant}"']
 
 
 def finite(value) -> bool:
@@ -212,10 +188,12 @@ def finite(value) -> bool:
 
 
 def combined_rms(pan: float | None, tilt: float | None) -> float | None:
-    """RMS over the samples of both axes (equal counts): ``sqrt((pan^2 + tilt^2) / 2)``."""
+    """Pan-tilt pointing error: ``metrics.combined_rms`` of the two axes; None if missing."""
+    from ecpid.metrics import combined_rms as pointing_rms  # numpy: not at CLI start-up
+
     if not (finite(pan) and finite(tilt)):
         return None
-    return math.sqrt(0.5 * (pan * pan + tilt * tilt))
+    return pointing_rms(pan, tilt)
 
 
 def _nan(value) -> float:
@@ -413,7 +391,7 @@ def run_sweep_records(settings: Settings, scenario: str, name: str, plants: list
 
 def sensitivity_grid(settings: Settings, controller: str) -> dict[str, list[str]]:
     """``controllers.<c>.tau`` x ``controllers.<c>.rho0`` (scales of the scenario's rho0)."""
-    from ecpid.scenario import load_scenario
+    from ecpid.scenario import load_scenario, toml_value
 
     base = load_scenario(SENSITIVITY_SCENARIO).controllers[controller].options["rho0"]
     return {f"controllers.{controller}.tau": [toml_value(float(t)) for t in settings.tau_values],
@@ -424,7 +402,7 @@ def sensitivity_grid(settings: Settings, controller: str) -> dict[str, list[str]
 def robustness_levels(settings: Settings, scenario: str) -> list[tuple[str, float, str]]:
     """``(kind, level, disturbances TOML)`` for each level of sensor noise and of the
     scaled disturbances; level 0 is the scenario unchanged (``[]``) for both kinds."""
-    from ecpid.scenario import load_scenario
+    from ecpid.scenario import load_scenario, toml_value
 
     noise_std, disturbed = ROBUSTNESS[scenario]
     base = [d.model_dump(mode="json") for d in load_scenario(disturbed).disturbances]
@@ -735,4 +713,4 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 __all__ = ["CLAIMS", "Claim", "Record", "Reproduction", "Settings", "Sweep", "Verdict", "add_parser",
            "combine", "combined_rms", "evaluate_claims", "make_settings", "plant_overrides",
-           "reproduce", "robustness_levels", "run_direct", "sensitivity_grid", "toml_value"]
+           "reproduce", "robustness_levels", "run_direct", "sensitivity_grid"]

@@ -19,6 +19,7 @@ import rerun as rr
 from ecpid import models
 from ecpid.errors import ConfigError
 from ecpid.job import execute
+from ecpid.metrics import combined_rms
 from ecpid.models import ackermann, ideal, make_plant, model_parameters
 from ecpid.runner import run_scenario
 from ecpid.scenario import load_scenario, shipped_scenarios
@@ -257,9 +258,12 @@ def test_constant_steer_drives_the_circle_of_radius_wheelbase_over_tan_phi():
 
 
 def _combined_rms(run, loops):
-    """sqrt(mean over samples of the squared error vector): RMS of the error's norm."""
+    """The pointing error's RMS (``metrics.combined_rms``), checked against the traces."""
     errors = np.stack([run.trimmed(loop).error for loop in loops])
-    return float(np.sqrt(np.mean(np.sum(errors**2, axis=0))))
+    from_traces = float(np.sqrt(np.mean(np.sum(errors**2, axis=0))))
+    combined = combined_rms(*(run.metrics[loop]["rms_error"] for loop in loops))
+    assert combined == pytest.approx(from_traces, rel=1e-12)
+    return combined
 
 
 @pytest.fixture(scope="module")

@@ -9,6 +9,8 @@ import tomllib
 import numpy as np
 import pytest
 
+from ecpid.scenario import toml_value
+
 from ecpid import cli
 from ecpid import reproduce as rp
 from ecpid.report import MAIN_FIGURE
@@ -206,10 +208,11 @@ def test_no_training_counts_seeds_that_work():
     assert rp.claim_no_training(rep, "ecpidunn_ref", "mujoco")[0] is False
 
 
-def test_combined_rms_is_the_rms_over_both_axes():
+def test_combined_rms_is_the_rms_of_the_pointing_error_vector():
     pan, tilt = np.array([0.1, -0.2, 0.3]), np.array([0.05, 0.0, -0.1])
     rms = lambda x: float(np.sqrt(np.mean(x * x)))  # noqa: E731
-    assert rp.combined_rms(rms(pan), rms(tilt)) == pytest.approx(rms(np.concatenate([pan, tilt])))
+    norm = np.sqrt(pan * pan + tilt * tilt)  # the error vector's length at each sample
+    assert rp.combined_rms(rms(pan), rms(tilt)) == pytest.approx(rms(norm))
     assert rp.combined_rms(None, 0.1) is None
 
 
@@ -226,9 +229,9 @@ def test_robustness_levels_scale_the_authors_disturbances():
 
 def test_toml_value_round_trips():
     value = {"a": [1, 2.5e-7, "x\"y"], "b": {"c": True}}
-    assert tomllib.loads(f"v = {rp.toml_value(value)}")["v"] == value
+    assert tomllib.loads(f"v = {toml_value(value)}")["v"] == value
     with pytest.raises(ValueError, match="finite"):
-        rp.toml_value(math.inf)
+        toml_value(math.inf)
 
 
 @pytest.mark.parametrize("argv, key", [(["--seeds", "0"], "--seeds"), (["--jobs", "0"], "--jobs")])
