@@ -29,11 +29,10 @@ import rerun.blueprint as rrb
 
 from ecpid import __version__
 from ecpid import camera as _camera
-from ecpid import controllers as _controllers
 from ecpid import models as _models
 from ecpid import scene as _scene
 from ecpid.models import ideal as _ideal
-from ecpid.runner import ControllerRun, controller_spec, resolved_model_params
+from ecpid.runner import ControllerRun, resolved_model_params, signal_names
 from ecpid.scenario import Scenario
 
 TIMELINE = _scene.TIMELINE
@@ -123,9 +122,8 @@ class Recorder:
     def _blueprint(self) -> rrb.Blueprint:
         from ecpid.blueprint import default_blueprint  # it imports this module's entity paths
 
-        s, dt = self.scenario, self.scenario.physics.control_period
-        internals = {loop: {c: _controllers.make_controller(controller_spec(s, c, loop), dt=dt).signal_names
-                            for c in self.controllers} for loop in s.loops}
+        s = self.scenario
+        internals = {loop: {c: signal_names(s, c, loop) for c in self.controllers} for loop in s.loops}
         cameras, eye = {}, None
         if self.scene is not None:
             model = self.scene.model

@@ -37,14 +37,24 @@ from ecpid.scenario import expectation_bounds
 TABLE_METRICS = ("rise_time", "settling_time", "overshoot_pct", "rms_error", "control_rms")
 
 
-def _json_value(value):
+def json_safe(value):
+    """``value`` with NaN and infinities as ``None`` (JSON null), through dicts and lists."""
     if isinstance(value, float) and not math.isfinite(value):
         return None
     if isinstance(value, dict):
-        return {k: _json_value(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_json_value(v) for v in value]
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
     return value
+
+
+def write_atomic(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` so that readers see the old file or the whole new one,
+    never half a file (a temporary file per process, then a rename)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
 
 
 def results_dict(result: ScenarioResult) -> dict:
@@ -61,7 +71,7 @@ def results_dict(result: ScenarioResult) -> dict:
             "loops": run.metrics,
             "segments": run.segments,
         }
-    return _json_value({
+    return json_safe({
         "scenario": result.scenario.name,
         "plant": result.scenario.plant,
         "source": result.scenario.source,
@@ -78,10 +88,7 @@ def results_dict(result: ScenarioResult) -> dict:
 
 def write_results(result: ScenarioResult, path: str | Path) -> None:
     """Write ``results.json`` atomically (a crash never leaves half a file)."""
-    path = Path(path)
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(results_dict(result), indent=2) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    write_atomic(path, json.dumps(results_dict(result), indent=2) + "\n")
 
 
 def _fmt(value) -> str:

@@ -126,6 +126,12 @@ def resolved_model_params(scenario: Scenario) -> dict[str, float]:
     return params
 
 
+def signal_names(scenario: Scenario, controller: str, loop: str) -> tuple[str, ...]:
+    """Names of the internal signals one controller logs on one loop (from its class)."""
+    kind = scenario.controller_spec(controller, loop)["kind"]
+    return tuple(_controllers.CONTROLLER_KINDS[kind].signal_names)
+
+
 def controller_spec(scenario: Scenario, controller: str, loop: str) -> dict:
     """The factory dict of one controller on one loop, with its network seed resolved."""
     spec = scenario.controller_spec(controller, loop)
@@ -228,8 +234,7 @@ def run_scenario(
     names = list(scenario.controllers) if controllers is None else controllers
     params = resolved_model_params(scenario)
     plant = _models.make_plant(scenario.model, params, timestep=scenario.timestep,
-                               backend=scenario.plant,
-                               integrator=scenario.ideal_integrator if scenario.plant == "ideal" else None)
+                               backend=scenario.plant, integrator=scenario.physics.integrator)
     plan = _Plan(scenario, plant)
     result = ScenarioResult(scenario, scenario.seed, params, {})
     for name in names:
@@ -253,8 +258,7 @@ def _new_run(scenario: Scenario, name: str, plan: _Plan, plant) -> ControllerRun
     n = plan.n
     loops = {}
     for loop_name, loop in scenario.loops.items():
-        internal = _controllers.make_controller(controller_spec(scenario, name, loop_name),
-                                                dt=scenario.physics.control_period).signal_names
+        internal = signal_names(scenario, name, loop_name)
         loops[loop_name] = LoopTrace(
             *(np.full(n, np.nan) for _ in range(5)),
             internals=np.full((n, len(internal)), np.nan),
@@ -475,4 +479,4 @@ def _clean(value) -> float | None:
 
 
 __all__ = ["run_scenario", "ScenarioResult", "ControllerRun", "LoopTrace", "compute_metrics",
-           "derive_seed", "controller_spec", "resolved_model_params", "segment_bounds"]
+           "derive_seed", "controller_spec", "signal_names", "resolved_model_params", "segment_bounds"]

@@ -10,6 +10,7 @@ Every problem is a :class:`~ecpid.errors.ConfigError` whose text is one line:
 
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 import typing
@@ -23,7 +24,7 @@ from ecpid import metrics as _metrics
 from ecpid import models as _models
 from ecpid.errors import ConfigError, one_of, suggest
 from ecpid.resources import scenarios_dir
-from ecpid.signals import Signal
+from ecpid.signals import SIGNAL_TYPES, Signal
 
 PositiveFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
@@ -284,19 +285,16 @@ class Scenario(_Strict):
 
     @model_validator(mode="after")
     def _resolve_integrator(self):
-        # Written into the validated scenario (not left to a code default) so that its
-        # dump, and the sweep cache keyed by it, say which update order ran.
+        # The ideal twin's Euler order defaults to semi-implicit (rates first, then
+        # positions): the order consistent with every figure the authors report; classic
+        # "euler" makes their reference controller unstable on the pan-tilt. Written into
+        # the validated scenario, not left to a code default, so that its dump and the
+        # sweep cache keyed by it say which order ran.
         if self.plant == "ideal" and self.physics.integrator is None:
             physics = self.physics.model_copy(update={"integrator": "semi_implicit"})
             object.__setattr__(self, "physics", physics)
         return self
 
-    @property
-    def ideal_integrator(self) -> str:
-        """Euler update order of the ideal twin. Default ``semi_implicit`` (rates first,
-        then positions): the order consistent with every figure the authors report;
-        classic ``euler`` makes their reference controller unstable on the pan-tilt."""
-        return self.physics.integrator or "semi_implicit"
 
     @property
     def n_control_steps(self) -> int:
@@ -351,6 +349,24 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     except tomllib.TOMLDecodeError:
         value = raw
     return path, value
+
+
+def toml_value(value: Any) -> str:
+    """``value`` (numbers, strings, bools, lists, dicts) as an inline TOML value: what
+    ``parse_override`` reads back, for ``--set`` values, grids and overlays."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        if not math.isfinite(value):
+            raise ValueError(f"value must be finite, got {value}")
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)  # a JSON string is a valid TOML basic string
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {toml_value(v)}" for k, v in value.items()) + "}"
+    raise ValueError(f"value of type {type(value).__name__} has no TOML form")
 
 
 def apply_override(data: dict, path: list[str], value: Any) -> None:
@@ -502,7 +518,7 @@ def _config_error(error: ValidationError, source: str) -> ConfigError:
 
 _DISTURBANCE_TAGS = {"force", "torque", "joint_torque", "sensor_noise", "actuator_noise", "actuator_offset",
                      "sensor_delay", "actuator_delay", "wind", "randomize"}
-_SIGNAL_TAGS = {"constant", "steps", "piecewise", "sinusoid", "impulse", "gaussian", "target"}
+_SIGNAL_TAGS = {*SIGNAL_TYPES, "target"}
 
 
 def _strip_tags(loc: list[str]) -> list[str]:
@@ -583,14 +599,14 @@ def _check_references(s: Scenario) -> None:
         if isinstance(d, Randomize) and d.param not in defaults:
             fail(f"disturbances.{i}.param", f"unknown parameter '{d.param}'"
                                             f"{suggest(d.param, defaults)}; allowed: {one_of(defaults)}")
+    if s.plant == "mujoco" and s.physics.integrator is not None:
+        fail("physics.integrator", "applies to plant = 'ideal' only (MuJoCo uses the model's integrator)")
     try:
         plant = _models.make_plant(s.model, s.model_params, timestep=s.timestep, backend=s.plant,
-                                   integrator=s.ideal_integrator if s.plant == "ideal" else None)
+                                   integrator=s.physics.integrator)
     except ValueError as error:
         fail("model_params", str(error))
 
-    if s.plant == "mujoco" and s.physics.integrator is not None:
-        fail("physics.integrator", "applies to plant = 'ideal' only (MuJoCo uses the model's integrator)")
     timestep = plant.timestep
     ratio = s.physics.control_period / timestep
     if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:

@@ -156,10 +156,3 @@ Signal = Annotated[
 """Any signal, chosen by its ``type`` key."""
 
 SIGNAL_TYPES = ("constant", "steps", "piecewise", "sinusoid", "impulse", "gaussian")
-
-
-def wrap_angle(angle):
-    """Wrap an angle (rad), scalar or array, to (-pi, pi]."""
-    wrapped = np.remainder(np.asarray(angle) + math.pi, 2.0 * math.pi) - math.pi
-    wrapped = np.where(wrapped == -math.pi, math.pi, wrapped)
-    return float(wrapped) if np.ndim(wrapped) == 0 else wrapped

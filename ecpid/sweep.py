@@ -322,12 +322,6 @@ def _unstored(task: Task, why: str) -> dict:
 # ------------------------------------------------------------------------ storage
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
-
-
 def _stored(task: Task, runs_dir: Path) -> dict | None:
     """The stored document of ``task`` if it is complete and of the same configuration."""
     path = runs_dir / f"{task.key}.json"
@@ -518,6 +512,7 @@ def run_sweep(
     say ``error = "not run"``): to try a sweep, or to test resuming one.
     A Ctrl-C stops the sweep (KeyboardInterrupt); the finished runs stay stored.
     """
+    from ecpid.results import write_atomic
     from ecpid.job import prepare_output
     from ecpid.sweep_backends import BACKENDS, Lost, import_ray, open_backend
 
@@ -575,7 +570,7 @@ def run_sweep(
                     document = _unstored(task, document.why)
                     lost += 1
                 elif document["error"] is None:
-                    _write_atomic(runs_dir / f"{task.key}.json", json.dumps(document, indent=1) + "\n")
+                    write_atomic(runs_dir / f"{task.key}.json", json.dumps(document, indent=1) + "\n")
                     computed += 1
                 else:  # not stored: the next run of the sweep tries it again
                     failed += 1

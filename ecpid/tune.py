@@ -100,7 +100,6 @@ import contextlib
 import csv
 import json
 import math
-import os
 import re
 import shlex
 import statistics
@@ -572,34 +571,17 @@ def _quiet_optuna():
 # ---------------------------------------------------------------------------- output
 
 
-def _toml_value(value) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (int, float)):
-        return repr(float(value)) if isinstance(value, float) else str(value)  # repr round-trips
-    if isinstance(value, str):
-        return json.dumps(value)
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"cannot write {type(value).__name__} to TOML")
-
-
 def overlay_text(name: str, entry: dict, header: Sequence[str] = ()) -> str:
     """The overlay defining ``[controllers.<name>]`` as ``entry`` (floats written to
     round-trip exactly)."""
+    from ecpid.scenario import toml_value
     lines = [f"# {line}" if line else "#" for line in header]
     lines += ["", f"[controllers.{name}]"]
-    lines += [f"{k} = {_toml_value(v)}" for k, v in entry.items() if k != "loops"]
+    lines += [f"{k} = {toml_value(v)}" for k, v in entry.items() if k != "loops"]
     for loop, table in entry.get("loops", {}).items():
         lines += ["", f"[controllers.{name}.loops.{loop}]"]
-        lines += [f"{k} = {_toml_value(v)}" for k, v in table.items()]
+        lines += [f"{k} = {toml_value(v)}" for k, v in table.items()]
     return "\n".join(lines) + "\n"
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
 
 
 def history_rows(study, space: SearchSpace, seeds: Sequence[int]) -> list[dict]:
@@ -623,6 +605,7 @@ def history_rows(study, space: SearchSpace, seeds: Sequence[int]) -> list[dict]:
 
 
 def write_history(rows: list[dict], path: Path) -> None:
+    from ecpid.results import write_atomic
     if not rows:
         return
     import io
@@ -631,7 +614,7 @@ def write_history(rows: list[dict], path: Path) -> None:
     writer = csv.DictWriter(buffer, fieldnames=list(rows[0]), lineterminator="\n")
     writer.writeheader()
     writer.writerows({k: ("" if v is None else v) for k, v in row.items()} for row in rows)
-    _write_atomic(path, buffer.getvalue())
+    write_atomic(path, buffer.getvalue())
 
 
 def _fmt(value) -> str:
@@ -807,6 +790,7 @@ def tune(
     of these arguments (:func:`tune_command`).
     Ctrl-C fails the trials in flight, writes ``trials.csv`` and raises KeyboardInterrupt.
     """
+    from ecpid.results import json_safe, write_atomic
     import optuna
 
     from ecpid.scenario import load_scenario
@@ -859,7 +843,7 @@ def tune(
         f"Run it: ecpid run {base.name} --overlay THIS_FILE --controllers {name}"
         + (" (with the same --set/--overlay options)" if overrides or overlays else ""),
     ]
-    _write_atomic(overlay_path, overlay_text(name, entry, header))
+    write_atomic(overlay_path, overlay_text(name, entry, header))
 
     default = evaluate(base, controller, seed_list, objective)
     replay = load_scenario(scenario, list(overrides), overlays=[*overlays, overlay_path])
@@ -877,19 +861,8 @@ def tune(
         "default": _evaluation_summary(default, result.loops),
         "tuned": _evaluation_summary(tuned, result.loops),
     }
-    _write_atomic(result.summary_path, json.dumps(_json_safe(summary), indent=2, allow_nan=False) + "\n")
+    write_atomic(result.summary_path, json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n")
     return result
-
-
-def _json_safe(value):
-    """NaN and infinities as null (never rose or settled)."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    return value
 
 
 def _mujoco_version() -> str:

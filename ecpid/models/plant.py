@@ -98,6 +98,7 @@ class Plant:
     def __init__(self, model: mujoco.MjModel, params: Mapping[str, float]):
         self.model = model
         self.data = mujoco.MjData(model)
+        self._warning_counts = self.data.warning.number  # a live view: no wrapper per read
         self.params = dict(params)
         self._actuator_ids = {name: int(model.actuator(name).id) for name in self.actuators}
         self._readers: dict[str, Callable[[], float]] = {}
@@ -179,8 +180,9 @@ class Plant:
         MuJoCo resets the state itself on a bad acceleration, so the warning counters
         are the only trace of it.
         """
+        counts = self._warning_counts
         for warning in _BAD_STATE_WARNINGS:
-            if self.data.warning[warning].number:
+            if counts[warning]:
                 return (f"MuJoCo reported an unstable simulation ({mujoco.mjtWarning(warning).name}"
                         f" at t={self.data.time:.4g} s)")
         return None
