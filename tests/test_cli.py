@@ -66,14 +66,21 @@ def test_unknown_controller_exits_2(write_scenario):
     assert "did you mean 'pid'" in line
 
 
-def test_unwritable_output_folder_is_reported_before_simulating(write_scenario, tmp_path):
+def test_unwritable_output_folder_is_reported_before_simulating(write_scenario, tmp_path,
+                                                                 monkeypatch, capsys):
+    from ecpid import cli, runner
+
+    def must_not_run(*args, **kwargs):
+        raise AssertionError("simulated before checking the output folder")
+
+    monkeypatch.setattr(runner, "run_scenario", must_not_run)
     blocker = tmp_path / "not_a_folder"
     blocker.write_text("")
-    started = time.perf_counter()
+    assert cli.main(["run", str(write_scenario()), "--out", str(blocker)]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "not writable" in lines[0]
     line = _one_clear_line(ecpid("run", str(write_scenario()), "--out", str(blocker)))
     assert "not writable" in line
-    assert not (blocker.parent / "pan_test").exists()
-    assert time.perf_counter() - started < 30
 
 
 def test_run_writes_results_and_recording(write_scenario, tmp_path):
@@ -94,14 +101,18 @@ def test_ctrl_c_leaves_readable_recording_and_interrupted_results(tmp_path):
 
     # A shell that started pytest in the background ignores SIGINT, and children inherit
     # that; restore the default so the child sees Ctrl-C as a terminal user's run would.
-    proc = subprocess.Popen([*ECPID, "run", "ackermann_paper", "--out", str(tmp_path)],
+    # The run is made far longer than the test waits, so it cannot finish first.
+    proc = subprocess.Popen([*ECPID, "run", "ackermann_paper", "--set", "duration=3000",
+                             "--out", str(tmp_path)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     rrd = tmp_path / "ackermann_paper" / "recording.rrd"
-    deadline = time.time() + 60
-    while not rrd.exists() and time.time() < deadline:
+    deadline = time.monotonic() + 60
+    while not (rrd.exists() and rrd.stat().st_size > 0) and time.monotonic() < deadline:
         time.sleep(0.05)
-    time.sleep(1.0)  # well inside the run: four controllers of 1000 control steps
+    assert rrd.exists(), "the run never started its recording"
+    time.sleep(1.0)  # inside the first controller's 30000 control steps
+    assert proc.poll() is None, "the run ended before it could be interrupted"
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err

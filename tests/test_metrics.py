@@ -446,7 +446,10 @@ def test_time_affine_and_bounds(values, scale, shift):
 
 @settings(max_examples=60, deadline=None)
 @given(
-    values=st.lists(st.floats(-10.0, 10.0), min_size=2, max_size=60),
+    # Tiny magnitudes become 0: below ~1e-150 the squares (ISE, RMS) are subnormal and
+    # lose the digits the 1e-9 comparison needs (found by hypothesis: 2.5e-157).
+    values=st.lists(st.floats(-10.0, 10.0).map(lambda v: 0.0 if abs(v) < 1e-100 else v),
+                    min_size=2, max_size=60),
     a=scales | st.just(0.0),  # not 1e-184, whose squares underflow
 )
 def test_tracking_scaling(values, a):

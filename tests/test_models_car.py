@@ -209,7 +209,9 @@ def test_wheel_angles_satisfy_ackermann(params):
         exact = ackermann_angles(plant.reader("steer_angle")(), p["wheelbase"], p["track"])
         # measured 0.026 deg (the polynomial fit)
         np.testing.assert_allclose([data.qpos[left], data.qpos[right]], exact, atol=math.radians(0.05))
-    assert worst < 0.3  # measured 0.0045 deg (defaults)
+    # The bound is 0.3 deg; measured 0.0045 deg (defaults) and 0.0029 deg (wheelbase
+    # 3.0, track 1.5): bounded at about twice that, so a worse fit shows up.
+    assert worst < 0.01
 
 
 def fit_circle(points):

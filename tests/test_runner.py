@@ -33,10 +33,15 @@ def test_a_different_seed_changes_noise_and_networks(short_scenario):
 
 
 def test_every_controller_sees_the_same_noise(short_scenario):
-    s = short_scenario(extra='[[disturbances]]\ntype = "sensor_noise"\nloop = "pan"\nstd = 0.05\n')
-    result = run_scenario(s, controllers=["pid", "pid_aw"])
-    # The noise is a property of the scenario and seed, not of the controller.
-    assert result.runs["pid"].loops["pan"].measured[0] == result.runs["pid_aw"].loops["pan"].measured[0]
+    # The noise is a property of the scenario and seed, not of the controller: a second
+    # controller identical to pid must see the very same noisy measurements.
+    noise = '[[disturbances]]\ntype = "sensor_noise"\nloop = "pan"\nstd = 0.05\n'
+    twin = '[controllers.pid_copy]\nkind = "pid"\npreset = "textbook"\n'
+    result = run_scenario(short_scenario(extra=noise + twin), controllers=["pid", "pid_copy"])
+    a, b = result.runs["pid"].loops["pan"], result.runs["pid_copy"].loops["pan"]
+    assert np.array_equal(a.command, b.command) and np.array_equal(a.measured, b.measured)
+    quiet = run_scenario(short_scenario(), controllers=["pid"]).runs["pid"].loops["pan"]
+    assert not np.array_equal(a.command, quiet.command)  # and the noise did reach it
 
 
 def test_sensor_delay_delays_what_the_controller_sees(short_scenario):

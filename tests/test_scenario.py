@@ -65,7 +65,7 @@ def _error(tmp_path, text, overrides=None) -> str:
 
 def test_minimal_scenario_is_valid(tmp_path):
     s = load_scenario(str(_write(tmp_path, MINIMAL)))
-    assert s.n_control_steps == 50 and s.control_substeps >= 1
+    assert s.n_control_steps == 50 and s.control_substeps == 10  # 0.01 s over 0.001 s
 
 
 def test_unknown_key_names_path_and_suggests(tmp_path):
