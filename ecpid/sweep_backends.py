@@ -41,9 +41,11 @@ class InProcess:
         pass
 
 
-def _ignore_sigint() -> None:
-    # Ctrl-C is the parent's to handle: it stops the sweep and ends the workers.
+def _init_worker(initializer: Callable | None, initargs: tuple) -> None:
+    # Ctrl-C is the parent's to handle: it stops the sweep (or study) and ends the workers.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if initializer is not None:
+        initializer(*initargs)
 
 
 def _context():
@@ -53,20 +55,22 @@ def _context():
         context = multiprocessing.get_context("forkserver")
         # Workers fork from a clean server (no threads, no MuJoCo state) that imported
         # the simulation code once, so each worker starts in milliseconds.
-        context.set_forkserver_preload(["ecpid.sweep", "ecpid.job", "ecpid.results"])
+        context.set_forkserver_preload(["ecpid.sweep", "ecpid.tune", "ecpid.job", "ecpid.results"])
         return context
     return multiprocessing.get_context("spawn")
 
 
 class ProcessPool:
-    """A local pool of ``jobs`` worker processes (forkserver, else spawn; never fork)."""
+    """A local pool of ``jobs`` worker processes (forkserver, else spawn; never fork,
+    which would copy the parent's threads and open files). ``initializer(*initargs)``
+    runs once in each worker; workers ignore Ctrl-C, which is the parent's."""
 
-    def __init__(self, jobs: int):
+    def __init__(self, jobs: int, *, initializer: Callable | None = None, initargs: tuple = ()):
         from concurrent.futures import ProcessPoolExecutor
 
         self.jobs = jobs
         self._pool = ProcessPoolExecutor(max_workers=jobs, mp_context=_context(),
-                                         initializer=_ignore_sigint)
+                                         initializer=_init_worker, initargs=(initializer, initargs))
 
     def map(self, fn: Callable, items: Iterable) -> Iterator:
         items = list(items)

@@ -390,11 +390,7 @@ _WORKER: TrialEvaluator | None = None
 
 
 def _init_worker(evaluator: TrialEvaluator) -> None:
-    import signal
-
     global _WORKER
-    # Ctrl-C is the parent's: it fails the trials in flight and ends the workers.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _WORKER = evaluator
 
 
@@ -403,37 +399,22 @@ def _worker_evaluate(entry: dict) -> Evaluation:
 
 
 class _Workers:
-    """``jobs`` worker processes (forkserver, else spawn; never fork, which would copy
-    the parent's threads and SQLite connections), or the calling process for one job."""
+    """``jobs`` worker processes (the sweeps' local pool), or the calling process for one."""
 
     def __init__(self, jobs: int, evaluator: TrialEvaluator):
-        self.evaluator = evaluator
-        self.pool = None
-        if jobs > 1:
-            import multiprocessing
-            from concurrent.futures import ProcessPoolExecutor
+        from ecpid.sweep_backends import InProcess, ProcessPool
 
-            if "forkserver" in multiprocessing.get_all_start_methods():
-                context = multiprocessing.get_context("forkserver")
-                # Workers fork from a server that imported the simulation once: they start in ms.
-                context.set_forkserver_preload(["ecpid.tune", "ecpid.job"])
-            else:
-                context = multiprocessing.get_context("spawn")
-            self.pool = ProcessPoolExecutor(max_workers=jobs, mp_context=context,
-                                            initializer=_init_worker, initargs=(evaluator,))
+        if jobs > 1:
+            self.pool = ProcessPool(jobs, initializer=_init_worker, initargs=(evaluator,))
+            self.fn = _worker_evaluate
+        else:
+            self.pool, self.fn = InProcess(), evaluator
 
     def map(self, entries: list[dict]) -> list[Evaluation]:
-        if self.pool is None:
-            return [self.evaluator(entry) for entry in entries]
-        return list(self.pool.map(_worker_evaluate, entries))
+        return list(self.pool.map(self.fn, entries))
 
     def close(self, *, clean: bool) -> None:
-        if self.pool is None:
-            return
-        if not clean:  # interrupted: do not wait for the runs in progress
-            for process in list((getattr(self.pool, "_processes", None) or {}).values()):
-                process.terminate()
-        self.pool.shutdown(wait=clean, cancel_futures=True)
+        self.pool.close(clean=clean)
 
 
 class _InterruptShield:
