@@ -31,7 +31,6 @@ from ecpid import __version__
 from ecpid import camera as _camera
 from ecpid import models as _models
 from ecpid import scene as _scene
-from ecpid.models import ideal as _ideal
 from ecpid.runner import ControllerRun, resolved_model_params, signal_names
 from ecpid.scenario import Scenario
 
@@ -60,7 +59,7 @@ class Recorder:
     ``scene`` the model's 3D scene is recorded from each run's frames: pass
     ``run_scenario(..., frame_rate=recorder.frame_rate)`` (it is None without ``scene``); for an
     ideal-plant scenario the MJCF bodies are drawn posed at the ideal states
-    (``ecpid.models.ideal.mujoco_qpos``), one frame per control step. ``cameras``
+    (the plant's ``scene_qpos``), one frame per control step. ``cameras``
     (default: ``camera.DEFAULT_CAMERAS`` for the model) are rendered offscreen at
     ``camera_rate`` Hz or faster as JPEG of ``jpeg_quality``; where rendering is not
     available the rest is recorded and one line on stderr says so.
@@ -90,13 +89,13 @@ class Recorder:
         self.colors = _scene.controller_colors(self.controllers)
         self.frame_rate = frame_rate if scene else None
         self.scene = None
-        self._posing = None  # the MuJoCo adapter that poses the MJCF bodies at an ideal state
+        self._plant = None  # the run's plant kind, which maps captured frames to MJCF poses
         if scene:
             params = resolved_model_params(scenario)
             # The scenario's timestep: frames are counted in its steps (ideal: control periods).
             model = _models.build_model(scenario.model, params, timestep=scenario.timestep)
-            if scenario.plant == "ideal":
-                self._posing = _models.make_plant(scenario.model, params)
+            self._plant = _models.make_plant(scenario.model, params, timestep=scenario.timestep,
+                                             backend=scenario.plant, integrator=scenario.physics.integrator)
             if cameras is None:
                 cameras = _camera.DEFAULT_CAMERAS.get(scenario.model, ())
             self.scene = _scene.SceneRecorder(model, scenario, cameras=cameras, camera_rate=camera_rate,
@@ -185,8 +184,8 @@ class Recorder:
                                          columns=rr.Scalars.columns(
                                              scalars=np.ascontiguousarray(trace.internals[:, j])))
         if self.scene is not None and run.frames is not None and run.frames.count:
-            if self._posing is not None:
-                qpos = _ideal.mujoco_qpos(self._posing, run.frames.qpos)
+            qpos = self._plant.scene_qpos(run.frames.qpos)
+            if qpos is not run.frames.qpos:
                 run = dataclasses.replace(run, frames=dataclasses.replace(run.frames, qpos=qpos))
             self.scene.log_run(self.stream, run, self.colors.get(run.name, _scene.PALETTE[0]))
 

@@ -118,6 +118,7 @@ class IdealPlant:
         if integrator not in INTEGRATORS:
             raise ValueError(f"integrator must be {one_of(INTEGRATORS)}, got {integrator!r}")
         self.params = dict(params)
+        self._scene_plant = None  # the MuJoCo adapter scene_qpos poses, built on first use
         self.integrator = integrator
         self._semi = integrator == "semi_implicit"
         self._timestep = float(timestep)
@@ -160,6 +161,15 @@ class IdealPlant:
 
     def _apply_initial(self, state: dict[str, float]) -> None:
         raise NotImplementedError
+
+    def scene_qpos(self, states):
+        """MuJoCo ``qpos`` rows posing the MJCF model of the same name at these ideal
+        states (:func:`mujoco_qpos`), for the 3D scene of a recording."""
+        if self._scene_plant is None:
+            from ecpid.models import make_plant  # the package imports this module
+
+            self._scene_plant = make_plant(self.name, self.params)
+        return mujoco_qpos(self._scene_plant, states)
 
     # -- the plant protocol the runner drives ----------------------------------
 

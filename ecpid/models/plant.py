@@ -228,6 +228,11 @@ class Plant:
         self.data.qfrc_applied[:] = 0.0
         self.model.opt.wind[:] = 0.0
 
+    def scene_qpos(self, states):
+        """MuJoCo ``qpos`` rows that pose this model's MJCF bodies at captured ``qpos``
+        rows (``runner.Frames``): here they are MuJoCo's own; the ideal twins map theirs."""
+        return states
+
     @property
     def time(self) -> float:
         return float(self.data.time)
