@@ -15,7 +15,7 @@ import time
 
 import mujoco
 
-from ecpid import models
+from ecpid.plants import registry as models
 
 # Representative motions: the car cornering at 20 m/s on all four tyres, the head
 # tracking with both torques on. Control periods are the scenarios' (s).

@@ -18,10 +18,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from ecpid import camera
-from ecpid.recording import Recorder
-from ecpid.runner import run_scenario
-from ecpid.scenario import load_scenario
+from ecpid.recording import camera
+from ecpid.sim.runner import run_scenario
+from ecpid.sim.scenario import load_scenario
 
 TARGET_RATIO = 2.5
 TARGET_MB_PER_MINUTE = 20.0
@@ -33,17 +32,11 @@ VARIANTS = {
 
 
 def run_once(scenario, folder: Path | None, options: dict | None):
-    """One run, recorded into ``folder/recording.rrd`` with ``Recorder(**options)`` unless None."""
+    """One run, recorded into ``folder/recording.rrd`` with Recorder ``options`` unless None."""
     if options is None:
         return run_scenario(scenario), None
     path = folder / "recording.rrd"
-    recorder = Recorder(path, scenario, **options)
-    try:
-        result = run_scenario(scenario, on_run_done=lambda run, _: recorder.log_run(run),
-                              frame_rate=recorder.frame_rate)
-    finally:
-        recorder.close()
-    return result, path
+    return run_scenario(scenario, recording=path, recording_options=options), path
 
 
 def best_time(scenario, options, repeats: int) -> tuple[float, object, int]:

@@ -19,10 +19,9 @@ from pathlib import Path
 
 import mujoco
 
-from ecpid import models
-from ecpid.job import execute
-from ecpid.runner import resolved_model_params, run_scenario
-from ecpid.scenario import load_scenario
+from ecpid.plants import registry as models
+from ecpid.sim.runner import resolved_model_params, run_scenario
+from ecpid.sim.scenario import load_scenario
 
 
 def bare_replay(scenario, run) -> float:
@@ -69,7 +68,7 @@ def main() -> None:
         walls = []
         for _ in range(args.repeats):
             start = time.perf_counter()
-            result = execute(scenario, tmp, record=True)
+            result = run_scenario(scenario, out=tmp, recording=True)
             walls.append(time.perf_counter() - start)
         bare_total = sum(bare_replay(scenario, run) for run in result.runs.values())
         size = (Path(tmp) / scenario.name / "recording.rrd").stat().st_size

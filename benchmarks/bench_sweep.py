@@ -23,14 +23,15 @@ import argparse
 import tempfile
 import time
 
-from ecpid.sweep import default_jobs, run_sweep
+from ecpid.studies.backends import ProcessPool
+from ecpid.studies.sweep import default_jobs, sweep
 
 
 def time_sweep(scenario: str, seeds: int, jobs: int, overrides: list[str]) -> tuple[float, int]:
     """Seconds for one sweep from scratch, and its number of runs."""
     with tempfile.TemporaryDirectory() as out:
         started = time.perf_counter()
-        result = run_sweep(scenario, seeds=list(range(seeds)), overrides=overrides, jobs=jobs, out=out)
+        result = sweep(scenario, seeds=list(range(seeds)), overrides=overrides, jobs=jobs, out=out)
         elapsed = time.perf_counter() - started
     assert result.computed == len(result.rows) and not any(r["error"] for r in result.rows)
     return elapsed, len(result.rows)
@@ -44,8 +45,6 @@ def _spin(n: int) -> int:
 def ceiling(jobs: int, n: int = 3_000_000, repeats: int = 3) -> float:
     """The same efficiency for ``2 * jobs`` equal CPU loops (best of ``repeats``,
     alternating): what the machine gives now."""
-    from ecpid.sweep_backends import ProcessPool
-
     pool = ProcessPool(jobs)
     serial, parallel = [], []
     try:

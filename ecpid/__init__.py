@@ -1,10 +1,24 @@
-"""ecpid: a physics validation testbed for the EC-PIDUNN controller."""
+"""ecpid: a physics validation testbed for the EC-PIDUNN controller.
 
-from importlib.metadata import PackageNotFoundError, version as _version
+The Python API is what the ``ecpid`` command runs::
 
-try:
-    __version__ = _version("ecpid")
-except PackageNotFoundError:  # running from a source tree without an install
-    __version__ = "0.0.0+unknown"
+    import ecpid
+    sc = ecpid.load_scenario("pan_tilt_step", overrides={"duration": 4.0})
+    res = ecpid.run(sc, controllers=["pid", "ecpidunn_ref"], seed=0)
+    res.metrics["pid"]["pan"]["overshoot_pct"]
 
-__all__ = ["__version__"]
+``sweep``, ``tune`` and ``reproduce`` take typed keyword options likewise.
+"""
+
+from ecpid.errors import ConfigError
+from ecpid.resources import __version__
+from ecpid.sim.results import ControllerRun, LoopTrace, ScenarioResult
+from ecpid.sim.runner import run_scenario as run
+from ecpid.sim.scenario import load_scenario
+from ecpid.sim.schema import Scenario
+from ecpid.studies.reproduce.plan import reproduce
+from ecpid.studies.sweep import SweepResult, sweep
+from ecpid.studies.tune.study import TuneResult, tune
+
+__all__ = ["ConfigError", "ControllerRun", "LoopTrace", "Scenario", "ScenarioResult", "SweepResult",
+           "TuneResult", "__version__", "load_scenario", "reproduce", "run", "sweep", "tune"]

@@ -1,3 +1,14 @@
-from ecpid.cli import main
+"""The ``ecpid`` program (``ecpid ...`` or ``python -m ecpid ...``): its commands, in help order."""
 
-raise SystemExit(main())
+from ecpid.cli import check, reproduce, run, scenarios, sweep, tune, view
+from ecpid.cli.parser import run_commands
+
+COMMANDS = (scenarios, run, check, sweep, view, reproduce, tune)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_commands(COMMANDS, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

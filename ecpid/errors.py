@@ -7,20 +7,24 @@ from collections.abc import Iterable
 
 
 class ConfigError(Exception):
-    """Bad user input: a scenario file, a ``--set`` override or a CLI argument.
+    """Bad user input: a scenario file, an override or an argument of a library call.
 
     ``str(error)`` is the single line shown to the user:
-    ``<source>: <key.path>: <message>``.
+    ``<source>: <key.path>: <message>``. ``key`` names a scenario key; ``argument``
+    instead names the keyword argument of the library call at fault (``jobs``,
+    ``seeds``), which the CLI shows as its flag (``--jobs``).
     """
 
-    def __init__(self, message: str, *, source: str | None = None, key: str | None = None):
+    def __init__(self, message: str, *, source: str | None = None, key: str | None = None,
+                 argument: str | None = None):
         self.message = message
         self.source = source
         self.key = key
+        self.argument = argument
         super().__init__(str(self))
 
     def __str__(self) -> str:
-        parts = [p for p in (self.source, self.key) if p]
+        parts = [p for p in (self.source, self.key or self.argument) if p]
         return ": ".join([*parts, self.message])
 
 
@@ -39,3 +43,8 @@ def one_of(choices: Iterable[str]) -> str:
     if len(items) == 1:
         return "".join(items)
     return ", ".join(items[:-1]) + " or " + items[-1]
+
+
+def argument_error(name: str, error: ValueError) -> ConfigError:
+    """A check's ``ValueError`` ("jobs must be ...") as a ConfigError on argument ``name``."""
+    return ConfigError(str(error).removeprefix(f"{name} "), argument=name)

@@ -1,10 +1,19 @@
-"""Where the shipped MJCF models and scenario files are found.
+"""What ships with ecpid: its version, the MJCF models and scenario files, and the
+versions a result records.
 
-A wheel carries them in ``ecpid/_data``; an editable install or a source checkout
-reads them from the repository's top-level ``models/`` and ``scenarios/``.
+A wheel carries models and scenarios in ``ecpid/_data``; an editable install or a
+source checkout reads them from the repository's top-level ``models/`` and ``scenarios/``.
 """
 
+from __future__ import annotations
+
+from importlib.metadata import PackageNotFoundError, version as _version
 from pathlib import Path
+
+try:
+    __version__ = _version("ecpid")
+except PackageNotFoundError:  # running from a source tree without an install
+    __version__ = "0.0.0+unknown"
 
 _PACKAGE = Path(__file__).resolve().parent
 
@@ -24,3 +33,10 @@ def models_dir() -> Path:
 def scenarios_dir() -> Path:
     """Folder holding the shipped scenario files (``*.toml``)."""
     return _data_dir("scenarios")
+
+
+def mujoco_version() -> str:
+    """The installed MuJoCo's version (what every result and cache key records)."""
+    import mujoco  # its own __version__, not the wheel's metadata; loaded only when asked
+
+    return mujoco.__version__

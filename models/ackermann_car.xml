@@ -4,9 +4,9 @@ Ackermann-steered, rear-wheel-drive car for the ecpid testbed.
 Frames: REP 103, chassis +x forward, +y left, +z up. The chassis frame origin is the
 rear-axle centre at wheel-centre height (the kinematic bicycle's reference point).
 
-The numbers below are the defaults written out by ecpid.models (build_model recomputes
+The numbers below are the defaults written out by ecpid.plants.registry (build_model recomputes
 every derived value from the named parameters; a test checks this file equals the
-defaults). Design, sources and reasoning: docstring of ecpid/models/ackermann.py.
+defaults). Design, sources and reasoning: docstring of ecpid/plants/ackermann.py.
 
   mass 2140 kg total (paper), wheelbase 2.5 m (paper), track 1.6 m, wheel radius 0.33 m
   wheels 20 kg, spin inertia 0.45*m*r^2 = 0.980 kg m^2; front knuckles 15 kg

@@ -6,9 +6,9 @@ Frames: REP 103, world +x forward (the head's forward direction at pan = tilt = 
 the tilt hinge axis is -y (positive tilt raises the view, toward +z). Both axes meet at
 the pivot, 1 m above the ground, where the camera head_cam's optical centre sits.
 
-The numbers below are the defaults written out by ecpid.models (build_model recomputes
+The numbers below are the defaults written out by ecpid.plants.registry (build_model recomputes
 every derived value from the named parameters; a test checks this file equals the
-defaults). Design and reasoning: docstring of ecpid/models/pan_tilt.py.
+defaults). Design and reasoning: docstring of ecpid/plants/pan_tilt.py.
 
   inertia about the pan axis at tilt 0: 0.3 kg m^2 (paper) = pan link 0.1 + tilt link 0.2
   inertia of the tilt link about the tilt axis: 0.7 kg m^2 (paper)

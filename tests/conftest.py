@@ -4,7 +4,7 @@ import textwrap
 
 import pytest
 
-from ecpid.scenario import load_scenario
+from ecpid.sim.scenario import load_scenario
 
 PAN_STEP = """
     extends = "{controllers}"

@@ -2,7 +2,7 @@
 
 from ecpid.controllers.base import Controller
 from ecpid.controllers.ecpidunn import ECPIDUNN
-from ecpid.controllers.factory import (CONTROLLER_KINDS, REQUIRED, controller_option_types,
+from ecpid.controllers.registry import (CONTROLLER_KINDS, REQUIRED, controller_option_types,
                                        controller_options, make_controller)
 from ecpid.controllers.pid import PID
 

@@ -24,7 +24,7 @@ class Controller(ABC):
     signal_names: tuple[str, ...] = ()
 
     def __init__(self, *, dt: float):
-        self.dt = check_positive("dt", dt)
+        self.dt = float(dt)  # validated by the subclass or the registry (checks.check_positive)
         self.signals = np.zeros(len(self.signal_names))
         # Limits of the actuator this controller drives, told by the runner. A
         # controller uses them only where its own design says so (anti-windup).
@@ -43,36 +43,3 @@ class Controller(ABC):
         if not (low < high):
             raise ValueError(f"actuator limits: low ({low}) must be below high ({high})")
         self.actuator_limits = (float(low), float(high))
-
-
-def check_finite(name: str, value: float) -> float:
-    """Return ``value`` as float, or raise ``ValueError`` naming ``name``."""
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value}")
-    return value
-
-
-def check_positive(name: str, value: float) -> float:
-    """Return ``value`` as a finite float > 0, or raise ``ValueError`` naming ``name``."""
-    value = check_finite(name, value)
-    if value <= 0.0:
-        raise ValueError(f"{name} must be > 0, got {value}")
-    return value
-
-
-def check_limits(name: str, limits) -> tuple[float, float] | None:
-    """Validate an optional ``(low, high)`` pair; ``None`` passes through."""
-    if limits is None:
-        return None
-    try:
-        low, high = limits
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a (low, high) pair, got {limits!r}") from None
-    low, high = float(low), float(high)
-    if math.isnan(low) or math.isnan(high) or not low < high:
-        raise ValueError(f"{name} must satisfy low < high, got {limits!r}")
-    return (low, high)

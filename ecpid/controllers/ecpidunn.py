@@ -1,39 +1,6 @@
 """EC-PIDUNN: PID gains modulated by an untrained neural network (paper Sec. 3, Algorithm 1).
 
-Two modes, both described in ``shared/reference/README.md`` (facts about the authors'
-implementation; none of its code is in this project):
-
-``mode="paper"`` (README section 1)
-    Algorithm 1 as written, stateful. Per step, with e = setpoint - measurement::
-
-        d_eps = e - u_prev                       # "error difference": error minus previous control
-        rho   = NN([e, u_prev, d_eps, rho])      # rho starts at rho0
-        K     = K0 + rho * d_eps / dt            # from the base gains each step
-        I    += e * dt
-        u     = Kp*e + (Ki/tau)*I + tau*Kd*(e - e_prev)/dt
-
-    u_prev, e_prev and I start at 0. The paper does not fix the network; the default is a
-    dense stack (``network="mlp"``), ``network="lstm"`` uses the authors' LSTM cells.
-
-``mode="reference"`` (README section 2)
-    The memoryless law the authors' public implementation actually computes::
-
-        h = LSTM3(LSTM2(LSTM1([e, 0, 0, rho0])))          # zero initial state
-        u = (Kp0 + h_p*e)*e + (Ki0 + h_i*e)*e*dt/tau + (Kd0 + h_d*e)*tau*e/dt
-
-    Given the weights of a run it reproduces the authors' outputs (golden data in tests/data).
-
-The network is untrained: its weights are drawn once from ``numpy.random.default_rng(seed)``
-(or given) and never change.
-
-Guards beyond the paper, off by default: ``output_limits`` (clip u, with integrator
-anti-windup in paper mode) and ``gain_limits`` (clamp the effective gains).
-
-Non-finite values: the paper's law is unnormalised; its internal loop (u_prev / dt feeds
-back through the gains) can grow without bound and overflow. ``update`` never raises for
-that: it returns the non-finite value (the runner treats a non-finite control as
-divergence) and, in paper mode, once u or rho is non-finite, returns nan (signals nan)
-until ``reset()``; no numpy warning is emitted. Non-finite inputs give non-finite outputs.
+Design notes and definitions: ``docs/design.md`` (section ``ecpid.controllers.ecpidunn``).
 """
 
 from __future__ import annotations
@@ -43,7 +10,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ecpid.controllers.base import Controller, check_finite, check_limits, check_positive
+from ecpid.checks import check_finite, check_limits, check_positive
+from ecpid.controllers.base import Controller
 from ecpid.controllers.networks import (ACTIVATIONS, DenseStack, ZeroStateLSTMStack, check_weights,
                                         init_dense, init_lstm)
 
@@ -96,7 +64,7 @@ class ECPIDUNN(Controller):
                  weights: Sequence[tuple] | None = None, output_activation: str = "relu",
                  output_limits: tuple[float, float] | None = None,
                  gain_limits: Sequence | None = None):
-        super().__init__(dt=dt)
+        super().__init__(dt=check_positive("dt", dt))
         self.kp, self.ki, self.kd = (check_finite(n, g) for n, g in
                                      (("kp", kp), ("ki", ki), ("kd", kd)))
         self.rho0 = _check_vector3("rho0", rho0)

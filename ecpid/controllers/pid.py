@@ -1,36 +1,14 @@
 """Discrete PID controller with named presets.
 
-``preset="textbook"`` is the authors' baseline (``shared/reference/README.md`` section 3)::
-
-    I += e*dt;  D = (e - e_prev)/dt  (e_prev starts at 0);  u = kp*e + ki*I + kd*D
-
-and nothing else: no limits, no anti-windup, derivative on the error, no filter.
-
-``preset="fair"`` is what a practitioner would deploy:
-
-* output limits = ``output_limits`` intersected with the actuator limits the runner gives;
-* anti-windup by clamping (conditional integration: while integrating would push the
-  output beyond a limit, the integrator goes no further than to where the output reaches
-  the limit, then holds); back-calculation on request;
-* derivative on the measurement (no kick on setpoint steps), through a first-order
-  low-pass filter of time constant ``Tf = max(|kd| / (N |kp|), dt)`` with N = 10
-  (``Tf = dt`` when kp = 0);
-* bumpless start: the first update after construction or ``reset()`` takes its
-  derivative state from the current measurement, so the derivative starts at 0.
-
-Each of these is a keyword argument; a preset only sets their defaults.
-
-Discretisation: the integral term is a forward sum including the current error,
-``i += ki*e*dt``; the filtered derivative is backward Euler,
-``d = (Tf*d_prev + kd*(s - s_prev)) / (Tf + dt)`` with s = e or s = -measurement, which is
-the plain difference ``kd*(s - s_prev)/dt`` at Tf = 0.
+Design notes and definitions: ``docs/design.md`` (section ``ecpid.controllers.pid``).
 """
 
 from __future__ import annotations
 
 import math
 
-from ecpid.controllers.base import Controller, check_finite, check_limits, check_positive
+from ecpid.checks import check_finite, check_limits, check_positive
+from ecpid.controllers.base import Controller
 
 PRESETS = {
     "textbook": dict(derivative_on="error", derivative_filter=0.0, anti_windup="none",
@@ -73,7 +51,7 @@ class PID(Controller):
                  anti_windup: str | None = None, tracking_time: float | None = None,
                  output_limits: tuple[float, float] | None = None,
                  use_actuator_limits: bool | None = None, bumpless: bool | None = None):
-        super().__init__(dt=dt)
+        super().__init__(dt=check_positive("dt", dt))
         self.kp, self.ki, self.kd = (check_finite(n, g) for n, g in
                                      (("kp", kp), ("ki", ki), ("kd", kd)))
         if preset not in PRESETS:

@@ -1,0 +1,43 @@
+"""What the run-like commands share: their options, reading them, and the progress bar."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_run_options(p: argparse.ArgumentParser, *, out_default: str | None) -> None:
+    """The options every run-like command shares (``run``, ``check``, ``sweep``)."""
+    p.add_argument("--out", default=out_default, metavar="DIR",
+                   help=f"output folder (default: {out_default})" if out_default else
+                   "output folder (default: none, nothing is written)")
+    p.add_argument("--controllers", metavar="A,B", help="run only these controllers")
+    add_scenario_options(p)
+
+
+def add_scenario_options(p: argparse.ArgumentParser, *, seed: bool = True) -> None:
+    """``--seed``, ``--duration``, ``--set`` and ``--overlay``: how a scenario is changed."""
+    if seed:
+        p.add_argument("--seed", type=int, help="override the scenario seed")
+    p.add_argument("--duration", type=float, metavar="S", help="override the duration (s)")
+    p.add_argument("--set", action="append", metavar="KEY.PATH=VALUE",
+                   help="override any scenario value (validated like the file); repeatable")
+    p.add_argument("--overlay", action="append", metavar="FILE",
+                   help="TOML file merged on top of the scenario (e.g. tuned gains); repeatable")
+
+
+def overrides(args) -> list[str]:
+    """``--set`` values, then ``--seed`` and ``--duration`` as overrides of the same kind."""
+    texts = list(args.set or [])
+    if getattr(args, "seed", None) is not None:
+        texts.append(f"seed={args.seed}")
+    if args.duration is not None:
+        texts.append(f"duration={args.duration}")
+    return texts
+
+
+def controller_names(args) -> list[str] | None:
+    """``--controllers A,B`` as names (None: all); ``--controllers ""`` is an empty list,
+    which the library refuses."""
+    if args.controllers is None:
+        return None
+    return [c.strip() for c in args.controllers.split(",") if c.strip()]

@@ -1,0 +1,57 @@
+"""``ecpid run``: run scenarios headless, print their table, write results and recordings."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ecpid.cli import common
+
+
+def run_all(args, *, record: bool):
+    """Load every scenario named on the command line (all checked, and every output
+    folder proven writable, before anything runs), run each and print its table."""
+    from ecpid.files import output_folder
+    from ecpid.sim.runner import run_scenario, select_controllers
+    from ecpid.sim.scenario import load_scenario
+    from ecpid.text import progress_bar
+
+    scenarios = [load_scenario(name, common.overrides(args), overlays=args.overlay)
+                 for name in args.scenarios]
+    wanted = common.controller_names(args)
+    selections = [select_controllers(s, wanted) for s in scenarios]
+    if args.out is not None:
+        for s in scenarios:
+            output_folder(args.out, s.name)
+    results = []
+    for s, names in zip(scenarios, selections):
+        bar = progress_bar(len(names) * s.n_control_steps, s.name, unit="step")
+        try:
+            result = run_scenario(s, names, out=args.out, recording=record and args.out is not None or None,
+                                  progress=bar.update)
+        finally:
+            bar.close()
+        print(f"\n{s.name} (seed {s.seed})")
+        print(result.table())
+        if args.out is not None:
+            print(f"results: {args.out}/{s.name}/results.json"
+                  + (f"\nrecording: {args.out}/{s.name}/recording.rrd" if record else ""))
+        results.append(result)
+        if result.interrupted:
+            print("ecpid: interrupted; results so far are saved", file=sys.stderr)
+            raise SystemExit(130)
+    return results
+
+
+def cmd_run(args) -> int:
+    run_all(args, record=not args.no_record)
+    return 0
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("run", help="run scenarios headless; write results.json and recording.rrd")
+    p.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="shipped name or path to a .toml")
+    common.add_run_options(p, out_default="runs")
+    p.add_argument("--no-record", action="store_true", help="do not write recording.rrd")
+    p.set_defaults(handler=cmd_run)
+    return p

@@ -1,0 +1,42 @@
+"""``ecpid view``: open a recording in the Rerun viewer.
+
+``ecpid view PATH`` starts the native viewer where there is a display, and otherwise
+prints how to look at the recording; ``--web`` serves it to a browser on this machine
+until Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+
+from ecpid.recording.viewer import (GRPC_PORT, WEB_PORT, has_display, rerun_command, resolve_recording,
+                                    web_command, web_url)
+
+
+def cmd_view(args) -> int:
+    recording = resolve_recording(args.path)
+    if args.web:
+        print(f"serving {recording} at {web_url(args.port, args.grpc_port)} (Ctrl-C to stop)", flush=True)
+        return subprocess.call(web_command(recording, port=args.port, grpc_port=args.grpc_port))
+    if not has_display():
+        print(f"ecpid: no display to open the viewer on. To look at {recording}:\n"
+              f"  in a browser:   ecpid view --web {args.path}   (then open {web_url(args.port, args.grpc_port)};\n"
+              f"                  over ssh forward both ports: ssh -L {args.port}:127.0.0.1:{args.port} "
+              f"-L {args.grpc_port}:127.0.0.1:{args.grpc_port} HOST)\n"
+              f"  elsewhere:      copy the file to a machine with a display and run "
+              f"`rerun {recording.name}` (pip install 'rerun-sdk==0.41.*')")
+        return 1
+    return subprocess.call(rerun_command(str(recording)))
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``ecpid view`` on the CLI's subparsers."""
+    p = subparsers.add_parser("view", help="open a recording in the Rerun viewer (or serve it with --web)")
+    p.add_argument("path", metavar="PATH", help="recording.rrd, or a run folder such as runs/pan_tilt_paper")
+    p.add_argument("--web", action="store_true", help="serve the recording to a browser on localhost")
+    p.add_argument("--port", type=int, default=WEB_PORT, help=f"web viewer HTTP port (default {WEB_PORT})")
+    p.add_argument("--grpc-port", type=int, default=GRPC_PORT,
+                   help=f"port the web viewer streams data from (default {GRPC_PORT})")
+    p.set_defaults(handler=cmd_view)
+    return p

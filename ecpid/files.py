@@ -1,0 +1,56 @@
+"""Files on disk: atomic writes, JSON without NaN, and output folders checked before work."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+from ecpid.errors import ConfigError
+
+
+def write_atomic(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` so that readers see the old file or the whole new one,
+    never half a file (a temporary file per process, then a rename)."""
+    path = Path(path)
+    tmp = temporary_path(path)
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def temporary_path(path: Path) -> Path:
+    """A sibling of ``path`` for one process to write before ``os.replace``."""
+    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
+
+
+def json_safe(value):
+    """``value`` with NaN and infinities as ``None`` (JSON null), through dicts and lists."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    return value
+
+
+def write_json(path: str | Path, document, *, indent: int = 2) -> None:
+    """Write ``document`` as JSON (NaN as null), atomically, ending in a newline."""
+    write_atomic(path, json.dumps(json_safe(document), indent=indent) + "\n")
+
+
+def output_folder(out_dir: str | Path, name: str) -> Path:
+    """Create ``out_dir/name`` and prove it writable, before any work; ConfigError if not."""
+    if not name or name in (".", "..") or any(c in name for c in "/\\"):
+        raise ConfigError(f"must be a plain folder name (got '{name}')", argument="name")
+    folder = Path(out_dir) / name
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / ".write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as error:
+        raise ConfigError(f"output folder is not writable: {error.strerror}",
+                          source=str(folder)) from None
+    return folder

@@ -1,0 +1,371 @@
+"""Ackermann-steered, rear-wheel-drive car (``models/ackermann_car.xml``).
+
+Design notes and definitions: ``docs/design.md`` (section ``ecpid.plants.ackermann``).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import mujoco
+import numpy as np
+
+from ecpid.angles import wrap_to_pi
+from ecpid.plants.base import Parameter, Plant
+
+XML = "ackermann_car.xml"
+
+PARAMETERS: dict[str, Parameter] = {
+    "mass": Parameter(2140.0, "kg", "total vehicle mass, wheels and knuckles included", 150.0),
+    "wheelbase": Parameter(2.5, "m", "distance between the axles", 0.5, 10.0),
+    "track": Parameter(1.6, "m", "distance between left and right wheel centres", 0.5, 4.0),
+    "wheel_radius": Parameter(0.33, "m", "tyre radius (unloaded)", 0.1, 1.5),
+    "drag_coefficient": Parameter(
+        0.33, "N s^2/m^2", "b in F = b*v^2, i.e. 0.5*Cd*A*rho_air", 0.0, inclusive=True
+    ),
+    "tire_friction": Parameter(1.0, "1", "Coulomb friction coefficient tyre-road", 0.0),
+    "steer_limit": Parameter(
+        math.radians(30.0), "rad", "limit of the bicycle steering angle phi", 0.0, 1.0
+    ),
+    "force_limit": Parameter(22000.0, "N", "limit of the drive force (both signs)", 0.0),
+    "steer_stiffness": Parameter(
+        800.0, "N m/rad", "steering servo gain kp; the servo is critically damped", 0.0
+    ),
+    "rev_limit": Parameter(
+        250.0 / 3.6, "m/s", "governor: largest mean rear-wheel surface speed", 1.0
+    ),
+}
+
+TIMESTEP = 0.002  # s
+
+# Fixed design constants (documented in the module docstring).
+WHEEL_MASS = 20.0  # kg, each
+WHEEL_WIDTH = 0.2  # m
+WHEEL_SPIN_GYRATION = 0.45  # I_spin = 0.45 * m_w * r^2
+KNUCKLE_MASS = 15.0  # kg, each front knuckle
+KNUCKLE_INERTIA = 0.1  # kg m^2, each axis, about the wheel centre
+STEER_BODY_MASS = 0.001  # kg, virtual steering body
+STEER_BODY_INERTIA = 1e-6  # kg m^2
+STEER_ARMATURE = 0.6  # kg m^2, rack, column and motor reflected onto phi
+CG_HEIGHT = 0.55  # m above ground
+PITCH_TO_YAW = 0.95
+ROLL_GYRATION_PER_TRACK = 0.375
+GOVERNOR_DAMPING = 20000.0  # N s/m, beyond the rev limit
+AIR_DENSITY = 1.204  # kg/m^3, 20 degC, sea level
+DRAG_SPHERE_RADIUS = 0.2  # m
+FIT_MARGIN = 1.15  # polynomial fitted over this multiple of the steering limit
+MAX_FIT_ERROR = math.radians(0.1)  # rad, per wheel, over the steering range
+BODY_CLEARANCE = 0.15  # m, ground to chassis underside at rest
+REAR_OVERHANG = 1.0  # m
+FRONT_OVERHANG = 0.95  # m
+BODY_HALF_WIDTH = 0.68  # m, narrower than the track so the wheels show
+
+#: Sane bounds used by ``CarPlant.insane``.
+MAX_TILT = math.radians(60.0)  # chassis up-axis from vertical: rolled over beyond this
+MAX_LIFT = 0.5  # m above the resting height: left the ground
+MAX_SPEED = 150.0  # m/s
+
+
+def ackermann_angles(phi, wheelbase: float, track: float):
+    """Exact Ackermann wheel angles ``(delta_left, delta_right)`` in rad for bicycle angle ``phi``.
+
+    Positive ``phi`` turns left; then the left wheel is the inner one. Both satisfy
+    ``cot(delta_right) - cot(delta_left) = track / wheelbase`` (for ``phi > 0``).
+    """
+    tan_phi = np.tan(phi)
+    k = track / (2.0 * wheelbase)
+    return (np.arctan2(tan_phi, 1.0 - k * tan_phi), np.arctan2(tan_phi, 1.0 + k * tan_phi))
+
+
+def steering_polynomials(wheelbase: float, track: float, steer_limit: float):
+    """Quartic ``polycoef`` rows (left, right) mapping ``phi`` to each knuckle angle.
+
+    Least squares on Chebyshev nodes over ``FIT_MARGIN * steer_limit``; the constant term
+    is pinned to zero so the wheels are straight at ``phi = 0``.
+    """
+    span = FIT_MARGIN * steer_limit
+    phi = span * np.cos(np.linspace(0.0, np.pi, 201))
+    basis = np.stack([phi, phi**2, phi**3, phi**4], axis=1)
+    rows = []
+    for delta in ackermann_angles(phi, wheelbase, track):
+        coef, *_ = np.linalg.lstsq(basis, delta, rcond=None)
+        rows.append([0.0, *coef])
+    return np.array(rows)
+
+
+def mass_properties(p: dict[str, float]) -> dict[str, np.ndarray | float]:
+    """Chassis mass, centre of mass and diagonal inertia, and the unsprung parts.
+
+    Positions are in the chassis frame (origin at the rear-axle centre, wheel-centre
+    height). Raises ``ValueError`` when the mass cannot hold the fixed parts.
+    """
+    m, wheelbase, track, r = p["mass"], p["wheelbase"], p["track"], p["wheel_radius"]
+    i_spin = WHEEL_SPIN_GYRATION * WHEEL_MASS * r**2
+    i_diam = 0.5 * i_spin + WHEEL_MASS * WHEEL_WIDTH**2 / 12.0
+    half = 0.5 * track
+    # (mass, position, diagonal inertia) of every part that is not the chassis body.
+    wheel = np.array([i_diam, i_spin, i_diam])
+    knuckle = np.full(3, KNUCKLE_INERTIA)
+    parts = [
+        (WHEEL_MASS, (wheelbase, half, 0.0), wheel),
+        (WHEEL_MASS, (wheelbase, -half, 0.0), wheel),
+        (WHEEL_MASS, (0.0, half, 0.0), wheel),
+        (WHEEL_MASS, (0.0, -half, 0.0), wheel),
+        (KNUCKLE_MASS, (wheelbase, half, 0.0), knuckle),
+        (KNUCKLE_MASS, (wheelbase, -half, 0.0), knuckle),
+        (STEER_BODY_MASS, (wheelbase, 0.0, 0.0), np.full(3, STEER_BODY_INERTIA)),
+    ]
+    m_parts = sum(mp for mp, _, _ in parts)
+    m_chassis = m - m_parts
+    if m_chassis < 0.5 * m:
+        raise ValueError(
+            f"mass must be at least {2.0 * m_parts:.0f} kg so the chassis outweighs the "
+            f"wheels and knuckles ({m_parts:.0f} kg), got {m}"
+        )
+    com = np.array([0.5 * wheelbase, 0.0, CG_HEIGHT - r])  # whole vehicle
+    moment = sum(mp * np.array(pos) for mp, pos, _ in parts)
+    com_chassis = (m * com - moment) / m_chassis
+
+    def about_com(mass, pos, inertia):
+        d = np.asarray(pos) - com
+        return inertia + mass * np.array([d[1] ** 2 + d[2] ** 2, d[0] ** 2 + d[2] ** 2, d[0] ** 2 + d[1] ** 2])
+
+    yaw = m * (0.5 * wheelbase) ** 2
+    total = np.array([m * (ROLL_GYRATION_PER_TRACK * track) ** 2, PITCH_TO_YAW * yaw, yaw])
+    inertia_chassis = total - sum(about_com(*part) for part in parts) - about_com(m_chassis, com_chassis, 0.0)
+    if np.any(inertia_chassis <= 0.0):
+        raise ValueError(f"mass {m} kg is too small for the wheelbase and track given")
+    # Inertia the steering servo sees, at phi = 0 (both polynomial slopes are ~1).
+    steer_inertia = STEER_ARMATURE + STEER_BODY_INERTIA + 2.0 * (KNUCKLE_INERTIA + i_diam)
+    return {
+        "chassis_mass": m_chassis,
+        "chassis_com": com_chassis,
+        "chassis_inertia": inertia_chassis,
+        "com": com,
+        "wheel_spin_inertia": i_spin,
+        "wheel_diameter_inertia": i_diam,
+        "steer_inertia": steer_inertia,
+    }
+
+
+def apply(root, p: dict[str, float], timestep: float) -> None:
+    """Write parameters ``p`` into the parsed ``dm_control.mjcf`` model ``root``."""
+    wheelbase, track, r = p["wheelbase"], p["track"], p["wheel_radius"]
+    half = 0.5 * track
+    mp = mass_properties(p)
+    root.option.timestep = timestep
+
+    chassis = root.find("body", "chassis")
+    chassis.pos = [0.0, 0.0, r]
+    chassis.inertial.mass = mp["chassis_mass"]
+    chassis.inertial.pos = mp["chassis_com"]
+    chassis.inertial.diaginertia = mp["chassis_inertia"]
+    # Body shell: clearance above ground, overhangs around the axles.
+    length = wheelbase + REAR_OVERHANG + FRONT_OVERHANG
+    shell = root.find("geom", "body_shell")
+    shell.pos = [0.5 * (wheelbase + FRONT_OVERHANG - REAR_OVERHANG), 0.0, BODY_CLEARANCE - r + 0.3]
+    shell.size = [0.5 * length, BODY_HALF_WIDTH, 0.3]
+    cabin = root.find("geom", "cabin")
+    cabin.pos = [0.45 * wheelbase, 0.0, BODY_CLEARANCE - r + 0.82]
+    cabin.size = [0.3 * length, BODY_HALF_WIDTH - 0.05, 0.22]
+
+    drag = root.find("geom", "drag_proxy")
+    drag.pos = mp["com"]
+    drag.size = [DRAG_SPHERE_RADIUS]
+    blunt = p["drag_coefficient"] / (AIR_DENSITY * math.pi * DRAG_SPHERE_RADIUS**2)
+    drag.fluidcoef = [blunt, 0.0, 0.0, 0.0, 0.0]
+    root.option.density = AIR_DENSITY
+    root.option.viscosity = 0.0
+
+    root.find("body", "steer_body").pos = [wheelbase, 0.0, 0.0]
+    root.find("body", "knuckle_left").pos = [wheelbase, half, 0.0]
+    root.find("body", "knuckle_right").pos = [wheelbase, -half, 0.0]
+    root.find("body", "wheel_rear_left").pos = [0.0, half, 0.0]
+    root.find("body", "wheel_rear_right").pos = [0.0, -half, 0.0]
+    wheel_inertia = [mp["wheel_diameter_inertia"], mp["wheel_spin_inertia"], mp["wheel_diameter_inertia"]]
+    for corner in ("front_left", "front_right", "rear_left", "rear_right"):
+        body = root.find("body", f"wheel_{corner}")
+        body.inertial.mass = WHEEL_MASS
+        body.inertial.diaginertia = wheel_inertia
+        tyre = root.find("geom", f"tyre_{corner}")
+        tyre.size = [r]
+        mu = p["tire_friction"]
+        root.find("contact", f"road_{corner}").friction = [mu, mu, 0.0, 0.0, 0.0]
+        root.find("geom", f"rim_{corner}").size = [r, 0.5 * WHEEL_WIDTH]
+
+    left, right = steering_polynomials(wheelbase, track, p["steer_limit"])
+    phi = np.linspace(-p["steer_limit"], p["steer_limit"], 401)
+    for coef, exact in zip((left, right), ackermann_angles(phi, wheelbase, track)):
+        worst = np.abs(np.polynomial.polynomial.polyval(phi, coef) - exact).max()
+        if worst > MAX_FIT_ERROR:
+            raise ValueError(
+                f"steer_limit: a quartic cannot follow the Ackermann angles over "
+                f"+-{p['steer_limit']:.3f} rad for wheelbase {wheelbase} m and track {track} m "
+                f"(error {math.degrees(worst):.2f} deg)"
+            )
+    for side, coef in (("left", left), ("right", right)):
+        equality = root.find("equality", f"ackermann_{side}")
+        equality.polycoef = coef
+        equality.solref = [2.0 * timestep, 1.0]
+
+    steer = root.find("actuator", "steer")
+    steer.ctrlrange = [-p["steer_limit"], p["steer_limit"]]
+    steer.kp = p["steer_stiffness"]
+    steer.kv = 2.0 * math.sqrt(p["steer_stiffness"] * mp["steer_inertia"])
+    root.find("joint", "steer_bicycle").armature = STEER_ARMATURE
+
+    for joint in root.find("tendon", "rear_differential").get_children("joint"):
+        joint.coef = 0.5 * r
+    root.find("actuator", "drive").ctrlrange = [-p["force_limit"], p["force_limit"]]
+    brake = 2.0 * p["force_limit"]
+    for name, sign in (("governor_forward", 1.0), ("governor_reverse", -1.0)):
+        governor = root.find("actuator", name)
+        governor.biasprm = [sign * GOVERNOR_DAMPING * p["rev_limit"], 0.0, -GOVERNOR_DAMPING]
+        governor.forcerange = sorted([0.0, -sign * brake])
+
+
+class CarPlant(Plant):
+    """Adapter for the Ackermann car.
+
+    Signals: ``speed`` (forward velocity of the rear-axle centre, m/s), ``heading``
+    (yaw, rad, continuous across +-pi: each read unwraps against the previous one, so
+    read it at least once per half turn; ``reset`` restarts it at the initial
+    heading), ``yaw_rate`` (rad/s, about world z), ``x``, ``y`` (rear-axle centre, m),
+    ``steer_angle`` (bicycle angle phi, rad). The chassis frame origin is the rear-axle
+    centre, so the free joint's state is the bicycle reference point's (qpos: position
+    and orientation, qvel: world-frame linear and body-frame angular velocity).
+
+    ``rest_height`` (m) and ``rolling_radius`` (m, wheel-centre height) are measured
+    once, by letting the car settle; ``reset`` starts from that resting pose so the
+    car neither drops nor bounces.
+    """
+
+    name = "ackermann_car"
+    signals = ("speed", "heading", "yaw_rate", "x", "y", "steer_angle")
+    actuators = ("steer", "drive")
+    initial_state_keys = ("x", "y", "heading", "speed")
+
+    def __init__(self, model: mujoco.MjModel, params):
+        super().__init__(model, params)
+        m = model
+        self._free_q = int(m.joint("chassis_free").qposadr[0])
+        self._free_v = int(m.joint("chassis_free").dofadr[0])
+        self._wheel_v = [int(m.joint(j).dofadr[0]) for j in ("wheel_fl", "wheel_fr", "wheel_rl", "wheel_rr")]
+        # Bound ndarray.item: a Python float from one address, no array built.
+        self._qpos_at, self._qvel_at = self.data.qpos.item, self.data.qvel.item
+        self._readers = {
+            "speed": self._read_speed,
+            "heading": self._read_heading,
+            "yaw_rate": self._read_yaw_rate,
+            "x": functools.partial(self._qpos_at, self._free_q),
+            "y": functools.partial(self._qpos_at, self._free_q + 1),
+            "steer_angle": self._qpos_reader("steer_bicycle"),
+        }
+        self._yaw_last = 0.0
+        self._heading = 0.0
+        self._settle()
+        self.reset()
+
+    def _settle(self) -> None:
+        """Find the resting height, attitude and wheel-centre height on flat ground."""
+        data = mujoco.MjData(self.model)
+        mujoco.mj_forward(self.model, data)
+        for _ in range(int(round(1.5 / self.model.opt.timestep))):
+            mujoco.mj_step(self.model, data)
+        q = self._free_q
+        if not (abs(data.qvel[self._free_v + 2]) < 1e-4 and np.isfinite(data.qpos).all()):
+            raise RuntimeError("the car did not come to rest on the ground within 1.5 s")
+        self.rest_height = float(data.qpos[q + 2])
+        # Attitude at rest with the yaw removed (it is ~0 anyway).
+        qw, qx, qy, qz = data.qpos[q + 3 : q + 7]
+        self._rest_yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+        unyaw = np.array([math.cos(-0.5 * self._rest_yaw), 0.0, 0.0, math.sin(-0.5 * self._rest_yaw)])
+        self._rest_quat = np.empty(4)
+        mujoco.mju_mulQuat(self._rest_quat, unyaw, data.qpos[q + 3 : q + 7])
+        # Rolling radius: height of the rear wheel centres above the ground.
+        wheel = self.model.body("wheel_rear_left").id
+        self.rolling_radius = float(data.xpos[wheel, 2])
+        self._yaw_quat = np.empty(4)
+
+    def _apply_initial(self, state: dict[str, float]) -> None:
+        data, q, v = self.data, self._free_q, self._free_v
+        heading, speed = state["heading"], state["speed"]
+        data.qpos[q : q + 3] = (state["x"], state["y"], self.rest_height)
+        self._yaw_quat[:] = (math.cos(0.5 * heading), 0.0, 0.0, math.sin(0.5 * heading))
+        mujoco.mju_mulQuat(data.qpos[q + 3 : q + 7], self._yaw_quat, self._rest_quat)
+        data.qvel[v : v + 3] = (speed * math.cos(heading), speed * math.sin(heading), 0.0)
+        for dof in self._wheel_v:
+            data.qvel[dof] = speed / self.rolling_radius
+        self._heading = heading
+        self._yaw_last = wrap_to_pi(heading)
+
+    def _quaternion(self) -> tuple[float, float, float, float]:
+        q, qpos = self._free_q + 3, self._qpos_at
+        return qpos(q), qpos(q + 1), qpos(q + 2), qpos(q + 3)
+
+    def _read_speed(self) -> float:
+        qw, qx, qy, qz = self._quaternion()
+        v, qvel = self._free_v, self._qvel_at
+        # Chassis x axis in world coordinates (from the quaternion) dot world velocity.
+        return (
+            (1.0 - 2.0 * (qy * qy + qz * qz)) * qvel(v)
+            + 2.0 * (qx * qy + qw * qz) * qvel(v + 1)
+            + 2.0 * (qx * qz - qw * qy) * qvel(v + 2)
+        )
+
+    def _read_yaw_rate(self) -> float:
+        qw, qx, qy, qz = self._quaternion()
+        v, qvel = self._free_v + 3, self._qvel_at
+        # World z component of the body-frame angular velocity.
+        return (
+            2.0 * (qx * qz - qw * qy) * qvel(v)
+            + 2.0 * (qy * qz + qw * qx) * qvel(v + 1)
+            + (1.0 - 2.0 * (qx * qx + qy * qy)) * qvel(v + 2)
+        )
+
+    def _read_heading(self) -> float:
+        qw, qx, qy, qz = self._quaternion()
+        yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+        self._heading += wrap_to_pi(yaw - self._yaw_last)
+        self._yaw_last = yaw
+        return self._heading
+
+    def ideal_qpos(self, states):
+        """``qpos`` rows posing the car at ideal bicycle states ``(x, y, heading, phi,
+        distance)``: the chassis at its resting pose at ``(x, y, heading)``, the bicycle
+        steering at ``phi``, the knuckles at the exact Ackermann angles, every wheel turned
+        by ``distance / rolling_radius``. A non-finite row gives a NaN row (the scene
+        leaves it out). Resets the plant."""
+        states = np.asarray(states, dtype=float)
+        model, data = self.model, self.data
+        address = {j: int(model.joint(j).qposadr[0]) for j in
+                   ("steer_bicycle", "steer_left", "steer_right", "wheel_fl", "wheel_fr", "wheel_rl", "wheel_rr")}
+        wheels = [address[j] for j in ("wheel_fl", "wheel_fr", "wheel_rl", "wheel_rr")]
+        out = np.full((len(states), model.nq), np.nan)
+        for row, (x, y, heading, phi, distance) in zip(out, states):
+            if not np.isfinite((x, y, heading, phi, distance)).all():
+                continue
+            self.reset(x=x, y=y, heading=heading)
+            left, right = ackermann_angles(phi, self.params["wheelbase"], self.params["track"])
+            data.qpos[address["steer_bicycle"]] = phi
+            data.qpos[address["steer_left"]] = left
+            data.qpos[address["steer_right"]] = right
+            data.qpos[wheels] = distance / self.rolling_radius
+            row[:] = data.qpos
+        return out
+
+    def insane(self) -> str | None:
+        if not self._state_finite():
+            return "non-finite state (qpos or qvel)"
+        _, qx, qy, _ = self._quaternion()
+        up_z = 1.0 - 2.0 * (qx * qx + qy * qy)  # world z of the chassis z axis
+        if up_z < math.cos(MAX_TILT):
+            return f"rolled over: chassis tilted {math.degrees(math.acos(max(-1.0, up_z))):.0f} deg"
+        lift = self._qpos_at(self._free_q + 2) - self.rest_height
+        if lift > MAX_LIFT:
+            return f"left the ground: chassis {lift:.2f} m above its resting height"
+        speed = abs(self._read_speed())
+        if speed > MAX_SPEED:
+            return f"absurd speed: {speed:.0f} m/s"
+        return None

@@ -1,0 +1,225 @@
+"""What every model kind shares: parameter declarations and the plant adapter base.
+
+Readers compute signals from ``qpos``/``qvel`` (the state now), never ``sensordata``
+(one substep old after ``mj_step``). This module imports nothing of ecpid.
+
+Design notes and definitions: ``docs/design.md`` (section ``ecpid.plants.base``).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import numbers
+from collections.abc import Callable, Mapping
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+
+
+
+_BAD_STATE_WARNINGS = (
+    int(mujoco.mjtWarning.mjWARN_BADQACC),
+    int(mujoco.mjtWarning.mjWARN_BADQVEL),
+    int(mujoco.mjtWarning.mjWARN_BADQPOS),
+)
+
+
+class Parameter(NamedTuple):
+    """One named model parameter: default value, SI unit, meaning and allowed range."""
+
+    default: float
+    unit: str
+    doc: str
+    minimum: float | None = None  # allowed values are > minimum (or >= if inclusive)
+    maximum: float | None = None  # allowed values are < maximum
+    inclusive: bool = False
+
+
+class Plant:
+    """A compiled model with named signals, actuators and a settable initial state.
+
+    Subclasses fill ``_readers`` (signal name -> zero-argument callable) and
+    ``_initial_defaults`` and implement ``_apply_initial`` and ``insane``.
+    """
+
+    name: str = ""
+    signals: tuple[str, ...] = ()
+    actuators: tuple[str, ...] = ()  # the ones a controller drives
+    initial_state_keys: tuple[str, ...] = ()
+
+    def __init__(self, model: mujoco.MjModel, params: Mapping[str, float]):
+        self.model = model
+        self.data = mujoco.MjData(model)
+        self._warning_counts = self.data.warning.number  # a live view: no wrapper per read
+        self.params = dict(params)
+        self._actuator_ids = {name: int(model.actuator(name).id) for name in self.actuators}
+        self._readers: dict[str, Callable[[], float]] = {}
+
+    # -- signals ---------------------------------------------------------------
+
+    def reader(self, signal: str) -> Callable[[], float]:
+        """Zero-argument callable returning the current value of ``signal`` (SI units)."""
+        try:
+            return self._readers[signal]
+        except KeyError:
+            raise ValueError(
+                f"unknown {self.name} signal '{signal}'; valid signals: {', '.join(map(repr, sorted(self.signals)))}"
+            ) from None
+
+    def _qpos_reader(self, joint: str) -> Callable[[], float]:
+        """Reader of a hinge joint's position (rad), bound to its address in ``qpos``."""
+        # ndarray.item returns a Python float without building an array.
+        return functools.partial(self.data.qpos.item, int(self.model.joint(joint).qposadr[0]))
+
+    def _qvel_reader(self, joint: str) -> Callable[[], float]:
+        """Reader of a hinge joint's velocity (rad/s), bound to its address in ``qvel``."""
+        return functools.partial(self.data.qvel.item, int(self.model.joint(joint).dofadr[0]))
+
+    # -- actuators -------------------------------------------------------------
+
+    def actuator_index(self, name: str) -> int:
+        """Index of actuator ``name`` into ``data.ctrl``."""
+        try:
+            return self._actuator_ids[name]
+        except KeyError:
+            raise ValueError(
+                f"unknown {self.name} actuator '{name}'; valid actuators: {', '.join(map(repr, sorted(self.actuators)))}"
+            ) from None
+
+    def actuator_range(self, name: str) -> tuple[float, float]:
+        """Control range ``(low, high)`` of actuator ``name``, in its control units."""
+        low, high = self.model.actuator_ctrlrange[self.actuator_index(name)]
+        return (float(low), float(high))
+
+    # -- state -----------------------------------------------------------------
+
+    def reset(self, **initial: float) -> None:
+        """Reset the simulation to the initial state given by keyword (SI units).
+
+        Keys not given take their defaults (zero). Calls ``mj_forward`` so sensors and
+        readers reflect the new state at once.
+        """
+        state = self.initial_state(initial)
+        mujoco.mj_resetData(self.model, self.data)  # also clears the warning counters
+        self.clear_loads()
+        self._apply_initial(state)
+        mujoco.mj_forward(self.model, self.data)
+
+    def initial_state(self, given: Mapping[str, float]) -> dict[str, float]:
+        """Every initial-state key: zero unless ``given``; ``ValueError`` for an unknown
+        key or a value that is not a finite number."""
+        state = dict.fromkeys(self.initial_state_keys, 0.0)
+        for key, value in given.items():
+            if key not in state:
+                raise ValueError(f"unknown {self.name} initial state '{key}'; "
+                                 f"valid keys: {', '.join(map(repr, sorted(self.initial_state_keys)))}")
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+                raise ValueError(f"{key} must be a finite number, got {value!r}")
+            state[key] = float(value)
+        return state
+
+    def _apply_initial(self, state: dict[str, float]) -> None:
+        raise NotImplementedError
+
+    # -- the plant protocol the runner drives ----------------------------------
+
+    @property
+    def timestep(self) -> float:
+        """Physics timestep (s)."""
+        return float(self.model.opt.timestep)
+
+    @property
+    def ctrl(self):
+        """Control inputs, indexed by ``actuator_index`` (writable array)."""
+        return self.data.ctrl
+
+    def step(self, nstep: int) -> None:
+        """Advance ``nstep`` physics steps with the current controls and loads."""
+        mujoco.mj_step(self.model, self.data, nstep=nstep)
+
+    def unstable(self) -> str | None:
+        """Why MuJoCo found the simulation unstable since the last reset, else ``None``.
+
+        MuJoCo resets the state itself on a bad acceleration, so the warning counters
+        are the only trace of it.
+        """
+        counts = self._warning_counts
+        for warning in _BAD_STATE_WARNINGS:
+            if counts[warning]:
+                return (f"MuJoCo reported an unstable simulation ({mujoco.mjtWarning(warning).name}"
+                        f" at t={self.data.time:.4g} s)")
+        return None
+
+    @property
+    def body_names(self) -> tuple[str, ...]:
+        return tuple(self.model.body(i).name for i in range(1, self.model.nbody))
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(self.model.joint(i).name for i in range(self.model.njnt))
+
+    def body_index(self, name: str) -> int:
+        """Row of body ``name`` in ``xfrc_applied``."""
+        return int(self.model.body(name).id)
+
+    def joint_dof(self, name: str) -> int:
+        """Index of hinge ``name`` in ``qfrc_applied``."""
+        return int(self.model.joint(name).dofadr[0])
+
+    @property
+    def xfrc_applied(self):
+        """External wrenches (force N, torque N m), world frame, one row per body."""
+        return self.data.xfrc_applied
+
+    @property
+    def qfrc_applied(self):
+        """Generalised forces added to the joints (N m on hinges)."""
+        return self.data.qfrc_applied
+
+    def body_rotation(self, index: int):
+        """Rotation matrix (3x3, body to world) of body ``index``."""
+        return self.data.xmat[index].reshape(3, 3)
+
+    @property
+    def wind(self):
+        """Wind velocity (m/s, world frame) seen by the fluid model (writable)."""
+        return self.model.opt.wind
+
+    def clear_loads(self) -> None:
+        """Remove external wrenches, joint torques and wind."""
+        self.data.xfrc_applied[:] = 0.0
+        self.data.qfrc_applied[:] = 0.0
+        self.model.opt.wind[:] = 0.0
+
+    def scene_qpos(self, states, scene_plant: "Plant"):
+        """MuJoCo ``qpos`` rows that pose ``scene_plant``'s MJCF bodies at captured ``qpos``
+        rows (``Frames``): here they are MuJoCo's own; the ideal twins map theirs."""
+        return states
+
+    def ideal_qpos(self, states):
+        """``qpos`` rows posing this model at an ideal twin's states (``qpos`` rows of the
+        twin): the same layout here; the car maps its bicycle states."""
+        return np.array(states, dtype=float)
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    @property
+    def qpos(self):
+        return self.data.qpos
+
+    @property
+    def mocap_pos(self):
+        return self.data.mocap_pos
+
+    def _state_finite(self) -> bool:
+        # A sum is non-finite if any term is; no temporary arrays are built.
+        data = self.data
+        return math.isfinite(float(data.qpos.sum()) + float(data.qvel.sum()))
+
+    def insane(self) -> str | None:
+        """Why the state left sane bounds, or ``None`` while it is sane."""
+        raise NotImplementedError

@@ -1,0 +1,297 @@
+"""The MuJoCo model of a run as Rerun 3D data: geometry, body poses, paths, camera.
+
+Design notes and definitions: ``docs/design.md`` (section ``ecpid.recording.scene``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+import rerun as rr
+
+from ecpid.recording import camera as _camera
+from ecpid.recording.paths import SCENE_ROOT, TIMELINE, body_entity, camera_entity, entity_part, scene_entity
+
+
+#: Controller colours (RGB), in scenario order; shared by plots and the 3D scene.
+PALETTE = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+           (140, 86, 75), (227, 119, 194), (188, 189, 34), (23, 190, 207), (127, 127, 127))
+
+_DEFAULT_GEOM_RGBA = np.array([0.5, 0.5, 0.5, 1.0], dtype=np.float32)
+_HEADING_ARROW = 4.0    # m, length of the commanded-heading arrow
+_HEADING_LIFT = 1.5     # m, above the car's reference point, clear of the cabin
+_PLANE_MARGIN = 5.0     # m, at least, around what the run visited
+_FRUSTUM_DEPTH = 1.0    # m, where the 3D view draws a camera's image plane
+
+
+def controller_colors(controllers: Sequence[str]) -> dict[str, tuple[int, int, int]]:
+    """Colour of each controller, by position (the palette repeats past ten)."""
+    return {name: PALETTE[i % len(PALETTE)] for i, name in enumerate(controllers)}
+
+
+def _xyzw(wxyz: np.ndarray) -> np.ndarray:
+    return wxyz[..., [1, 2, 3, 0]]
+
+
+_VISIBLE_GROUPS = np.array(mujoco.MjvOption().geomgroup)
+
+
+def geom_visible(model: mujoco.MjModel, geom: int, rgba: np.ndarray) -> bool:
+    """Whether MuJoCo's viewer shows ``geom`` (drawn in ``rgba``) by default."""
+    group = int(model.geom_group[geom])
+    return 0 <= group < len(_VISIBLE_GROUPS) and bool(_VISIBLE_GROUPS[group]) and rgba[3] > 0.0
+
+
+def geom_rgba(model: mujoco.MjModel, geom: int) -> np.ndarray:
+    """RGBA (0-1) MuJoCo draws ``geom`` with: its own, else its material's times the
+    mean colour of the material's texture."""
+    rgba = np.array(model.geom_rgba[geom], dtype=np.float32)
+    material = int(model.geom_matid[geom])
+    if material < 0 or not np.array_equal(rgba, _DEFAULT_GEOM_RGBA):
+        return rgba
+    rgba = np.array(model.mat_rgba[material], dtype=np.float32)
+    texture = int(model.mat_texid[material, int(mujoco.mjtTextureRole.mjTEXROLE_RGB)])
+    if texture >= 0:
+        adr, channels = int(model.tex_adr[texture]), int(model.tex_nchannel[texture])
+        size = int(model.tex_width[texture]) * int(model.tex_height[texture]) * channels
+        pixels = model.tex_data[adr:adr + size].reshape(-1, channels)
+        rgba[:min(3, channels)] *= pixels[:, :3].mean(axis=0) / 255.0
+    return rgba
+
+
+def geom_shape(model: mujoco.MjModel, geom: int, *, rgba: np.ndarray, plane_half_size: float):
+    """The Rerun archetype drawing ``geom`` in its own frame with ``rgba`` (0-1), or
+    None if not drawn. ``plane_half_size`` (m) sizes an infinite plane."""
+    kind = int(model.geom_type[geom])
+    size = model.geom_size[geom]
+    color = np.round(rgba * 255).astype(np.uint8)
+    solid = rr.components.FillMode.Solid
+    G = mujoco.mjtGeom
+    if kind == G.mjGEOM_BOX:
+        return rr.Boxes3D(half_sizes=[size], colors=[color], fill_mode=solid)
+    if kind in (G.mjGEOM_SPHERE, G.mjGEOM_ELLIPSOID):
+        half = [size[0]] * 3 if kind == G.mjGEOM_SPHERE else size
+        return rr.Ellipsoids3D(half_sizes=[half], colors=[color], fill_mode=solid)
+    if kind == G.mjGEOM_CYLINDER:  # MuJoCo: radius, half-length, centred on z
+        return rr.Cylinders3D(lengths=[2 * size[1]], radii=[size[0]], colors=[color], fill_mode=solid)
+    if kind == G.mjGEOM_CAPSULE:  # Rerun's capsule starts at the origin, MuJoCo's is centred
+        return rr.Capsules3D(lengths=[2 * size[1]], radii=[size[0]], translations=[[0, 0, -size[1]]],
+                             colors=[color], fill_mode=solid)
+    if kind == G.mjGEOM_PLANE:
+        hx = size[0] if size[0] > 0 else plane_half_size
+        hy = size[1] if size[1] > 0 else plane_half_size
+        corners = [[-hx, -hy, 0], [hx, -hy, 0], [hx, hy, 0], [-hx, hy, 0]]
+        return rr.Mesh3D(vertex_positions=corners, triangle_indices=[[0, 1, 2], [0, 2, 3]],
+                         vertex_normals=[[0, 0, 1]] * 4, albedo_factor=color)
+    if kind == G.mjGEOM_MESH:
+        mesh = int(model.geom_dataid[geom])
+        v0, nv = int(model.mesh_vertadr[mesh]), int(model.mesh_vertnum[mesh])
+        f0, nf = int(model.mesh_faceadr[mesh]), int(model.mesh_facenum[mesh])
+        vertices = np.array(model.mesh_vert[v0:v0 + nv])
+        faces = np.array(model.mesh_face[f0:f0 + nf])
+        return rr.Mesh3D(vertex_positions=vertices, triangle_indices=faces,
+                         vertex_normals=_vertex_normals(vertices, faces), albedo_factor=color)
+    return None
+
+
+def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    a, b, c = (vertices[faces[:, i]] for i in range(3))
+    face_normals = np.cross(b - a, c - a)  # area-weighted
+    normals = np.zeros_like(vertices)
+    for i in range(3):
+        np.add.at(normals, faces[:, i], face_normals)
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    return normals / np.where(length > 0, length, 1.0)
+
+
+def _quat_rows(matrices: np.ndarray) -> np.ndarray:
+    """xyzw quaternions of (n, 9) row-major rotation matrices."""
+    quats = np.empty((len(matrices), 4))
+    for row, mat in zip(quats, matrices):
+        mujoco.mju_mat2Quat(row, mat)
+    return _xyzw(quats)
+
+
+class SceneRecorder:
+    """Turns each controller's ``run.frames`` into its 3D scene in one recording.
+
+    ``model`` must be the model the run simulated (same parameters); ``cameras`` are
+    camera names to render at ``camera_rate`` (Hz) or faster. ``render_problem`` is
+    None, or why images cannot be rendered here (the Pinholes are logged anyway).
+    """
+
+    def __init__(self, model: mujoco.MjModel, scenario, *, timestep: float, cameras: Sequence[str] = (),
+                 camera_rate: float = 10.0, jpeg_quality: int = 80):
+        self.model = model
+        self.timestep = timestep  # s, of the run's frames (substeps), not necessarily the model's
+        self.data = mujoco.MjData(model)
+        self.camera_rate = camera_rate
+        self.jpeg_quality = jpeg_quality
+        m = model
+        self.rgba = [geom_rgba(m, g) for g in range(m.ngeom)]
+        visible = [g for g in range(m.ngeom) if geom_visible(m, g, self.rgba[g])]
+        self.geoms = {b: [g for g in visible if m.geom_bodyid[g] == b] for b in range(m.nbody)}
+        drawn = [b for b in range(1, m.nbody) if self.geoms[b]]
+        fixed = (m.body_weldid == 0) & (m.body_mocapid < 0)
+        self.moving = np.array([b for b in drawn if not fixed[b]], dtype=int)
+        self.fixed = [b for b in drawn if fixed[b]]
+        free_roots = [int(m.jnt_bodyid[j]) for j in range(m.njnt)
+                      if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE and m.body_parentid[m.jnt_bodyid[j]] == 0]
+        self.path_bodies = np.array(free_roots + [b for b in range(m.nbody) if m.body_mocapid[b] >= 0], dtype=int)
+        loops = list(scenario.loops)
+        self.heading_loops = [loops.index(n) for n, loop in scenario.loops.items() if loop.measure == "heading"]
+        self.free_body = free_roots[0] if free_roots else None
+        self.control_period = scenario.physics.control_period
+        self.target_mocap = None
+        if scenario.target is not None and "target" in [m.body(b).name for b in range(m.nbody)]:
+            mocap = int(m.body("target").mocapid[0])
+            self.target_mocap = mocap if mocap >= 0 else None
+        self.cameras = [m.camera(name).id for name in cameras]
+        self.renderers: list[_camera.CameraRenderer] = []
+        self.render_problem = None
+        if self.cameras:
+            try:
+                self.renderers = [_camera.CameraRenderer(m, name) for name in cameras]
+            except _camera.RenderingUnavailable as error:
+                self.render_problem = f"no headless OpenGL ({error})"
+
+    # ------------------------------------------------------------------ replay
+
+    def _replay(self, frames, rows: np.ndarray, render: np.ndarray):
+        """World poses of the moving bodies and cameras at frames ``rows``, and the JPEGs
+        of the rows where ``render`` is true."""
+        m, d = self.model, self.data
+        n = len(rows)
+        mujoco.mj_resetData(m, d)
+        body_pos = np.empty((n, len(self.moving), 3))
+        body_quat = np.empty((n, len(self.moving), 4))
+        path_pos = np.empty((n, len(self.path_bodies), 3))
+        cam_pos = np.empty((n, len(self.cameras), 3))
+        cam_mat = np.empty((n, len(self.cameras), 9))
+        images: list[list[bytes]] = [[] for _ in self.renderers]
+        for i, j in enumerate(rows):
+            d.qpos[:] = frames.qpos[j]
+            d.mocap_pos[:] = frames.mocap_pos[j]
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_camlight(m, d)
+            body_pos[i] = d.xpos[self.moving]
+            body_quat[i] = d.xquat[self.moving]
+            path_pos[i] = d.xpos[self.path_bodies]
+            cam_pos[i] = d.cam_xpos[self.cameras]
+            cam_mat[i] = d.cam_xmat[self.cameras]
+            if render[i]:
+                for out, renderer in zip(images, self.renderers):
+                    out.append(_camera.encode_jpeg(renderer.render(d), self.jpeg_quality))
+        return body_pos, body_quat, path_pos, cam_pos, cam_mat, images
+
+    def _render_mask(self, frames, rows: np.ndarray) -> np.ndarray:
+        """Which of ``rows`` to render: every k-th frame, k the most that keeps ``camera_rate``."""
+        if not self.renderers:
+            return np.zeros(len(rows), dtype=bool)
+        frame_rate = 1.0 / (frames.substeps * frames.every * self.timestep)
+        stride = max(1, int(math.floor(frame_rate / self.camera_rate + 1e-9)))
+        return rows % stride == 0
+
+    # ------------------------------------------------------------------ logging
+
+    def log_root(self, stream: rr.RecordingStream) -> None:
+        """The scene's axes convention, once per recording."""
+        stream.log(SCENE_ROOT, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+
+    def log_run(self, stream: rr.RecordingStream, run, color: Sequence[int]) -> None:
+        """Send ``run``'s scene (``run.frames`` must hold at least one frame)."""
+        frames, m = run.frames, self.model
+        n = frames.count
+        # A run that blew up may end on a non-finite state: nothing to draw there.
+        rows = np.flatnonzero(np.isfinite(frames.qpos[:n]).all(axis=1)
+                              & np.isfinite(frames.mocap_pos[:n]).all(axis=(1, 2)))
+        if len(rows) == 0:
+            return
+        render = self._render_mask(frames, rows)
+        body_pos, body_quat, path_pos, cam_pos, cam_mat, images = self._replay(frames, rows, render)
+        time = frames.time[rows]
+        index = [rr.TimeColumn(TIMELINE, duration=time)]
+        name = run.name
+
+        reach = max(float(np.max(np.abs(body_pos[..., :2]))) if body_pos.size else 0.0,
+                    float(np.max(np.abs(path_pos[..., :2]))) if path_pos.size else 0.0)
+        plane_half = reach + max(_PLANE_MARGIN, 0.2 * reach)
+        for body in [0, *self.fixed, *self.moving.tolist()]:
+            parent = scene_entity(name, "world") if body == 0 else body_entity(m, name, body)
+            for g in self.geoms[body]:
+                shape = geom_shape(m, g, rgba=self.rgba[g], plane_half_size=plane_half)
+                if shape is None:
+                    continue
+                stream.log(f"{parent}/{entity_part(m.geom(g).name, f'geom{g}')}",
+                           rr.Transform3D(translation=m.geom_pos[g], quaternion=_xyzw(m.geom_quat[g])),
+                           shape, static=True)
+        mujoco.mj_resetData(m, self.data)
+        mujoco.mj_kinematics(m, self.data)
+        for body in self.fixed:
+            stream.log(body_entity(m, name, body),
+                       rr.Transform3D(translation=self.data.xpos[body],
+                                      quaternion=_xyzw(self.data.xquat[body])), static=True)
+        for i, body in enumerate(self.moving):
+            stream.send_columns(body_entity(m, name, int(body)), indexes=index,
+                                columns=rr.Transform3D.columns(translation=body_pos[:, i],
+                                                               quaternion=_xyzw(body_quat[:, i])))
+
+        for i, body in enumerate(self.path_bodies):
+            stream.log(scene_entity(name, "paths", entity_part(m.body(body).name, f"body{body}")),
+                       rr.LineStrips3D([path_pos[:, i]], colors=[color],
+                                       radii=rr.components.Radius.ui_points(1.5)), static=True)
+        self._log_heading(stream, run, color, index, time, path_pos)
+        self._log_cameras(stream, run, color, index, time, cam_pos, cam_mat, render, images,
+                          frames.mocap_pos[rows])
+
+    def _log_heading(self, stream, run, color, index, time, path_pos) -> None:
+        if not self.heading_loops or self.free_body is None:
+            return
+        trace = run.loops[list(run.loops)[self.heading_loops[0]]]
+        # The setpoint held over the control step each frame falls in.
+        steps = np.clip(np.floor(time / self.control_period + 1e-9).astype(int), 0, max(run.steps_done - 1, 0))
+        heading = trace.setpoint[steps]
+        origins = path_pos[:, list(self.path_bodies).index(self.free_body)] + [0.0, 0.0, _HEADING_LIFT]
+        vectors = _HEADING_ARROW * np.stack([np.cos(heading), np.sin(heading), np.zeros_like(heading)], axis=1)
+        entity = scene_entity(run.name, "heading_setpoint")
+        stream.log(entity, rr.Arrows3D.from_fields(colors=[color], radii=[0.08]), static=True)
+        stream.send_columns(entity, indexes=index,
+                            columns=rr.Arrows3D.columns(origins=origins, vectors=vectors))
+
+    def _log_cameras(self, stream, run, color, index, time, cam_pos, cam_mat, render, images, mocap_pos) -> None:
+        m, name = self.model, run.name
+        for c, cam in enumerate(self.cameras):
+            entity = camera_entity(m, name, cam)
+            stream.log(entity, _camera.pinhole(m, cam, color=color, plane_distance=_FRUSTUM_DEPTH), static=True)
+            stream.send_columns(entity, indexes=index,
+                                columns=rr.Transform3D.columns(translation=cam_pos[:, c],
+                                                               quaternion=_quat_rows(cam_mat[:, c])))
+            if c < len(images) and images[c]:
+                stream.send_columns(
+                    f"{entity}/image", indexes=[rr.TimeColumn(TIMELINE, duration=time[render])],
+                    columns=rr.EncodedImage.columns(blob=images[c], media_type=["image/jpeg"] * len(images[c])))
+            if self.target_mocap is not None and c == 0:
+                self._log_aim_point(stream, run, color, time, cam_pos[:, c], cam_mat[:, c],
+                                    mocap_pos[:, self.target_mocap])
+
+    def _log_aim_point(self, stream, run, color, time, position, matrix, target) -> None:
+        # The target moves in the plane x = const (the head's forward is world +x).
+        forward = -matrix[:, [2, 5, 8]]  # camera looks along its -z axis
+        plane_x = target[:, 0]
+        ahead = forward[:, 0] > 1e-9
+        distance = np.where(ahead, (plane_x - position[:, 0]) / np.where(ahead, forward[:, 0], 1.0), np.nan)
+        ok = ahead & (distance > 0)
+        points = position[ok] + distance[ok, None] * forward[ok]
+        entity = scene_entity(run.name, "aim_point")
+        stream.log(entity, rr.Points3D.from_fields(colors=[color], radii=[0.05]), static=True)
+        stream.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, duration=time[ok])],
+                            columns=rr.Points3D.columns(positions=points))
+
+    def close(self) -> None:
+        """Free the renderers."""
+        for renderer in self.renderers:
+            renderer.close()
+        self.renderers = []

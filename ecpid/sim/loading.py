@@ -1,0 +1,184 @@
+"""Reading scenario files: shipped names, TOML, ``extends`` bases, overlays and
+``key.path=value`` overrides, merged into one plain dict for validation."""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, NamedTuple
+
+from ecpid.errors import ConfigError, one_of, suggest
+from ecpid.resources import scenarios_dir
+
+def shipped_scenarios() -> dict[str, Path]:
+    """Shipped scenario names and their files."""
+    # Files starting with "_" are shared bases that scenarios extend, not scenarios.
+    return {p.stem: p for p in sorted(scenarios_dir().glob("*.toml")) if not p.name.startswith("_")}
+
+
+def resolve_path(name_or_path: str) -> Path:
+    """A shipped scenario's file, or an existing path; else ConfigError listing names."""
+    shipped = shipped_scenarios()
+    if name_or_path in shipped:
+        return shipped[name_or_path]
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        if not path.is_file():
+            raise ConfigError(f"no such scenario file", source=str(path))
+        return path
+    raise ConfigError(
+        f"unknown scenario '{name_or_path}'{suggest(name_or_path, shipped)}; "
+        f"shipped scenarios are {one_of(shipped)}, or give a path to a .toml file"
+    )
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """Split ``key.path=value``; the value is read as TOML (``1``, ``[1,2]``, ``"x"``),
+    falling back to a plain string."""
+    if "=" not in text:
+        raise ConfigError(f"--set expects key.path=value, got '{text}'")
+    key, raw = text.split("=", 1)
+    path = [p for p in key.strip().split(".")]
+    if not all(path):
+        raise ConfigError(f"--set expects key.path=value, got '{text}'")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return path, value
+
+
+def toml_value(value: Any) -> str:
+    """``value`` (numbers, strings, bools, lists, dicts) as an inline TOML value: what
+    ``parse_override`` reads back, for ``--set`` values, grids and overlays."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        if not math.isfinite(value):
+            raise ValueError(f"value must be finite, got {value}")
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)  # a JSON string is a valid TOML basic string
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {toml_value(v)}" for k, v in value.items()) + "}"
+    raise ValueError(f"value of type {type(value).__name__} has no TOML form")
+
+
+def apply_override(data: dict, path: list[str], value: Any) -> None:
+    """Set ``data[path[0]][path[1]]... = value``, creating tables; list items by index."""
+    node: Any = data
+    for depth, part in enumerate(path[:-1]):
+        key: Any = int(part) if isinstance(node, list) and part.isdigit() else part
+        try:
+            node = node[key] if isinstance(node, list) else node.setdefault(key, {})
+        except (IndexError, TypeError, AttributeError):
+            raise ConfigError(
+                f"cannot set '{'.'.join(path)}': '{'.'.join(path[:depth + 1])}' is not a table"
+            ) from None
+    last = path[-1]
+    if isinstance(node, list):
+        if not last.isdigit() or int(last) >= len(node):
+            raise ConfigError(f"cannot set '{'.'.join(path)}': no such list item")
+        node[int(last)] = value
+    elif isinstance(node, dict):
+        node[last] = value
+    else:
+        raise ConfigError(f"cannot set '{'.'.join(path)}': its parent is not a table")
+
+
+class ScenarioSource(NamedTuple):
+    """A scenario as read, before validation: the merged dict and where it came from."""
+
+    data: dict
+    source: str
+    text: str
+    overrides: tuple[str, ...]
+    overlays: tuple[str, ...]
+
+
+def override_texts(overrides: Mapping[str, Any] | Sequence[str] | None) -> list[str]:
+    """Overrides as ``key.path=value`` texts: from such texts, or from a mapping of key
+    paths to Python values (written as TOML)."""
+    if overrides is None:
+        return []
+    if isinstance(overrides, Mapping):
+        return [f"{key}={toml_value(value)}" for key, value in overrides.items()]
+    if isinstance(overrides, str):
+        raise ConfigError(f"overrides must be a list of key.path=value texts or a mapping, "
+                          f"got the string {overrides!r}")
+    return [str(o) for o in overrides]
+
+
+def read_scenario(
+    name_or_path: str | Path,
+    overrides: Mapping[str, Any] | Sequence[str] | None = None,
+    *,
+    overlays: Sequence[str | Path] | None = None,
+) -> ScenarioSource:
+    """Read a scenario with its bases, then merge ``overlays`` (TOML files, in order, the
+    overlay winning) and apply ``overrides`` (last); ConfigError with one line."""
+    texts = override_texts(overrides)
+    path = resolve_path(str(name_or_path))
+    data, text = _read_with_bases(path, chain=())
+    for overlay in overlays or []:
+        overlay_path = Path(overlay)
+        if not overlay_path.is_file():
+            raise ConfigError("no such overlay file", source=str(overlay_path))
+        extra, extra_text = _read_toml(overlay_path)
+        if "extends" in extra:
+            raise ConfigError("an overlay cannot extend a scenario", source=str(overlay_path),
+                              key="extends")
+        data = _deep_merge(data, extra)
+        text = f"{text}\n# ---- overlay {overlay_path.name} ----\n{extra_text}"
+    for override in texts:
+        key, value = parse_override(override)
+        apply_override(data, key, value)
+    return ScenarioSource(data, str(path), text, tuple(texts), tuple(str(o) for o in overlays or ()))
+
+
+def _read_toml(path: Path) -> tuple[dict, str]:
+    source = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+        return tomllib.loads(text), text
+    except OSError as error:
+        raise ConfigError(f"cannot read: {error.strerror}", source=source) from None
+    except tomllib.TOMLDecodeError as error:
+        raise ConfigError(f"malformed TOML: {error}", source=source) from None
+    except UnicodeDecodeError:
+        raise ConfigError("not a UTF-8 text file", source=source) from None
+
+
+def _read_with_bases(path: Path, chain: tuple[Path, ...]) -> tuple[dict, str]:
+    """Read a file and the scenario it ``extends`` (tables merged, the file winning)."""
+    data, text = _read_toml(path)
+    base_name = data.pop("extends", None)
+    if base_name is None:
+        return data, text
+    if not isinstance(base_name, str):
+        raise ConfigError("must be a scenario name or a path", source=str(path), key="extends")
+    candidate = path.parent / base_name
+    try:
+        base_path = candidate if candidate.suffix == ".toml" and candidate.is_file() else resolve_path(base_name)
+    except ConfigError as error:
+        raise ConfigError(error.message, source=str(path), key="extends") from None
+    if base_path.resolve() in chain:
+        raise ConfigError("scenarios extend each other in a cycle", source=str(path), key="extends")
+    base, base_text = _read_with_bases(base_path, chain + (path.resolve(),))
+    merged = _deep_merge(base, data)
+    return merged, f"{text}\n# ---- extends {base_path.name} ----\n{base_text}"
+
+
+def _deep_merge(base: dict, top: dict) -> dict:
+    out = dict(base)
+    for key, value in top.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _deep_merge(out[key], value)
+        else:
+            out[key] = value
+    return out

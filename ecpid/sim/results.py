@@ -1,0 +1,167 @@
+"""The one result type of a run, and its views: ``results.json`` and the printed table.
+
+In ``results.json`` NaN and missing values are ``null``; ``from_dict`` gives them back
+as None, and carries no traces (those live only in the in-memory result).
+
+Design notes and definitions: ``docs/design.md`` (section ``ecpid.sim.results``).
+"""
+
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ecpid.files import json_safe, write_json
+from ecpid.resources import __version__, mujoco_version
+from ecpid.sim.schema import Scenario
+from ecpid.text import format_number, layout_table
+
+@dataclass
+class LoopTrace:
+    """Time series of one loop under one controller, one row per control step.
+
+    ``setpoint`` is the setpoint as the loop pursues it (for angle loops: shifted by
+    whole turns to the branch nearest the measurement), ``measured`` the true
+    signal, ``error = setpoint - measured`` (wrapped for angle loops), ``command``
+    the controller's output and ``applied`` what reached the actuator after delay,
+    actuator disturbances and saturation. ``internals`` holds the controller's
+    internal signals (columns named by ``internal_names``).
+    """
+
+    setpoint: np.ndarray
+    measured: np.ndarray
+    error: np.ndarray
+    command: np.ndarray
+    applied: np.ndarray
+    internals: np.ndarray
+    internal_names: tuple[str, ...]
+    limits: tuple[float, float]
+
+
+@dataclass
+class Frames:
+    """Plant state snapshots for replay (3D scene, camera), at ``frame_rate`` or faster.
+
+    ``qpos[j]`` and ``mocap_pos[j]`` are the state at ``time[j]``; ``count`` rows are
+    filled. Replaying them through ``mj_forward`` reproduces every body pose.
+    """
+
+    time: np.ndarray
+    qpos: np.ndarray
+    mocap_pos: np.ndarray
+    substeps: int  # physics steps between frames within a control step
+    every: int = 1  # control steps between frames, when control is faster than frames
+    count: int = 0
+
+
+@dataclass
+class ControllerRun:
+    """One controller's run of a scenario: traces, metrics and how it ended."""
+
+    name: str
+    time: np.ndarray
+    loops: dict[str, LoopTrace]
+    steps_done: int = 0
+    diverged: bool = False
+    diverged_at: float | None = None
+    reason: str | None = None
+    interrupted: bool = False
+    wall_time_s: float = 0.0
+    metrics: dict[str, dict[str, float | None]] = field(default_factory=dict)
+    segments: dict[str, list[dict[str, float | None]]] = field(default_factory=dict)
+    frames: Frames | None = None
+
+    def trimmed(self, name: str) -> LoopTrace:
+        """Loop trace cut to the steps actually simulated."""
+        trace, n = self.loops[name], self.steps_done
+        return LoopTrace(trace.setpoint[:n], trace.measured[:n], trace.error[:n],
+                         trace.command[:n], trace.applied[:n], trace.internals[:n],
+                         trace.internal_names, trace.limits)
+
+
+@dataclass
+class ScenarioResult:
+    """Everything a scenario run produced: one :class:`ControllerRun` per controller.
+
+    ``results.json`` is :meth:`to_dict`; :meth:`from_dict` reads it back (without traces).
+    """
+
+    scenario: Scenario
+    seed: int
+    model_params: dict[str, float]
+    runs: dict[str, ControllerRun]
+    interrupted: bool = False
+
+    @property
+    def metrics(self) -> dict[str, dict[str, dict[str, float | None]]]:
+        """``metrics[controller][loop][metric]``: the numbers of ``results.json``."""
+        return {name: run.metrics for name, run in self.runs.items()}
+
+    def to_dict(self) -> dict:
+        """The ``results.json`` document (NaN as null)."""
+        controllers = {}
+        for name, run in self.runs.items():
+            controllers[name] = {
+                "diverged": run.diverged,
+                "diverged_at": run.diverged_at,
+                "reason": run.reason,
+                "interrupted": run.interrupted,
+                "wall_time_s": round(run.wall_time_s, 4),
+                "steps": run.steps_done,
+                "loops": run.metrics,
+                "segments": run.segments,
+            }
+        return json_safe({
+            "scenario": self.scenario.name,
+            "plant": self.scenario.plant,
+            "source": self.scenario.source,
+            "overrides": list(self.scenario.overrides),
+            "overlays": list(self.scenario.overlays),
+            "seed": self.seed,
+            "ecpid_version": __version__,
+            "mujoco_version": mujoco_version(),
+            "interrupted": self.interrupted,
+            "model_params": self.model_params,
+            "controllers": controllers,
+        })
+
+    @classmethod
+    def from_dict(cls, document: dict, scenario: Scenario) -> "ScenarioResult":
+        """The result a ``results.json`` document describes, for ``scenario`` (what it ran).
+
+        Runs carry their metrics (null, that is NaN or no value, as None), segments and
+        how they ended; no traces (``loops`` is empty, ``time`` has no samples).
+        """
+        runs = {}
+        for name, entry in document["controllers"].items():
+            runs[name] = ControllerRun(
+                name=name, time=np.zeros(0), loops={}, steps_done=int(entry["steps"]),
+                diverged=bool(entry["diverged"]), diverged_at=entry["diverged_at"],
+                reason=entry["reason"], interrupted=bool(entry["interrupted"]),
+                wall_time_s=float(entry["wall_time_s"]),
+                metrics={loop: dict(values) for loop, values in entry["loops"].items()},
+                segments={loop: [dict(seg) for seg in segs] for loop, segs in entry["segments"].items()})
+        return cls(scenario, int(document["seed"]), dict(document["model_params"]), runs,
+                   bool(document["interrupted"]))
+
+    def write(self, path: str | Path) -> None:
+        """Write ``results.json`` atomically (a crash never leaves half a file)."""
+        write_json(path, self.to_dict())
+
+    def table(self) -> str:
+        """Plain-text table: controller x loop, with the main metrics."""
+        header = ["controller", "loop", *TABLE_METRICS, "diverged"]
+        rows = []
+        for name, run in self.runs.items():
+            for loop, metrics in run.metrics.items():
+                status = f"at {run.diverged_at:.3g} s" if run.diverged else (
+                    "interrupted" if run.interrupted else "no")
+                rows.append([name, loop, *(format_number(metrics.get(m)) for m in TABLE_METRICS), status])
+        notes = [f"diverged {n}: {r.reason}" for n, r in self.runs.items() if r.diverged]
+        return "\n".join([layout_table(header, rows), *notes])
+
+
+TABLE_METRICS = ("rise_time", "settling_time", "overshoot_pct", "rms_error", "control_rms")

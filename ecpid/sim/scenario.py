@@ -1,0 +1,186 @@
+"""From a scenario file to a validated :class:`~ecpid.sim.schema.Scenario`: the one
+way a run is described.
+
+``load_scenario`` reads a shipped name or a path (``sim.loading``), validates the
+schema strictly and then every name that only the model, the controllers and the
+metrics know. Every problem is a :class:`~ecpid.errors.ConfigError` whose text is one
+line: ``<file>: <key.path>: <what is allowed>``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from pydantic import ValidationError
+
+from ecpid.analysis import metrics as _metrics
+from ecpid.controllers import registry as _controllers
+from ecpid.errors import ConfigError, one_of, suggest
+from ecpid.plants import registry as _plants
+from ecpid.sim.loading import read_scenario, shipped_scenarios
+from ecpid.sim.schema import (PROVENANCE, Bound, Force, JointTorque, LoopDisturbance, Randomize, Scenario,
+                              TargetSetpoint, Torque, Wind)
+from ecpid.sim.schema_errors import config_error
+
+
+def load_scenario(
+    name_or_path: str | Path,
+    overrides: Mapping[str, Any] | Sequence[str] | None = None,
+    *,
+    overlays: Sequence[str | Path] | None = None,
+) -> Scenario:
+    """Read, overlay, override and validate a scenario; raise ConfigError with one line.
+
+    ``overrides``: ``key.path=value`` texts (the value read as TOML) or a mapping of key
+    paths to values, applied last; ``overlays``: TOML files merged on top in order (for
+    instance tuned gains from ``ecpid tune``).
+    """
+    read = read_scenario(name_or_path, overrides, overlays=overlays)
+    return validate(read.data, source=read.source, text=read.text, overrides=read.overrides,
+                    overlays=read.overlays)
+
+
+def validate(data: dict, *, source: str = "<memory>", text: str = "", overrides=(),
+             overlays=()) -> Scenario:
+    """Validate a scenario given as a plain dict (the parsed TOML); ``source``, ``text``,
+    ``overrides`` and ``overlays`` say where it came from."""
+    for key in PROVENANCE:
+        if key in data:
+            raise ConfigError(f"unknown key '{key}'", source=source, key=key)
+    try:
+        scenario = Scenario.model_validate(data)
+    except ValidationError as error:
+        raise config_error(error, source) from None
+    timestep = (_plants.default_timestep(scenario.model)
+                if scenario.model in _plants.MODEL_NAMES else None)
+    scenario = scenario.model_copy(update={"source": source, "text": text, "model_timestep": timestep,
+                                           "overrides": tuple(overrides), "overlays": tuple(overlays)})
+    _check_references(scenario)
+    return scenario
+
+
+def _check_references(s: Scenario) -> None:
+    """Check names that only the model, controllers and metrics know."""
+
+    def fail(key: str, message: str):
+        raise ConfigError(message, source=s.source, key=key)
+
+    if s.model not in _plants.MODEL_NAMES:
+        fail("model", f"unknown model '{s.model}'{suggest(s.model, _plants.MODEL_NAMES)}; "
+                      f"allowed: {one_of(_plants.MODEL_NAMES)}")
+    defaults = _plants.model_parameters(s.model)
+    for name in s.model_params:
+        if name not in defaults:
+            fail(f"model_params.{name}", f"unknown parameter{suggest(name, defaults)}; "
+                                         f"allowed: {one_of(defaults)}")
+    for i, d in enumerate(s.disturbances):
+        if isinstance(d, Randomize) and d.param not in defaults:
+            fail(f"disturbances.{i}.param", f"unknown parameter '{d.param}'"
+                                            f"{suggest(d.param, defaults)}; allowed: {one_of(defaults)}")
+    if s.plant == "mujoco" and s.physics.integrator is not None:
+        fail("physics.integrator", "applies to plant = 'ideal' only (MuJoCo uses the model's integrator)")
+    try:
+        plant = _plants.make_plant(s.model, s.model_params, timestep=s.timestep, backend=s.plant,
+                                   integrator=s.physics.integrator)
+    except ValueError as error:
+        fail("model_params", str(error))
+
+    timestep = plant.timestep
+    ratio = s.physics.control_period / timestep
+    if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
+        fail("physics.control_period",
+             f"must be an integer multiple of the physics timestep {timestep:g} s "
+             f"(got {s.physics.control_period:g} s, ratio {ratio:g})")
+    if s.duration < s.physics.control_period:
+        fail("duration", f"must be at least one control period ({s.physics.control_period:g} s)")
+
+    for key in s.initial:
+        if key not in plant.initial_state_keys:
+            fail(f"initial.{key}", f"unknown initial state{suggest(key, plant.initial_state_keys)}; "
+                                   f"allowed: {one_of(plant.initial_state_keys)}")
+
+    actuators_used: dict[str, str] = {}
+    for name, loop in s.loops.items():
+        if loop.measure not in plant.signals:
+            fail(f"loops.{name}.measure", f"unknown signal '{loop.measure}'"
+                                          f"{suggest(loop.measure, plant.signals)}; allowed: {one_of(plant.signals)}")
+        if loop.actuator not in plant.actuators:
+            fail(f"loops.{name}.actuator", f"unknown actuator '{loop.actuator}'"
+                                           f"{suggest(loop.actuator, plant.actuators)}; allowed: {one_of(plant.actuators)}")
+        if loop.actuator in actuators_used:
+            fail(f"loops.{name}.actuator", f"actuator '{loop.actuator}' is already driven by loop "
+                                           f"'{actuators_used[loop.actuator]}'")
+        actuators_used[loop.actuator] = name
+        if isinstance(loop.setpoint, TargetSetpoint) and s.target is None:
+            fail(f"loops.{name}.setpoint", "a 'target' setpoint needs a [target] table")
+    if s.target is not None and not hasattr(plant, "set_target"):
+        fail("target", f"model '{s.model}' has no movable target")
+
+    bodies = set(plant.body_names) - {""}
+    joints = set(plant.joint_names) - {""}
+    for i, d in enumerate(s.disturbances):
+        if isinstance(d, LoopDisturbance) and d.loop not in s.loops:
+            fail(f"disturbances.{i}.loop", f"unknown loop '{d.loop}'{suggest(d.loop, s.loops)}; "
+                                           f"allowed: {one_of(s.loops)}")
+        if isinstance(d, (Force, Torque)):
+            if d.body not in bodies:
+                fail(f"disturbances.{i}.body", f"unknown body '{d.body}'{suggest(d.body, bodies)}; "
+                                               f"allowed: {one_of(bodies)}")
+            if not any(d.axis):
+                fail(f"disturbances.{i}.axis", "must not be the zero vector")
+        if isinstance(d, JointTorque) and d.joint not in joints:
+            fail(f"disturbances.{i}.joint", f"unknown joint '{d.joint}'{suggest(d.joint, joints)}; "
+                                            f"allowed: {one_of(joints)}")
+        if isinstance(d, Wind) and not any(d.direction):
+            fail(f"disturbances.{i}.direction", "must not be the zero vector")
+
+    for cname, entry in s.controllers.items():
+        kinds = _controllers.CONTROLLER_KINDS
+        if entry.kind not in kinds:
+            fail(f"controllers.{cname}.kind", f"unknown kind '{entry.kind}'{suggest(entry.kind, kinds)}; "
+                                              f"allowed: {one_of(kinds)}")
+        allowed = set(_controllers.controller_options(entry.kind)) - {"dt", "kp", "ki", "kd"}
+        for key in entry.options:
+            if key not in allowed:
+                fail(f"controllers.{cname}.{key}", f"unknown option{suggest(key, allowed)} for kind "
+                                                   f"'{entry.kind}'; allowed: {one_of(allowed)}")
+        for loop_name, overrides in entry.loops.items():
+            if loop_name not in s.loops:
+                fail(f"controllers.{cname}.loops.{loop_name}",
+                     f"unknown loop{suggest(loop_name, s.loops)}; allowed: {one_of(s.loops)}")
+            for key in overrides:
+                if key not in allowed | {"kp", "ki", "kd"}:
+                    fail(f"controllers.{cname}.loops.{loop_name}.{key}",
+                         f"unknown option{suggest(key, allowed)} for kind '{entry.kind}'; "
+                         f"allowed: {one_of(allowed | {'kp', 'ki', 'kd'})}")
+        for loop_name in s.loops:
+            try:  # build once, so a bad value is reported before any simulation
+                _controllers.make_controller(s.controller_spec(cname, loop_name),
+                                             dt=s.physics.control_period)
+            except (ValueError, TypeError) as error:
+                fail(f"controllers.{cname}", f"loop '{loop_name}': {error}")
+
+    metric_names = set(_metrics.STEP_METRICS) | set(_metrics.TRACKING_METRICS)
+    for cname, expectation in s.expect.items():
+        if cname not in s.controllers:
+            fail(f"expect.{cname}", f"unknown controller{suggest(cname, s.controllers)}; "
+                                    f"allowed: {one_of(s.controllers)}")
+        for loop_name, bounds in expectation.loops.items():
+            if loop_name not in s.loops:
+                fail(f"expect.{cname}.{loop_name}", f"unknown loop{suggest(loop_name, s.loops)}; "
+                                                    f"allowed: {one_of(s.loops)} or 'diverged'")
+            if not isinstance(bounds, dict):
+                fail(f"expect.{cname}.{loop_name}", "must be a table of metric bounds")
+            for metric, bound in bounds.items():
+                if metric not in metric_names:
+                    fail(f"expect.{cname}.{loop_name}.{metric}",
+                         f"unknown metric{suggest(metric, metric_names)}; allowed: {one_of(metric_names)}")
+                try:
+                    Bound.model_validate(bound)
+                except ValidationError as error:
+                    inner = config_error(error, s.source)
+                    fail(f"expect.{cname}.{loop_name}.{metric}" + (f".{inner.key}" if inner.key else ""),
+                         inner.message)
+

@@ -1,0 +1,170 @@
+"""Where a sweep's work runs: in this process, on a local process pool, or on Ray.
+
+A backend offers ``map(fn, items)`` (an iterator of results in order; exceptions propagate),
+``run(fn, items)`` (yields ``(item, result)`` as each finishes, ``result`` a
+:class:`Lost` when the worker running it was lost) and ``close(clean=...)``.
+``fn`` must be a module-level function (workers import it by name) that catches
+its own exceptions. Ray is imported only by the Ray backend.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+from typing import Any
+
+from ecpid.errors import ConfigError, one_of
+
+BACKENDS = ("local", "ray")
+
+
+@dataclass(frozen=True)
+class Lost:
+    """The worker running an item died or vanished: the item has no result."""
+
+    why: str
+
+
+class InProcess:
+    """Everything in the calling process, one item after another (``--jobs 1``)."""
+
+    def map(self, fn: Callable, items: Iterable) -> Iterator:
+        return map(fn, items)
+
+    def run(self, fn: Callable, items: Iterable) -> Iterator[tuple[Any, Any]]:
+        for item in items:
+            yield item, fn(item)
+
+    def close(self, *, clean: bool) -> None:
+        pass
+
+
+def _init_worker(initializer: Callable | None, initargs: tuple) -> None:
+    # Ctrl-C is the parent's to handle: it stops the sweep (or study) and ends the workers.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if initializer is not None:
+        initializer(*initargs)
+
+
+def _context():
+    import multiprocessing
+
+    if "forkserver" in multiprocessing.get_all_start_methods():
+        context = multiprocessing.get_context("forkserver")
+        # Workers fork from a clean server (no threads, no MuJoCo state) that imported
+        # the simulation code once, so each worker starts in milliseconds.
+        context.set_forkserver_preload(["ecpid.studies.sweep", "ecpid.studies.tune.study"])
+        return context
+    return multiprocessing.get_context("spawn")
+
+
+class ProcessPool:
+    """A local pool of ``jobs`` worker processes (forkserver, else spawn; never fork,
+    which would copy the parent's threads and open files). ``initializer(*initargs)``
+    runs once in each worker; workers ignore Ctrl-C, which is the parent's."""
+
+    def __init__(self, jobs: int, *, initializer: Callable | None = None, initargs: tuple = ()):
+        from concurrent.futures import ProcessPoolExecutor
+
+        self.jobs = jobs
+        self._pool = ProcessPoolExecutor(max_workers=jobs, mp_context=_context(),
+                                         initializer=_init_worker, initargs=(initializer, initargs))
+
+    def map(self, fn: Callable, items: Iterable) -> Iterator:
+        items = list(items)
+        chunk = max(1, len(items) // (4 * self.jobs))  # few messages, still balanced
+        return self._pool.map(fn, items, chunksize=chunk)
+
+    def run(self, fn: Callable, items: Iterable) -> Iterator[tuple[Any, Any]]:
+        from concurrent.futures import as_completed
+        from concurrent.futures.process import BrokenProcessPool
+
+        futures = {self._pool.submit(fn, item): item for item in items}
+        for future in as_completed(futures):
+            try:
+                result = future.result()
+            except BrokenProcessPool as error:
+                result = Lost(f"worker process died: {error}")
+            yield futures[future], result
+
+    def close(self, *, clean: bool) -> None:
+        if not clean:  # interrupted: running workers would otherwise finish their runs
+            for process in list((getattr(self._pool, "_processes", None) or {}).values()):
+                process.terminate()
+        self._pool.shutdown(wait=clean, cancel_futures=True)
+
+
+def import_ray():
+    """The ``ray`` module, or ConfigError saying how to install it."""
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError("the ray backend needs Ray: pip install 'ecpid[ray]'", argument="backend") from None
+    return ray
+
+
+class Ray:
+    """Ray tasks of one CPU each: on the instance already initialised, else on the
+    cluster at ``RAY_ADDRESS``, else on a new local instance with ``jobs`` CPUs.
+
+    ``map`` runs in the calling process: scenario files are read where they are.
+    """
+
+    def __init__(self, jobs: int):
+        self.ray = import_ray()
+        self.jobs = jobs
+        self._started = False
+        self._pending: list = []
+
+    def map(self, fn: Callable, items: Iterable) -> Iterator:
+        return map(fn, items)
+
+    def run(self, fn: Callable, items: Iterable) -> Iterator[tuple[Any, Any]]:
+        ray = self.ray
+        items = list(items)
+        if not items:  # all stored already: no need to start Ray
+            return
+        if not ray.is_initialized():
+            address = os.environ.get("RAY_ADDRESS")
+            try:
+                if address:
+                    ray.init()  # reads RAY_ADDRESS
+                else:
+                    ray.init(num_cpus=self.jobs, include_dashboard=False, log_to_driver=False)
+            except Exception as error:  # Ray raises several kinds; the user needs one line
+                where = f"the Ray cluster at RAY_ADDRESS={address}" if address else "a local Ray instance"
+                first = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+                raise ConfigError(f"cannot start {where}: {first}", argument="backend") from None
+            self._started = True
+        remote = ray.remote(num_cpus=1, max_retries=0)(fn)
+        items_of = {remote.remote(item): item for item in items}
+        self._pending = list(items_of)
+        while self._pending:
+            # In batches, so a sweep of many runs does not rescan every pending ref per run.
+            ready, self._pending = ray.wait(self._pending, num_returns=min(len(self._pending), 64),
+                                            timeout=0.5)
+            for ref in ready:
+                try:
+                    result = ray.get(ref)
+                except ray.exceptions.RayError as error:  # worker or node lost
+                    result = Lost(f"ray task failed: {type(error).__name__}: {error}")
+                yield items_of.pop(ref), result
+
+    def close(self, *, clean: bool) -> None:
+        for ref in self._pending:
+            self.ray.cancel(ref, force=True)
+        self._pending = []
+        if self._started:
+            self.ray.shutdown()
+            self._started = False
+
+
+def open_backend(name: str, jobs: int):
+    """The backend ``name`` (``local`` or ``ray``) with ``jobs`` workers."""
+    if name == "ray":
+        return Ray(jobs)
+    if name == "local":
+        return InProcess() if jobs == 1 else ProcessPool(jobs)
+    raise ConfigError(f"unknown backend '{name}'; allowed: {one_of(BACKENDS)}", argument="backend")

@@ -1,0 +1,392 @@
+"""Parameter sweeps: many normal scenario runs, in parallel, resumable, in one table.
+
+:func:`sweep` runs the cartesian product of grid values (scenario key paths) and seeds;
+each point is loaded like ``load_scenario`` with the point's values as overrides and
+validated before anything runs. Each finished run is stored at once under
+``<out>/<name>/runs/<hash>.json``, keyed by its full resolved configuration, so running
+the same sweep again computes only what is missing (:class:`SweepResult` describes the
+files and the table).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from ecpid.analysis.metrics import METRICS
+from ecpid.analysis.summary import summarize
+from ecpid.checks import check_positive_int
+from ecpid.errors import ConfigError, argument_error, one_of
+from ecpid.files import output_folder, temporary_path, write_json
+from ecpid.resources import __version__, mujoco_version
+from ecpid.sim.loading import override_texts, toml_value
+from ecpid.sim.results import ControllerRun, ScenarioResult
+from ecpid.sim.runner import run_scenario, select_controllers
+from ecpid.sim.scenario import load_scenario
+from ecpid.studies.backends import BACKENDS, Lost, import_ray, open_backend
+from ecpid.text import progress_bar
+
+TABLE_NAME = "results.parquet"
+_HASH_DIGITS = 16
+
+
+# ---------------------------------------------------------------------- planning
+
+
+@dataclass(frozen=True)
+class Task:
+    """One run: one controller of one validated sweep point; ``record_dir`` is where
+    its files go (None: in memory)."""
+
+    index: int
+    key: str
+    values: tuple[tuple[str, Any], ...]
+    seed: int
+    controller: str
+    scenario: Any
+    config: dict = field(repr=False)
+    record_dir: str | None = None
+
+
+def run_config(scenario, controller: str) -> dict:
+    """The full resolved configuration of one run: what its hash is taken of."""
+    dump = scenario.model_dump(mode="json")
+    # A run of one controller reads no other controller's entry: leaving the others out
+    # lets a sweep over one controller's options compute the other controllers once.
+    dump["controllers"] = {controller: dump["controllers"][controller]}
+    return {"scenario": dump, "controllers": [controller],
+            "ecpid_version": __version__, "mujoco_version": mujoco_version()}
+
+
+def run_hash(config: dict) -> str:
+    """First 16 hex digits of the SHA-256 of ``config`` as canonical JSON."""
+    text = json.dumps(config, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()[:_HASH_DIGITS]
+
+
+def load_point(request: tuple) -> tuple:
+    """Load one sweep point (in a worker, or here): ``request`` is ``(scenario,
+    overrides, overlays, controllers)``. Returns ``(scenario, controllers)`` or
+    ``(None, (message, source, key, argument))``, plain fields any process can send."""
+    name, overrides, overlays, controllers = request
+    try:
+        loaded = load_scenario(name, overrides, overlays=overlays)
+        return loaded, select_controllers(loaded, controllers)
+    except ConfigError as error:
+        return None, (error.message, error.source, error.key, error.argument)
+
+
+def plan_sweep(
+    scenario: str | Path,
+    *,
+    grid: Mapping[str, Sequence[Any]] | None = None,
+    seeds: Sequence[int] | None = None,
+    controllers: Sequence[str] | None = None,
+    overrides: Mapping[str, Any] | Sequence[str] | None = None,
+    overlays: Sequence[str | Path] | None = None,
+    progress: bool = False,
+    mapper=map,
+) -> list[Task]:
+    """Load and validate every point of the sweep; return its runs in table order.
+
+    ``grid`` maps key paths to lists of values (Python values, written as TOML
+    overrides after ``overrides``); ``seeds=None`` keeps the scenario's seed.
+    ``mapper(load_point, requests)`` does the loading (``map`` or a backend's parallel
+    map). Raises ConfigError, naming the point, for the first point that does not validate.
+    """
+    grid = {k: list(v) for k, v in (grid or {}).items()}
+    base = override_texts(overrides)
+    if seeds is not None and "seed" in grid:
+        raise ConfigError("'seed' is both swept by the grid and given as seeds; use one",
+                          argument="grid")
+    if seeds is not None and any(o.split("=", 1)[0].strip() == "seed" for o in base):
+        raise ConfigError("a seed is given both as an override and as seeds; use one", argument="seeds")
+    if seeds is not None and not len(seeds):
+        raise ConfigError("no seeds to run", argument="seeds")
+    for key, values in grid.items():
+        if not values:
+            raise ConfigError(f"{key}: no values to sweep", argument="grid")
+    keys = list(grid)
+    seed_list = list(seeds) if seeds is not None else [None]
+    points = []  # (point overrides, swept values, seed)
+    for point in itertools.product(*(range(len(grid[k])) for k in keys)):
+        point_overrides = [f"{k}={toml_value(grid[k][i])}" for k, i in zip(keys, point)]
+        values = tuple((k, grid[k][i]) for k, i in zip(keys, point) if k != "seed")
+        points += [(point_overrides, values, seed) for seed in seed_list]
+    requests = [(str(scenario), [*base, *point_overrides, *([f"seed={seed}"] if seed is not None else [])],
+                 list(overlays or []), None if controllers is None else list(controllers))
+                for point_overrides, _, seed in points]
+
+    bar = progress_bar(len(points), "validating", unit="point", delay=0.5, enabled=progress)
+    tasks: list[Task] = []
+    try:
+        for (point_overrides, values, seed), (loaded, names) in zip(points, mapper(load_point, requests)):
+            if loaded is None:
+                message, source, key, argument = names
+                where = " ".join([*point_overrides, *([f"seed={seed}"] if seed is not None else [])])
+                raise ConfigError(f"{message} (sweep point {where})" if where else message,
+                                  source=source, key=key, argument=argument)
+            for name in names:
+                config = run_config(loaded, name)
+                tasks.append(Task(len(tasks), run_hash(config), values, loaded.seed, name, loaded, config))
+            bar.update(1)
+    finally:
+        bar.close()
+    return tasks
+
+
+# ----------------------------------------------------------------------- running
+
+
+def run_task(task: Task) -> dict:
+    """Run one task (in a worker) and return its stored document; an exception from
+    the run becomes the document's ``error`` and the sweep goes on."""
+    document = _document(task, None)
+    try:
+        result = run_scenario(task.scenario, [task.controller], out=task.record_dir,
+                              recording=task.record_dir is not None or None)
+    except Exception as error:  # a failed run is a result of the sweep, not its end
+        document["error"] = f"{type(error).__name__}: {error}"
+        return document
+    if result.interrupted:  # only in-process (jobs=1): workers ignore SIGINT
+        raise KeyboardInterrupt
+    document["results"] = result.to_dict()
+    return document
+
+
+def _document(task: Task, error: str | None) -> dict:
+    """A run's stored document (without results yet); one without results is never stored."""
+    return {"hash": task.key, "seed": task.seed, "controller": task.controller,
+            "config": task.config, "error": error, "results": None}
+
+
+def _stored(task: Task, runs_dir: Path) -> dict | None:
+    """The stored document of ``task`` if it is complete and of the same configuration."""
+    path = runs_dir / f"{task.key}.json"
+    try:
+        document = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if document.get("config") != task.config:  # a hash collision must not reuse a stale run
+        return None
+    if task.record_dir is not None and not (Path(task.record_dir) / task.scenario.name
+                                            / "recording.rrd").is_file():
+        return None
+    return document
+
+
+# ------------------------------------------------------------------------ results
+
+
+@dataclass
+class SweepRun:
+    """One row of the sweep: one controller of one grid point and seed.
+
+    ``result`` is the run as the store holds it (``ScenarioResult.from_dict``: metrics,
+    no traces), None when it raised (``error``) or was not run.
+    """
+
+    values: dict[str, Any]
+    seed: int
+    controller: str
+    hash: str
+    result: ScenarioResult | None
+    error: str | None
+
+    @property
+    def run(self) -> ControllerRun | None:
+        return None if self.result is None else self.result.runs[self.controller]
+
+
+def table_rows(runs: Sequence[SweepRun], loops: Sequence[str]) -> list[dict]:
+    """The table's rows: swept values, ``seed``, ``controller``, ``<loop>.<metric>`` for
+    every metric of every loop (None where it does not exist), ``diverged``,
+    ``diverged_at``, ``reason``, ``error``, ``hash``."""
+    rows = []
+    for sweep_run in runs:
+        run = sweep_run.run
+        row: dict[str, Any] = dict(sweep_run.values)
+        row["seed"] = sweep_run.seed
+        row["controller"] = sweep_run.controller
+        for loop in loops:
+            metrics = run.metrics.get(loop, {}) if run is not None else {}
+            for metric in METRICS:
+                value = metrics.get(metric)
+                row[f"{loop}.{metric}"] = None if value is None or value != value else float(value)
+        row["diverged"] = run.diverged if run is not None else None
+        row["diverged_at"] = run.diverged_at if run is not None else None
+        row["reason"] = run.reason if run is not None else None
+        row["error"] = sweep_run.error
+        row["hash"] = sweep_run.hash
+        rows.append(row)
+    return rows
+
+
+def write_table(rows: list[dict], path: Path, swept: Sequence[str]) -> None:
+    """Write the rows as Parquet, atomically, with fixed column types."""
+    import pyarrow as pa  # Parquet only when a table is written
+    import pyarrow.parquet as pq
+
+    columns = list(rows[0]) if rows else []
+    arrays = {}
+    for name in columns:
+        values = [row[name] for row in rows]
+        if name in swept:
+            try:
+                arrays[name] = pa.array(values)
+            except (pa.ArrowInvalid, pa.ArrowTypeError):  # mixed kinds: keep the text
+                arrays[name] = pa.array([json.dumps(v) if not isinstance(v, str) else v for v in values])
+        elif name == "seed":
+            arrays[name] = pa.array(values, pa.int64())
+        elif name == "diverged":
+            arrays[name] = pa.array(values, pa.bool_())
+        elif name in ("controller", "reason", "error", "hash"):
+            arrays[name] = pa.array(values, pa.string())
+        else:
+            arrays[name] = pa.array(values, pa.float64())
+    tmp = temporary_path(path)
+    pq.write_table(pa.table(arrays), tmp)
+    os.replace(tmp, path)
+
+
+@dataclass
+class SweepResult:
+    """What a sweep produced, in ``folder`` (``<out>/<name>``).
+
+    ``runs`` and ``rows`` are in table order (grid, first key slowest; seed; controller).
+    Files: ``runs/<hash>.json`` per finished run (``{"hash", "seed", "controller",
+    "config", "error", "results"}``, ``results`` its ``results.json`` document,
+    ``config`` what the hash is taken of: the validated scenario with the other
+    controllers left out, the controller, the ecpid and MuJoCo versions); with
+    ``record``, ``runs/<hash>/<scenario>/{results.json,recording.rrd}``; and ``table``,
+    ``results.parquet`` (the rows; swept columns hold the values, as JSON text if a
+    column mixes kinds). Counts are of runs (distinct configurations; rows of equal
+    configuration share one run).
+    """
+
+    folder: Path
+    table: Path
+    runs: list[SweepRun]
+    rows: list[dict]
+    summary: dict[str, dict]
+    computed: int  # runs simulated and stored by this call
+    cached: int  # runs found stored
+    failed: int  # runs that raised (not stored)
+    lost: int  # runs whose worker was lost (not stored)
+
+
+def default_jobs() -> int:
+    """The cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
+def sweep(
+    scenario: str | Path,
+    *,
+    grid: Mapping[str, Sequence[Any]] | None = None,
+    seeds: Sequence[int] | None = None,
+    controllers: Sequence[str] | None = None,
+    overrides: Mapping[str, Any] | Sequence[str] | None = None,
+    overlays: Sequence[str | Path] | None = None,
+    jobs: int | None = None,
+    backend: str = "local",
+    out: str | Path = "runs",
+    name: str | None = None,
+    record: bool = False,
+    progress: bool = False,
+    limit: int | None = None,
+) -> SweepResult:
+    """Validate every point, run what is not stored yet, write the table.
+
+    ``grid``: key path -> values; ``seeds``: the seeds of every point (None: the
+    scenario's); ``controllers``, ``overrides`` and ``overlays`` apply to every run.
+    ``jobs`` workers (default: all cores; 1 runs here) on ``backend`` (``local`` or
+    ``ray``); results go to ``<out>/<name>`` (default name ``<scenario>-sweep``), with a
+    recording per run if ``record``. ``limit`` computes at most that many missing runs
+    (the others' rows say ``error = "not run"``). A Ctrl-C stops the sweep
+    (KeyboardInterrupt); the finished runs stay stored.
+    """
+    try:
+        jobs = default_jobs() if jobs is None else check_positive_int("jobs", jobs)
+    except ValueError as error:
+        raise argument_error("jobs", error) from None
+    if backend not in BACKENDS:
+        raise ConfigError(f"unknown backend '{backend}'; allowed: {one_of(BACKENDS)}", argument="backend")
+    if name is not None:
+        output_folder(out, name)  # a bad name or folder is found before any work
+    if backend == "ray":
+        import_ray()  # a missing extra is bad input, found before any work
+
+    pool = open_backend(backend, jobs)
+    clean = False
+    try:
+        tasks = plan_sweep(scenario, grid=grid, seeds=seeds, controllers=controllers, overrides=overrides,
+                           overlays=overlays, progress=progress, mapper=pool.map)
+        folder = output_folder(out, name if name is not None else f"{tasks[0].scenario.name}-sweep")
+        runs_dir = folder / "runs"
+        runs_dir.mkdir(exist_ok=True)
+        if record:
+            tasks = [replace(t, record_dir=str(runs_dir / t.key)) for t in tasks]
+
+        documents: dict[int, dict] = {}
+        missing = []
+        for task in tasks:
+            stored = _stored(task, runs_dir)
+            if stored is None:
+                missing.append(task)
+            else:
+                documents[task.index] = stored
+        cached = len({tasks[i].key for i in documents})
+        done_rows = len(documents)
+        # Points that resolve to the same configuration (same hash) share one run.
+        sharing: dict[str, list[Task]] = {}
+        for task in missing:
+            sharing.setdefault(task.key, []).append(task)
+        unique = [same[0] for same in sharing.values()]
+        to_run = unique if limit is None else unique[:limit]
+        for task in unique[len(to_run):]:
+            for same in sharing[task.key]:
+                documents[same.index] = _document(same, "not run")
+
+        bar = progress_bar(len(tasks), folder.name, unit="run", delay=0.5, leave=True,
+                           initial=done_rows, enabled=progress)
+        computed = lost = failed = 0
+        try:
+            for task, document in pool.run(run_task, to_run):
+                if isinstance(document, Lost):
+                    document = _document(task, document.why)
+                    lost += 1
+                elif document["error"] is None:
+                    write_json(runs_dir / f"{task.key}.json", document, indent=1)
+                    computed += 1
+                else:  # not stored: the next run of the sweep tries it again
+                    failed += 1
+                for same in sharing[task.key]:
+                    documents[same.index] = document
+                bar.update(len(sharing[task.key]))
+        finally:
+            bar.close()
+        clean = True
+    finally:
+        pool.close(clean=clean)
+
+    runs = [SweepRun(dict(t.values), t.seed, t.controller, t.key,
+                     None if documents[t.index]["results"] is None
+                     else ScenarioResult.from_dict(documents[t.index]["results"], t.scenario),
+                     documents[t.index]["error"]) for t in tasks]
+    loops: list[str] = []
+    for task in tasks:
+        loops += [loop for loop in task.scenario.loops if loop not in loops]
+    rows = table_rows(runs, loops)
+    table = folder / TABLE_NAME
+    write_table(rows, table, [k for k in (grid or {}) if k != "seed"])
+    return SweepResult(folder, table, runs, rows, summarize(rows), computed, cached, failed, lost)

@@ -1,0 +1,138 @@
+"""Where a study lives: the Optuna storage, heartbeats of running trials, and a Ctrl-C shield.
+
+The storage is any SQLAlchemy URL Optuna's ``RDBStorage`` takes (``sqlite:///path.db``,
+``postgresql://...``), by default ``sqlite:///<folder>/study.db``. Several processes or
+machines can work on one study by pointing at one database (a server such as PostgreSQL
+for machines; SQLite, opened here in write-ahead-log mode, only on a local disk). A trial
+left RUNNING by a killed process is failed once its heartbeat is older than
+``GRACE_PERIOD_S``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+import warnings
+from pathlib import Path
+
+from ecpid.errors import ConfigError
+
+#: Seconds between heartbeats of running trials, and age after which a trial
+#: without one is failed (its process is gone).
+HEARTBEAT_INTERVAL_S = 10
+GRACE_PERIOD_S = 60
+
+
+def default_storage(folder: Path) -> str:
+    """The storage URL of a study written into ``folder``: ``sqlite:///<folder>/study.db``."""
+    return f"sqlite:///{(Path(folder) / 'study.db').resolve()}"
+
+
+def open_storage(url: str):
+    """Optuna ``RDBStorage`` at ``url`` with heartbeats; ConfigError on argument
+    ``storage`` if it cannot open."""
+    import optuna  # slow to import: only a study loads it
+
+    sqlite = url.startswith("sqlite")
+    engine_kwargs = {"connect_args": {"timeout": 60}} if sqlite else None
+    try:
+        storage = optuna.storages.RDBStorage(url, engine_kwargs=engine_kwargs,
+                                             heartbeat_interval=HEARTBEAT_INTERVAL_S,
+                                             grace_period=GRACE_PERIOD_S)
+    except Exception as error:
+        raise ConfigError(f"cannot open storage '{url}': {type(error).__name__}: {error}",
+                          argument="storage") from None
+    if sqlite:
+        import sqlalchemy  # optuna's dependency, loaded with it
+
+        # A trial writes a dozen small transactions; with the default rollback journal each
+        # waits for a disk sync (~10 ms here). Write-ahead logging without a sync per commit
+        # survives a crash of the process (a power cut may lose the last trials, not the file).
+        def _pragmas(connection, _record):
+            cursor = connection.cursor()
+            cursor.execute("PRAGMA journal_mode=WAL")
+            cursor.execute("PRAGMA synchronous=NORMAL")
+            cursor.close()
+
+        sqlalchemy.event.listen(storage.engine, "connect", _pragmas)
+        storage.engine.dispose()  # connections opened before the listener get it too
+    return storage
+
+
+def quiet_optuna() -> None:
+    """Optuna's log at WARNING, and none of the warnings a study here would print anyway."""
+    import optuna  # slow to import: only a study loads it
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+    # The study records the heartbeats itself (ask-and-tell, not Study.optimize).
+    warnings.filterwarnings("ignore", message="Heartbeat of storage is supposed to be used with Study.optimize")
+
+
+class Heartbeat:
+    """Records the heartbeat of this process's running trials every ``HEARTBEAT_INTERVAL_S``."""
+
+    def __init__(self, storage):
+        self.storage = storage
+        self.trial_ids: set[int] = set()
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._beat, daemon=True, name="ecpid-tune-heartbeat")
+        self._thread.start()
+
+    def add(self, trial_id: int) -> None:
+        """Beat for ``trial_id`` now and from now on."""
+        self.storage.record_heartbeat(trial_id)  # at once: a trial with none is never failed
+        with self._lock:
+            self.trial_ids.add(trial_id)
+
+    def discard(self, trial_id: int) -> None:
+        """Stop beating for ``trial_id`` (it is finished)."""
+        with self._lock:
+            self.trial_ids.discard(trial_id)
+
+    def _beat(self) -> None:
+        while not self._stop.wait(HEARTBEAT_INTERVAL_S):
+            with self._lock:
+                ids = list(self.trial_ids)
+            for trial_id in ids:
+                with contextlib.suppress(Exception):  # a finished trial, a busy database
+                    self.storage.record_heartbeat(trial_id)
+
+    def close(self) -> None:
+        """Stop the heartbeat thread."""
+        self._stop.set()
+        self._thread.join(timeout=2 * HEARTBEAT_INTERVAL_S)  # a daemon: never hang on it
+
+
+class InterruptShield:
+    """Holds a Ctrl-C back while the study's database is written, then raises it.
+
+    A KeyboardInterrupt raised inside a SQLite transaction can leave the connection
+    locked, and the clean-up (failing the trials in flight) would then wait on it.
+    Outside the shield (while trials are simulated) Ctrl-C acts at once. Only the main
+    thread can hold signals; elsewhere the shield does nothing.
+    """
+
+    def __init__(self):
+        self.depth = 0
+        self.pending = False
+
+    def __enter__(self):
+        if self.depth == 0 and threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._hold)
+        self.depth += 1
+        return self
+
+    def _hold(self, signum, frame):
+        self.pending = True
+
+    def __exit__(self, *exc):
+        self.depth -= 1
+        if self.depth == 0 and threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, self._previous)
+            if self.pending and exc[0] is None:
+                self.pending = False
+                raise KeyboardInterrupt
+        return False

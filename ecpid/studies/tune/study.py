@@ -1,0 +1,267 @@
+"""``tune``: one resumable tuning study, from the scenario to the tuned overlay and its check.
+
+``tune(scenario, controller)`` searches the controller's parameters (``space``) for the
+smallest objective (``objectives``) in a stored Optuna study (``storage``, ``optimize``)
+and writes the files of ``outputs`` into ``<out>/<study>/``. A trial runs a candidate at
+each seed (:func:`evaluate`, :class:`TrialEvaluator`; the median of ``evaluation``), with
+``jobs`` > 1 in worker processes (own interpreters, so MuJoCo runs in parallel; Optuna's
+thread-based ``n_jobs`` would not). At the end the source controller as shipped and the
+tuned one loaded through the overlay run at the same seeds: :meth:`TuneResult.table`
+compares them.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+import shlex
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ecpid.checks import check_positive_int
+from ecpid.errors import ConfigError, argument_error
+from ecpid.files import output_folder, write_atomic, write_json
+from ecpid.resources import __version__, mujoco_version
+from ecpid.sim.loading import override_texts
+from ecpid.sim.runner import run_scenario
+from ecpid.sim.scenario import load_scenario
+from ecpid.sim.schema import ControllerEntry, Scenario
+from ecpid.studies.tune.defaults import DEFAULT_OBJECTIVE, DEFAULT_OUT, DEFAULT_SEEDS, DEFAULT_TRIALS
+from ecpid.studies.tune.evaluation import Evaluation, Workers
+from ecpid.studies.tune.objectives import ERROR_SCORE, check_objective, score
+from ecpid.studies.tune.optimize import open_study, optimize
+from ecpid.studies.tune.outputs import COMPARISON_METRICS, evaluation_summary, overlay_text
+from ecpid.studies.tune.space import SearchSpace
+from ecpid.studies.tune.storage import default_storage, open_storage, quiet_optuna
+from ecpid.text import format_number, layout_table
+
+
+@dataclass
+class TuneResult:
+    """What a ``tune`` call produced; its files are in ``folder``."""
+
+    study_name: str
+    storage: str
+    folder: Path
+    scenario: str
+    controller: str
+    name: str
+    objective: str
+    seeds: list[int]
+    loops: list[str]
+    trials_finished: int
+    best_number: int
+    best_value: float
+    best_params: dict[str, float]
+    entry: dict
+    overlay_path: Path
+    history_path: Path
+    summary_path: Path
+    default: Evaluation
+    tuned: Evaluation
+
+    def table(self) -> str:
+        """Default-versus-tuned table: objective, diverged seeds and median metrics per loop."""
+        k = len(self.seeds)
+        header = ["loop", "metric", f"{self.controller} (default)", f"{self.name} (tuned)"]
+        rows = [["-", f"{self.objective} objective", format_number(self.default.value),
+                 format_number(self.tuned.value)],
+                ["-", "diverged seeds", f"{sum(self.default.diverged)}/{k}", f"{sum(self.tuned.diverged)}/{k}"]]
+        for loop in self.loops:
+            for metric in COMPARISON_METRICS:
+                rows.append([loop, metric, format_number(self.default.median(loop, metric)),
+                             format_number(self.tuned.median(loop, metric))])
+        return layout_table(header, rows)
+
+
+def evaluate(scenario: Scenario, controller: str, seeds: Sequence[int], objective: str) -> Evaluation:
+    """Run ``controller`` of ``scenario`` at each seed (in memory) and score the runs.
+
+    A run that raises scores ``ERROR_SCORE`` with its error kept; a Ctrl-C raises
+    KeyboardInterrupt (a partial run is not a result).
+    """
+    evaluation = Evaluation(seeds=list(seeds))
+    started = time.perf_counter()
+    for seed in seeds:
+        try:
+            result = run_scenario(scenario, [controller], seed=int(seed))
+        except Exception as error:  # a bad trial must not end the study
+            evaluation.scores.append(ERROR_SCORE)
+            evaluation.diverged.append(False)
+            evaluation.errors.append(f"{type(error).__name__}: {error}")
+            evaluation.metrics.append({})
+            continue
+        if result.interrupted:
+            raise KeyboardInterrupt
+        run = result.runs[controller]
+        try:
+            value = score(result.scenario, run, objective)
+            error_text = None
+        except Exception as error:
+            value, error_text = ERROR_SCORE, f"{type(error).__name__}: {error}"
+        evaluation.scores.append(value)
+        evaluation.diverged.append(run.diverged)
+        evaluation.errors.append(error_text)
+        evaluation.metrics.append(run.metrics)
+    evaluation.wall_s = time.perf_counter() - started
+    return evaluation
+
+
+@dataclass(frozen=True)
+class TrialEvaluator:
+    """Evaluates a candidate table (``[controllers.<name>]`` as a dict) as controller
+    ``name`` of ``scenario`` at ``seeds``; picklable, for worker processes."""
+
+    scenario: Scenario
+    name: str
+    seeds: tuple[int, ...]
+    objective: str
+
+    def __call__(self, entry: dict) -> Evaluation:
+        """The candidate's evaluation; a bad value fails its runs, not the call."""
+        candidate = ControllerEntry.model_validate(entry)  # values are checked when the run builds it
+        scenario = self.scenario.model_copy(
+            update={"controllers": {**self.scenario.controllers, self.name: candidate}})
+        return evaluate(scenario, self.name, self.seeds, self.objective)
+
+
+def tune(
+    scenario: str | Path,
+    controller: str,
+    *,
+    name: str | None = None,
+    objective: str = DEFAULT_OBJECTIVE,
+    trials: int = DEFAULT_TRIALS,
+    seeds: int = DEFAULT_SEEDS,
+    storage: str | None = None,
+    study: str | None = None,
+    jobs: int = 1,
+    out: str | Path = DEFAULT_OUT,
+    sampler_seed: int = 0,
+    overrides: Mapping[str, Any] | Sequence[str] = (),
+    overlays: Sequence[str | Path] = (),
+    command: str | None = None,
+    progress: bool = False,
+) -> TuneResult:
+    """Tune ``controller`` of ``scenario`` until ``trials`` trials are finished in the study,
+    then write ``tuned.toml``, ``trials.csv`` and ``summary.json`` and compare default and tuned.
+
+    The scenario is loaded like ``ecpid run`` loads it, with ``overrides`` (``key.path=value``
+    texts or a mapping) and ``overlays``. Each trial is the median of the ``objective`` over
+    seeds ``0..seeds-1``; ``jobs`` trials are evaluated at a time; ``sampler_seed`` seeds TPE.
+    The study is ``study`` (default ``<scenario>-<name>-<objective>``) in ``storage`` (an
+    SQLAlchemy URL, default ``sqlite:///<out>/<study>/study.db``); the tuned controller is
+    ``name`` (default ``<controller>_tuned``). The overlay's header records ``command``, by
+    default the ``ecpid tune`` command line of these arguments (:func:`tune_command`).
+    ``progress`` shows a bar on stderr. Bad arguments are ConfigErrors naming them;
+    Ctrl-C fails the trials in flight, writes ``trials.csv`` and raises KeyboardInterrupt.
+    """
+    import optuna  # slow to import: only a study loads it
+
+    for argument, value in (("trials", trials), ("seeds", seeds), ("jobs", jobs)):
+        try:
+            check_positive_int(argument, value)
+        except ValueError as error:
+            raise argument_error(argument, error) from None
+    if isinstance(sampler_seed, bool) or not isinstance(sampler_seed, int) or sampler_seed < 0:
+        raise ConfigError(f"must be an integer >= 0 (got {sampler_seed!r})", argument="sampler_seed")
+    texts = override_texts(overrides)
+    base = load_scenario(scenario, texts, overlays=list(overlays))
+    check_objective(base, objective)
+    space = SearchSpace(base, controller)
+    name = name or f"{controller}_tuned"
+    if name == controller:
+        raise ConfigError(f"the tuned controller needs a name other than '{controller}'", argument="name")
+    if not re.fullmatch(r"[A-Za-z0-9_-]+", name):
+        raise ConfigError(f"must be letters, digits, '_' or '-', got '{name}'", argument="name")
+    seed_list = list(range(seeds))
+    study_name = study or f"{base.name}-{name}-{objective}"
+    folder = _study_folder(out, study_name)
+    storage_url = storage or default_storage(folder)
+    quiet_optuna()
+    rdb = open_storage(storage_url)
+
+    settings = {"scenario": base.name, "scenario_fingerprint": _fingerprint(base, controller),
+                "controller": controller, "name": name, "objective": objective, "seeds": seed_list,
+                "space": space.describe()}
+    optuna_study = open_study(rdb, study_name, settings, sampler_seed)
+    evaluator = TrialEvaluator(base, name, tuple(seed_list), objective)
+    history_path = folder / "trials.csv"
+    with Workers(jobs, evaluator) as workers:
+        optimize(optuna_study, rdb, space, workers.map, trials=trials, jobs=jobs, sampler_seed=sampler_seed,
+                 seeds=seed_list, history_path=history_path, progress=progress)
+
+    best = optuna_study.best_trial
+    entry = space.entry(best.params)
+    finished = len(optuna_study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)))
+    overlay_path = folder / "tuned.toml"
+    header = [
+        f"Tuned by ecpid tune (ecpid {__version__}, optuna {optuna.__version__}, MuJoCo {mujoco_version()}):",
+        f"controller '{name}' is '{controller}' of {base.name} with the best of {finished} finished",
+        f"trials (#{best.number}): objective '{objective}' = {best.value!r},",
+        f"the median over seeds {seed_list[0]}..{seed_list[-1]}. Command:",
+        "  " + (command or tune_command(scenario, controller, name=name, objective=objective, trials=trials,
+                                        seeds=seeds, jobs=jobs, sampler_seed=sampler_seed,
+                                        overrides=texts, overlays=overlays)),
+        f"Run it: ecpid run {base.name} --overlay THIS_FILE --controllers {name}"
+        + (" (with the same --set/--overlay options)" if texts or overlays else ""),
+    ]
+    write_atomic(overlay_path, overlay_text(name, entry, header))
+
+    default = evaluate(base, controller, seed_list, objective)
+    replay = load_scenario(scenario, texts, overlays=[*overlays, overlay_path])
+    tuned = evaluate(replay, name, seed_list, objective)
+    result = TuneResult(
+        study_name=study_name, storage=storage_url, folder=folder, scenario=base.name,
+        controller=controller, name=name, objective=objective, seeds=seed_list, loops=list(base.loops),
+        trials_finished=finished, best_number=best.number, best_value=float(best.value),
+        best_params=space.values(best.params), entry=entry, overlay_path=overlay_path,
+        history_path=history_path, summary_path=folder / "summary.json", default=default, tuned=tuned)
+    summary = {
+        "study": study_name, "storage": storage_url, **settings, "trials_finished": finished,
+        "sampler_seed": sampler_seed, "best": {"number": best.number, "value": best.value,
+                                               "params": result.best_params},
+        "default": evaluation_summary(default, result.loops),
+        "tuned": evaluation_summary(tuned, result.loops),
+    }
+    write_json(result.summary_path, summary)
+    return result
+
+
+def tune_command(scenario: str | Path, controller: str, *, name: str, objective: str, trials: int, seeds: int,
+                 jobs: int = 1, sampler_seed: int = 0, overrides: Sequence[str] = (),
+                 overlays: Sequence[str | Path] = ()) -> str:
+    """The ``ecpid tune`` command line that reproduces a study (where it is stored aside)."""
+    parts = ["ecpid", "tune", str(scenario), "--controller", controller, "--name", name,
+             "--objective", objective, "--trials", str(trials), "--seeds", str(seeds)]
+    if jobs != 1:
+        parts += ["--jobs", str(jobs)]
+    if sampler_seed != 0:
+        parts += ["--sampler-seed", str(sampler_seed)]
+    for o in overrides:
+        parts += ["--set", o]
+    for o in overlays:
+        parts += ["--overlay", str(o)]
+    return shlex.join(parts)
+
+
+def _study_folder(out: str | Path, study: str) -> Path:
+    """``out/study``, created and proven writable; ConfigError on argument ``study`` for a
+    name that is no plain folder name."""
+    try:
+        return output_folder(out, study)
+    except ConfigError as error:
+        if error.argument == "name":  # output_folder's own argument: here the study's name
+            raise ConfigError(error.message, argument="study") from None
+        raise
+
+
+def _fingerprint(scenario: Scenario, controller: str) -> str:
+    """A hash of everything in ``scenario`` that a trial's runs depend on (16 hex digits)."""
+    dump = scenario.model_dump(mode="json", exclude={"controllers", "expect"})
+    dump["source_controller"] = scenario.controllers[controller].model_dump(mode="json")
+    return hashlib.sha256(json.dumps(dump, sort_keys=True).encode()).hexdigest()[:16]

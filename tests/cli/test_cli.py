@@ -1,0 +1,168 @@
+"""The ``ecpid`` command: exit codes, one-line errors, ``list``, ``run``, ``check``, interruption.
+
+Most tests run twice: in this process through ``ecpid.__main__.main`` (fast), and as the
+real program in a subprocess (``python -m ecpid``, marked slow).
+"""
+
+import argparse
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from ecpid.__main__ import COMMANDS
+from ecpid.cli.parser import build_parser, flag, run_commands
+from ecpid.errors import ConfigError
+
+ECPID = [sys.executable, "-m", "ecpid"]
+
+
+def _one_clear_line(proc):
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
+    return lines[0]
+
+
+def test_help_and_version(ecpid):
+    help_text = ecpid("--help")
+    assert help_text.returncode == 0
+    assert all(name in help_text.stdout for name in ("list", "run", "check", "sweep", "view"))
+    out = ecpid("--version")
+    assert out.returncode == 0 and out.stdout.startswith("ecpid ")
+    assert ecpid().returncode == 0  # no command: the help
+
+
+def test_list_shows_shipped_scenarios_with_descriptions(ecpid):
+    out = ecpid("list")
+    assert out.returncode == 0
+    assert "pan_tilt_paper" in out.stdout and "Authors' pan-tilt tracking" in out.stdout
+
+
+def test_unknown_scenario_exits_2_and_lists_available(ecpid):
+    line = _one_clear_line(ecpid("run", "ackerman_paper", "--no-record"))
+    assert "did you mean 'ackermann_paper'" in line and "pan_tilt_step" in line
+
+
+def test_malformed_toml_exits_2(ecpid, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = \n")
+    line = _one_clear_line(ecpid("run", str(bad)))
+    assert str(bad) in line and "malformed TOML" in line
+
+
+def test_unknown_key_and_wrong_type_exit_2(ecpid, write_scenario):
+    path = write_scenario(extra="speling = 1\n")
+    assert "unknown key 'speling'" in _one_clear_line(ecpid("run", str(path)))
+    path = write_scenario()
+    line = _one_clear_line(ecpid("run", str(path), "--set", "physics.control_period=abc"))
+    assert "physics.control_period" in line
+
+
+def test_control_period_not_a_multiple_exits_2(ecpid, write_scenario):
+    line = _one_clear_line(ecpid("run", str(write_scenario()), "--set", "physics.control_period=0.0105"))
+    assert "integer multiple" in line
+
+
+def test_unknown_controller_exits_2(ecpid, write_scenario):
+    line = _one_clear_line(ecpid("run", str(write_scenario()), "--controllers", "pid,pdi"))
+    assert "did you mean 'pid'" in line and "--controllers: " in line
+    line = _one_clear_line(ecpid("run", str(write_scenario()), "--controllers", ","))
+    assert "--controllers: no controller named" in line
+
+
+def test_unwritable_output_folder_is_reported_before_simulating(ecpid, write_scenario, tmp_path, monkeypatch):
+    from ecpid.sim import runner
+
+    def must_not_run(*args, **kwargs):
+        raise AssertionError("simulated before checking the output folder")
+
+    monkeypatch.setattr(runner, "run_scenario", must_not_run)  # in this process only
+    blocker = tmp_path / "not_a_folder"
+    blocker.write_text("")
+    line = _one_clear_line(ecpid("run", str(write_scenario()), "--out", str(blocker)))
+    assert "not writable" in line
+
+
+def test_run_writes_results_and_recording(ecpid, write_scenario, tmp_path):
+    out = ecpid("run", str(write_scenario(duration=0.3)), "--out", str(tmp_path), "--controllers", "pid,pid_aw")
+    assert out.returncode == 0, out.stderr
+    doc = json.loads((tmp_path / "pan_test" / "results.json").read_text())
+    assert set(doc) >= {"scenario", "seed", "ecpid_version", "mujoco_version", "controllers"}
+    assert set(doc["controllers"]) == {"pid", "pid_aw"}
+    run = doc["controllers"]["pid"]
+    assert set(run) >= {"diverged", "diverged_at", "reason", "wall_time_s", "loops"}
+    assert "rms_error" in run["loops"]["pan"]
+    assert (tmp_path / "pan_test" / "recording.rrd").stat().st_size > 0
+    assert "rms_error" in out.stdout and "pid_aw" in out.stdout
+
+
+def test_run_options_change_the_scenario_and_no_record_skips_the_recording(ecpid, write_scenario, tmp_path):
+    out = ecpid("run", str(write_scenario()), "--out", str(tmp_path), "--controllers", "pid", "--no-record",
+                "--seed", "9", "--duration", "0.2", "--set", "loops.pan.gains.kp=3.0")
+    assert out.returncode == 0, out.stderr
+    doc = json.loads((tmp_path / "pan_test" / "results.json").read_text())
+    assert doc["seed"] == 9 and doc["overrides"] == ["loops.pan.gains.kp=3.0", "seed=9", "duration=0.2"]
+    assert doc["controllers"]["pid"]["steps"] == 20
+    assert not (tmp_path / "pan_test" / "recording.rrd").exists() and "recording:" not in out.stdout
+
+
+def test_check_exits_1_when_an_expectation_fails(ecpid, write_scenario):
+    met = write_scenario(name="met", extra="[expect.pid.pan]\nrms_error = { max = 1.0 }\n")
+    unmet = write_scenario(name="unmet", extra="[expect.pid.pan]\nrms_error = { max = 0.01 }\n")
+    out = ecpid("check", str(met), "--controllers", "pid")
+    assert out.returncode == 0, out.stderr
+    assert "met: all expectations met" in out.stdout
+    out = ecpid("check", str(met), str(unmet), "--controllers", "pid")
+    assert out.returncode == 1, out.stderr
+    assert "FAILED expectations of unmet:" in out.stdout and "rms_error" in out.stdout
+
+
+def test_library_arguments_are_shown_as_their_flags(capsys):
+    assert flag("jobs") == "--jobs" and flag("seed_list") == "--seed-list"
+
+    class Fails:
+        @staticmethod
+        def add_parser(subparsers):
+            p = subparsers.add_parser("fail")
+            p.add_argument("--argument")
+            p.set_defaults(handler=lambda args: (_ for _ in ()).throw(
+                ConfigError("must be at least 1", argument=args.argument)))
+
+    for argument, shown in (("seed_list", "--seed-list"), ("--name", "--name")):
+        assert run_commands([Fails], ["fail", f"--argument={argument}"]) == 2
+        assert capsys.readouterr().err == f"ecpid: error: {shown}: must be at least 1\n"
+    parser = build_parser(COMMANDS)
+    assert isinstance(parser, argparse.ArgumentParser) and parser.prog == "ecpid"
+
+
+@pytest.mark.slow
+def test_ctrl_c_leaves_readable_recording_and_interrupted_results(tmp_path):
+    from rerun.chunk import RrdReader
+
+    # A shell that started pytest in the background ignores SIGINT, and children inherit
+    # that; restore the default so the child sees Ctrl-C as a terminal user's run would.
+    # The run is made far longer than the test waits, so it cannot finish first.
+    proc = subprocess.Popen([*ECPID, "run", "ackermann_paper", "--set", "duration=3000",
+                             "--out", str(tmp_path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    rrd = tmp_path / "ackermann_paper" / "recording.rrd"
+    deadline = time.monotonic() + 60
+    while not (rrd.exists() and rrd.stat().st_size > 0) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert rrd.exists(), "the run never started its recording"
+    time.sleep(1.0)  # inside the first controller's 30000 control steps
+    assert proc.poll() is None, "the run ended before it could be interrupted"
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    doc = json.loads((tmp_path / "ackermann_paper" / "results.json").read_text())
+    assert doc["interrupted"] is True
+    assert any(c["interrupted"] for c in doc["controllers"].values())
+    RrdReader(rrd).store().stream().to_chunks()  # readable: the footer was written

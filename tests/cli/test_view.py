@@ -1,0 +1,67 @@
+"""``ecpid view``: the hint without a display, a missing recording, and ``--web`` on localhost."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+
+import pytest
+
+from ecpid.__main__ import main
+from ecpid.sim.runner import run_scenario
+from ecpid.sim.scenario import load_scenario
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    """A short recording (no camera images): the run folder and its ``recording.rrd``."""
+    out = tmp_path_factory.mktemp("view")
+    run_scenario(load_scenario("pan_tilt_paper", ["duration=0.2"]), ["pid"], out=out, recording=True,
+                 recording_options={"cameras": ()})
+    return out / "pan_tilt_paper" / "recording.rrd"
+
+
+def test_view_without_display_says_how(recording, monkeypatch, capsys):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr(sys, "platform", "linux")
+    folder = os.path.dirname(recording)
+    assert main(["view", folder]) == 1
+    out = capsys.readouterr().out
+    assert "ecpid view --web" in out and "http://127.0.0.1:9090" in out
+    assert main(["view", os.path.join(folder, "missing.rrd")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "missing.rrd: no recording here" in err[0]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_view_web_serves_the_recording_on_localhost(recording):
+    port, grpc_port = _free_port(), _free_port()
+    process = subprocess.Popen(
+        [sys.executable, "-m", "ecpid", "view", "--web", str(recording),
+         "--port", str(port), "--grpc-port", str(grpc_port)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline, status = time.monotonic() + 30.0, None
+        while time.monotonic() < deadline and status is None:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2) as response:
+                    status = response.status
+            except OSError:
+                assert process.poll() is None, "ecpid view --web exited early"
+                time.sleep(0.25)
+        assert status == 200
+    finally:
+        os.killpg(process.pid, signal.SIGTERM)
+        process.wait(timeout=10)

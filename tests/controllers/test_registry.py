@@ -1,0 +1,117 @@
+"""ecpid.controllers.registry: make_controller specs from plain mappings and TOML, errors
+naming the key, option listing."""
+
+import inspect
+import tomllib
+
+import numpy as np
+import pytest
+
+from ecpid.controllers import ECPIDUNN, PID, Controller
+from ecpid.controllers.registry import (CONTROLLER_KINDS, REQUIRED, controller_option_types,
+                                       controller_options, make_controller)
+
+TOML = """
+[textbook]
+kind = "pid"
+kp = 2.9
+ki = 1.5
+kd = 3.5
+
+[fair]
+kind = "pid"
+preset = "fair"
+kp = 1
+ki = 2
+kd = 0.1
+output_limits = [-5, 5]
+
+[paper]
+kind = "ecpidunn"
+kp = 2.9
+ki = 1.5
+kd = 3.5
+rho0 = [0.2, 0.1, 0.05]
+hidden = [12, 8, 3]
+seed = 3
+output_limits = [-inf, inf]
+gain_limits = [[0, 10], [0, 10], [0, 10]]
+
+[reference]
+kind = "ecpidunn"
+mode = "reference"
+kp = 700
+ki = 100
+kd = 20
+rho0 = [0.1, 0.3, 0.4]
+tau = 1
+seed = 11
+"""
+
+
+def outputs(controller, n=50):
+    controller.set_actuator_limits(-3.0, 3.0)
+    t = np.arange(n) * 0.01
+    return [controller.update(s, m) for s, m in zip(1e-3 * np.sin(t), 1e-3 * np.cos(2 * t))]
+
+
+@pytest.mark.parametrize("name", ["textbook", "fair", "paper", "reference"])
+def test_toml_specs_round_trip(name):
+    spec = tomllib.loads(TOML)[name]
+    built = make_controller(spec, dt=0.01)
+    options = {k: v for k, v in spec.items() if k != "kind"}
+    cls = CONTROLLER_KINDS[spec["kind"]]
+    direct = cls(**{k: tuple(map(tuple, v)) if k == "gain_limits" else
+                    tuple(v) if isinstance(v, list) else v for k, v in options.items()}, dt=0.01)
+    assert type(built) is cls and built.dt == 0.01
+    a, b = outputs(built), outputs(direct)
+    assert np.all(np.isfinite(a)) and a == b
+
+
+def test_kinds():
+    assert CONTROLLER_KINDS == {"pid": PID, "ecpidunn": ECPIDUNN}
+    assert all(issubclass(c, Controller) for c in CONTROLLER_KINDS.values())
+
+
+@pytest.mark.parametrize("kind", sorted(CONTROLLER_KINDS))
+def test_options_list_every_keyword_but_dt(kind):
+    signature = inspect.signature(CONTROLLER_KINDS[kind])
+    options = controller_options(kind)
+    assert list(options) == [n for n in signature.parameters if n != "dt"]
+    assert [n for n, d in options.items() if d is REQUIRED] == ["kp", "ki", "kd"]
+    assert controller_option_types(kind)["kp"] == "float"
+    # Every default is accepted as is.
+    defaults = {n: d for n, d in options.items() if d is not REQUIRED}
+    make_controller({"kind": kind, "kp": 1.0, "ki": 0.5, "kd": 0.1, **defaults}, dt=0.1)
+
+
+@pytest.mark.parametrize("spec, key", [
+    ({"kp": 1, "ki": 1, "kd": 1}, "kind"),
+    ({"kind": "lqr", "kp": 1}, "kind"),
+    ({"kind": ["pid"]}, "kind"),
+    ({"kind": "pid", "kp": 1, "ki": 1}, "kd"),
+    ({"kind": "pid", "kp": 1, "ki": 1, "kd": 1, "Kp": 2}, "Kp"),
+    ({"kind": "pid", "kp": 1, "ki": 1, "kd": 1, "rho0": [0, 0, 0]}, "rho0"),
+    ({"kind": "pid", "kp": 1, "ki": 1, "kd": 1, "dt": 0.1}, "dt"),
+    ({"kind": "ecpidunn", "kp": 1, "ki": 1, "kd": 1, "mode": "papr"}, "mode"),
+    ({"kind": "ecpidunn", "kp": 1, "ki": 1, "kd": 1, "rho0": [1, 2]}, "rho0"),
+])
+def test_bad_specs_name_the_key(spec, key):
+    with pytest.raises(ValueError, match=f"^{key}"):
+        make_controller(spec, dt=0.01)
+
+
+def test_unknown_option_lists_the_allowed_ones():
+    with pytest.raises(ValueError) as info:
+        make_controller({"kind": "pid", "kp": 1, "ki": 1, "kd": 1, "kpp": 2}, dt=0.01)
+    message = str(info.value)
+    assert "did you mean 'kp'" in message
+    assert all(f"'{name}'" in message for name in controller_options("pid"))
+
+
+def test_spec_is_not_modified():
+    spec = {"kind": "pid", "kp": 1, "ki": 1, "kd": 1}
+    make_controller(spec, dt=0.01)
+    assert spec == {"kind": "pid", "kp": 1, "ki": 1, "kd": 1}
+    with pytest.raises(ValueError, match="mapping"):
+        make_controller([("kind", "pid")], dt=0.01)

@@ -1,0 +1,104 @@
+"""ecpid.sim.loading: shipped names, paths, ``key.path=value`` overrides and their TOML values."""
+
+import math
+
+import pytest
+
+from ecpid.errors import ConfigError
+from ecpid.resources import scenarios_dir
+from ecpid.sim.loading import (apply_override, override_texts, parse_override, read_scenario, resolve_path,
+                               shipped_scenarios, toml_value)
+
+
+def test_shipped_scenarios_are_the_files_not_starting_with_an_underscore():
+    shipped = shipped_scenarios()
+    assert shipped and all(path.parent == scenarios_dir() for path in shipped.values())
+    assert all(not name.startswith("_") and path.stem == name for name, path in shipped.items())
+    assert "_controllers" not in shipped
+
+
+def test_resolve_path_takes_names_and_paths(tmp_path):
+    assert resolve_path("pan_tilt_step") == shipped_scenarios()["pan_tilt_step"]
+    path = tmp_path / "mine.toml"
+    path.write_text("")
+    assert resolve_path(str(path)) == path
+    with pytest.raises(ConfigError, match="no such scenario file"):
+        resolve_path(str(tmp_path / "missing.toml"))
+    with pytest.raises(ConfigError, match="did you mean 'pan_tilt_step'.*shipped scenarios are"):
+        resolve_path("pan_tilt_stp")
+
+
+@pytest.mark.parametrize("text, path, value", [
+    ("duration=2", ["duration"], 2),
+    ("physics.control_period=0.01", ["physics", "control_period"], 0.01),
+    ("controllers.ecpidunn.rho0=[0.1, 0.3, 0.4]", ["controllers", "ecpidunn", "rho0"], [0.1, 0.3, 0.4]),
+    ('controllers.pid.preset="fair"', ["controllers", "pid", "preset"], "fair"),
+    ("controllers.pid.preset=fair", ["controllers", "pid", "preset"], "fair"),  # not TOML: plain text
+    ("loops.pan.angle=true", ["loops", "pan", "angle"], True),
+    ("a.b={ x = 1 }", ["a", "b"], {"x": 1}),
+    ("note=a=b", ["note"], "a=b"),  # only the first '=' splits
+])
+def test_parse_override(text, path, value):
+    assert parse_override(text) == (path, value)
+
+
+@pytest.mark.parametrize("bad", ["duration", "=1", "a..b=1", "a.=1"])
+def test_parse_override_refuses_what_is_no_key_path(bad):
+    with pytest.raises(ConfigError, match="key.path=value"):
+        parse_override(bad)
+
+
+@pytest.mark.parametrize("value", [0, -3, 2.5, 1e-300, 0.1 + 0.2, True, False, "fair", 'say "hi"\n',
+                                   [0.1, 0.3, 0.4], [[0, 10], [0, 10]], {"kp": 1.5, "name": "x"}, []])
+def test_toml_value_reads_back_as_the_same_value(value):
+    path, parsed = parse_override(f"key={toml_value(value)}")
+    assert parsed == value and type(parsed) is type(value)
+
+
+@pytest.mark.parametrize("value", [math.nan, math.inf, [1.0, -math.inf], None, object()])
+def test_toml_value_refuses_what_toml_cannot_hold(value):
+    with pytest.raises(ValueError):
+        toml_value(value)
+
+
+def test_override_texts():
+    assert override_texts(None) == []
+    assert override_texts(["duration=2", "seed=1"]) == ["duration=2", "seed=1"]
+    assert override_texts({"duration": 2.0, "controllers.pid.preset": "fair", "x.rho0": [1, 2]}) == [
+        "duration=2.0", 'controllers.pid.preset="fair"', "x.rho0=[1, 2]"]
+    with pytest.raises(ConfigError, match="mapping"):
+        override_texts("duration=2")
+
+
+def test_apply_override_creates_tables_and_sets_list_items():
+    data = {"loops": {"pan": {"gains": {"kp": 1.0}}}, "disturbances": [{"std": 0.1}]}
+    apply_override(data, ["loops", "pan", "gains", "kp"], 2.0)
+    apply_override(data, ["physics", "timestep"], 0.001)
+    apply_override(data, ["disturbances", "0", "std"], 0.2)
+    assert data == {"loops": {"pan": {"gains": {"kp": 2.0}}}, "physics": {"timestep": 0.001},
+                    "disturbances": [{"std": 0.2}]}
+    with pytest.raises(ConfigError, match="no such list item"):
+        apply_override(data, ["disturbances", "3"], {})
+    with pytest.raises(ConfigError, match="not a table"):
+        apply_override(data, ["physics", "timestep", "x"], 1)
+
+
+def test_read_scenario_merges_bases_overlays_then_overrides(tmp_path):
+    base = tmp_path / "base.toml"
+    base.write_text('name = "base"\nduration = 1.0\n[physics]\ncontrol_period = 0.01\ntimestep = 0.001\n')
+    child = tmp_path / "child.toml"
+    child.write_text('extends = "base.toml"\nname = "child"\n[physics]\ncontrol_period = 0.02\n')
+    overlay = tmp_path / "overlay.toml"
+    overlay.write_text("duration = 2.0\n")
+    read = read_scenario(str(child), ["duration=3.0"], overlays=[overlay])
+    assert read.data == {"name": "child", "duration": 3.0,
+                         "physics": {"control_period": 0.02, "timestep": 0.001}}
+    assert read.source == str(child) and read.overrides == ("duration=3.0",)
+    assert read.overlays == (str(overlay),)
+    assert "extends base.toml" in read.text and "overlay overlay.toml" in read.text
+    base.write_text('extends = "child.toml"\n')
+    with pytest.raises(ConfigError, match="cycle"):
+        read_scenario(str(child))
+    overlay.write_text('extends = "child.toml"\n')
+    with pytest.raises(ConfigError, match="cannot extend"):
+        read_scenario("pan_tilt_step", overlays=[overlay])

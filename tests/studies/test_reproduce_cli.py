@@ -1,0 +1,28 @@
+"""``ecpid reproduce`` on the command line: bad input fails before anything runs."""
+
+from __future__ import annotations
+
+import pytest
+
+from ecpid.cli import reproduce as reproduce_command
+from ecpid.cli.parser import run_commands
+
+
+def _reproduce(*argv):
+    return run_commands([reproduce_command], ["reproduce", *argv])
+
+
+@pytest.mark.parametrize("argv, flag", [(["--seeds", "0"], "--seeds"), (["--jobs", "0"], "--jobs")])
+def test_cli_rejects_bad_counts_before_running(tmp_path, capsys, argv, flag):
+    assert _reproduce("--out", str(tmp_path / "out"), *argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"ecpid: error: {flag}: ") and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_checks_the_output_folder_before_running(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert _reproduce("--out", str(blocker / "out"), "--quick") == 2
+    err = capsys.readouterr().err
+    assert "not writable" in err and len(err.strip().splitlines()) == 1

@@ -1,0 +1,179 @@
+"""``tune``: resumable studies, worker processes, the tuned overlay, failing trials, the
+arguments it refuses, and ``ecpid tune`` on the command line."""
+
+import signal
+import subprocess
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import optuna
+import pytest
+
+import ecpid.cli.tune
+from ecpid.cli.parser import run_commands
+from ecpid.errors import ConfigError
+from ecpid.sim.runner import run_scenario
+from ecpid.sim.scenario import load_scenario
+from ecpid.studies.tune import study as tuning
+from ecpid.studies.tune.objectives import DIVERGED_SCORE, ERROR_SCORE, score
+from ecpid.studies.tune.storage import default_storage
+
+# pan_tilt_step cut to 3 s: one trial at one seed is a single run of about 0.05 s.
+SHORT = ["duration=3"]
+STUDY = dict(objective="step", seeds=1, overrides=SHORT)
+
+
+def _study(out, name):
+    return optuna.load_study(study_name=name, storage=default_storage(Path(out) / name))
+
+
+def _trials(out, name):
+    return sorted(_study(out, name).get_trials(), key=lambda t: t.number)
+
+
+def test_short_study_improves_on_the_start(tmp_path):
+    result = tuning.tune("pan_tilt_step", "pid_aw", name="pid_tuned", trials=10, out=tmp_path, **STUDY)
+    trials = _trials(tmp_path, result.study_name)
+    assert len(trials) == 10 and all(t.state.name == "COMPLETE" for t in trials)
+    start = trials[0]
+    assert start.user_attrs["start"] and start.value == result.default.value
+    # Measured: 8.78 at the start, 3.79 for the best of 10 (ratio 0.43); bound 0.6.
+    assert result.best_value < 0.6 * start.value
+    assert result.tuned.value == result.best_value
+    table = result.table()
+    assert "step objective" in table and "pid_tuned (tuned)" in table
+
+
+def test_resumed_study_continues_without_repeating(tmp_path):
+    tuning.tune("pan_tilt_step", "pid_aw", trials=4, out=tmp_path / "split", **STUDY)
+    result = tuning.tune("pan_tilt_step", "pid_aw", trials=8, out=tmp_path / "split", **STUDY)
+    split = _trials(tmp_path / "split", result.study_name)
+    assert result.trials_finished == 8
+    assert [t.number for t in split] == list(range(8))
+    assert len({tuple(sorted(t.params.items())) for t in split}) == 8
+    # Resuming draws what an uninterrupted study draws, bit for bit.
+    tuning.tune("pan_tilt_step", "pid_aw", trials=8, out=tmp_path / "whole", **STUDY)
+    whole = _trials(tmp_path / "whole", result.study_name)
+    assert [(t.params, t.value) for t in split] == [(t.params, t.value) for t in whole]
+    # Asking for fewer trials than are finished only rewrites the outputs.
+    again = tuning.tune("pan_tilt_step", "pid_aw", trials=5, out=tmp_path / "split", **STUDY)
+    assert again.trials_finished == 8 and again.best_value == result.best_value
+    with pytest.raises(ConfigError, match="other settings \\(seeds\\)") as error:
+        tuning.tune("pan_tilt_step", "pid_aw", trials=8, out=tmp_path / "split",
+                    **{**STUDY, "seeds": 2})
+    assert error.value.argument == "study"
+
+
+@pytest.mark.slow  # worker processes
+def test_worker_processes_share_one_study(tmp_path):
+    kwargs = dict(trials=6, jobs=2, **STUDY)
+    first = tuning.tune("pan_tilt_step", "pid_aw", out=tmp_path / "a", **kwargs)
+    second = tuning.tune("pan_tilt_step", "pid_aw", out=tmp_path / "b", **kwargs)
+    a, b = _trials(tmp_path / "a", first.study_name), _trials(tmp_path / "b", second.study_name)
+    assert [t.number for t in a] == list(range(6)) and all(t.state.name == "COMPLETE" for t in a)
+    assert [(t.params, t.value) for t in a] == [(t.params, t.value) for t in b]  # reproducible
+
+
+def test_overlay_round_trips_through_run(tmp_path):
+    result = tuning.tune("pan_tilt_step", "ecpidunn_ref", trials=3, out=tmp_path,
+                         **{**STUDY, "seeds": 2})
+    best = _study(tmp_path, result.study_name).best_trial
+    overlay = tomllib.loads(result.overlay_path.read_text())
+    assert overlay == {"controllers": {"ecpidunn_ref_tuned": result.entry}}
+    for seed, stored in zip(best.user_attrs["seeds"], best.user_attrs["scores"]):
+        s = load_scenario("pan_tilt_step", [*SHORT, f"seed={seed}"], overlays=[result.overlay_path])
+        run = run_scenario(s, ["ecpidunn_ref_tuned"]).runs["ecpidunn_ref_tuned"]
+        assert score(s, run, "step") == stored  # bit for bit
+    history = result.history_path.read_text().splitlines()
+    assert history[0].startswith("number,state,value,start,pan.kp,") and "seed_1" in history[0]
+    assert len(history) == 4
+
+
+def test_diverging_and_failing_trials_do_not_stop_the_study(tmp_path, monkeypatch):
+    real_run, calls = tuning.run_scenario, []
+
+    def flaky_run(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise RuntimeError("simulated failure")
+        return real_run(*args, **kwargs)
+
+    monkeypatch.setattr(tuning, "run_scenario", flaky_run)
+    # Paper-mode EC-PIDUNN diverges on this step whatever its parameters (each trial ends
+    # within a second of the step).
+    result = tuning.tune("pan_tilt_step", "ecpidunn", trials=3, out=tmp_path, **STUDY)
+    trials = _trials(tmp_path, result.study_name)
+    assert [t.state.name for t in trials] == ["COMPLETE"] * 3
+    assert trials[1].value == ERROR_SCORE
+    assert trials[1].user_attrs["errors"] == ["RuntimeError: simulated failure"]
+    for t in (trials[0], trials[2]):
+        assert t.user_attrs["diverged"] == [True]
+        assert DIVERGED_SCORE < t.value < ERROR_SCORE
+
+
+@pytest.mark.parametrize("kwargs, argument, message", [
+    (dict(trials=0), "trials", "must be a positive integer"),
+    (dict(seeds=True), "seeds", "must be a positive integer"),
+    (dict(jobs=1.5), "jobs", "must be a positive integer"),
+    (dict(sampler_seed=-1), "sampler_seed", "must be an integer >= 0"),
+    (dict(objective="stpe"), "objective", "did you mean 'step'"),
+    (dict(controller="pidaw"), "controller", "unknown controller 'pidaw'"),
+    (dict(name="pid_aw"), "name", "needs a name other than 'pid_aw'"),
+    (dict(name="a b"), "name", "must be letters, digits"),
+    (dict(study="a/b"), "study", "must be a plain folder name"),
+    (dict(storage="nosuchdb://x"), "storage", "cannot open storage"),
+])
+def test_bad_arguments_are_refused_by_name(tmp_path, kwargs, argument, message):
+    kwargs = {"controller": "pid_aw", "out": tmp_path, **STUDY, **kwargs}
+    with pytest.raises(ConfigError, match=message) as error:
+        tuning.tune("pan_tilt_step", **kwargs)
+    assert error.value.argument == argument and error.value.key is None
+    assert not list(tmp_path.glob("*/study.db"))  # refused before a study was made
+
+
+def test_cli_names_the_flag_at_fault(capsys):
+    argv = ["tune", "pan_tilt_step", "--controller", "pidaw"]
+    assert run_commands([ecpid.cli.tune], argv) == 2
+    assert "ecpid: error: --controller: unknown controller 'pidaw'" in capsys.readouterr().err
+    assert run_commands([ecpid.cli.tune], ["tune", "pan_tilt_step", "--controller", "pid_aw",
+                                           "--sampler-seed", "-1"]) == 2
+    assert "ecpid: error: --sampler-seed: must be an integer >= 0" in capsys.readouterr().err
+
+
+@pytest.mark.slow  # subprocesses, about 5 s
+def test_cli_interrupt_then_resume(tmp_path):
+    args = [sys.executable, "-m", "ecpid", "tune", "pan_tilt_step", "--controller", "pid_aw",
+            "--objective", "step", "--seeds", "1", "--set", "duration=3", "--out", str(tmp_path)]
+    table = tmp_path / "pan_tilt_step-pid_aw_tuned-step" / "trials.csv"
+    # A shell that starts pytest in the background ignores SIGINT, and children inherit
+    # that; give the command the default handling a terminal's Ctrl-C meets.
+    proc = subprocess.Popen([*args, "--trials", "200"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    deadline = time.monotonic() + 60
+    while (time.monotonic() < deadline and proc.poll() is None
+           and not (table.exists() and len(table.read_text().splitlines()) > 3)):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "run the same command to continue" in err
+    done = sum(t.state.name == "COMPLETE" for t in _trials(tmp_path, "pan_tilt_step-pid_aw_tuned-step"))
+    assert 3 <= done < 200
+
+    finished = subprocess.run([*args, "--trials", str(done + 2)], capture_output=True, text=True, timeout=120)
+    assert finished.returncode == 0, finished.stderr
+    assert "step objective" in finished.stdout
+    trials = _trials(tmp_path, "pan_tilt_step-pid_aw_tuned-step")
+    assert sum(t.state.name == "COMPLETE" for t in trials) == done + 2
+    assert all(t.state.name in ("COMPLETE", "FAIL") for t in trials)  # nothing left running
+    overlay = (tmp_path / "pan_tilt_step-pid_aw_tuned-step" / "tuned.toml").read_text()
+    assert "#   ecpid tune pan_tilt_step --controller pid_aw --name pid_aw_tuned --objective step" in overlay
+
+    run = subprocess.run([sys.executable, "-m", "ecpid", "run", "pan_tilt_step", "--set", "duration=3",
+                          "--overlay", str(tmp_path / "pan_tilt_step-pid_aw_tuned-step" / "tuned.toml"),
+                          "--controllers", "pid_aw_tuned", "--no-record", "--out", str(tmp_path / "runs")],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert "pid_aw_tuned" in run.stdout

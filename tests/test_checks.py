@@ -1,0 +1,41 @@
+"""ecpid.checks: argument checks that name the argument."""
+
+import math
+
+import pytest
+
+from ecpid.checks import check_choice, check_finite, check_limits, check_positive, check_positive_int
+
+
+def test_numbers():
+    assert check_finite("x", 3) == 3.0 and type(check_finite("x", 3)) is float
+    assert check_positive("dt", "0.5") == 0.5
+    for bad, message in (("abc", "x must be a number"), (None, "x must be a number"),
+                         (math.nan, "x must be finite"), (-math.inf, "x must be finite")):
+        with pytest.raises(ValueError, match=f"^{message}"):
+            check_finite("x", bad)
+    for bad in (0.0, -1.0):
+        with pytest.raises(ValueError, match="^dt must be > 0"):
+            check_positive("dt", bad)
+
+
+def test_positive_integers():
+    assert check_positive_int("jobs", 4) == 4
+    for bad in (0, -1, 1.0, "2", True, None):
+        with pytest.raises(ValueError, match=r"^jobs must be a positive integer \(got "):
+            check_positive_int("jobs", bad)
+
+
+def test_limits():
+    assert check_limits("limits", None) is None
+    assert check_limits("limits", [-1, 2]) == (-1.0, 2.0)
+    assert check_limits("limits", (-math.inf, 0.0)) == (-math.inf, 0.0)
+    for bad in ((1.0, 1.0), (2.0, 1.0), (0.0, math.nan), 3.0, (1.0, 2.0, 3.0)):
+        with pytest.raises(ValueError, match="^limits must"):
+            check_limits("limits", bad)
+
+
+def test_choices():
+    assert check_choice("mode", "paper", ("paper", "reference")) == "paper"
+    with pytest.raises(ValueError, match="^unknown mode 'papr'; allowed: 'paper', 'reference'$"):
+        check_choice("mode", "papr", iter(["paper", "reference"]))
