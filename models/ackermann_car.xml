@@ -54,6 +54,20 @@ defaults). Design, sources and reasoning: docstring of ecpid/plants/ackermann.py
       <geom type="sphere" contype="0" conaffinity="0" group="3" mass="0"
             rgba="0.1 0.1 0.1 0.3"/>
     </default>
+    <!-- Suspension (tyre_model magic_formula): a sprung, damped vertical slider per
+         wheel; rates, preload and travel are written by ecpid.plants.ackermann. -->
+    <default class="suspension">
+      <joint type="slide" axis="0 0 1" range="-0.15 0.15"/>
+    </default>
+    <!-- Contact-patch point under the wheel centre, on a body that steers but does not
+         spin: the tyre forces act there (actuators tyre_*) and its velocity is the slip. -->
+    <default class="patch">
+      <site type="sphere" size="0.03" pos="0 0 -0.33" group="4" rgba="1 0.5 0 1"/>
+    </default>
+    <!-- Touch-sensor volume around the wheel: the tyre-road normal force. -->
+    <default class="load">
+      <site type="sphere" size="0.396" group="5" rgba="0 0 0 0"/>
+    </default>
     <default class="rim">
       <geom type="cylinder" zaxis="0 1 0" contype="0" conaffinity="0" group="1" mass="0"
             rgba="0.15 0.15 0.15 1"/>
@@ -69,6 +83,8 @@ defaults). Design, sources and reasoning: docstring of ecpid/plants/ackermann.py
   </asset>
 
   <worldbody>
+    <!-- Reference frame of the tyre force actuators: forces are given in world axes. -->
+    <site name="road_frame" size="0.01" group="5" rgba="0 0 0 0"/>
     <light name="sun" directional="true" pos="0 0 50" dir="0.3 0.2 -1"/>
     <!-- Collision bits: road contype 1 / conaffinity 2, car geoms contype 2 /
          conaffinity 1, so the car touches the road and never itself. -->
@@ -91,47 +107,62 @@ defaults). Design, sources and reasoning: docstring of ecpid/plants/ackermann.py
 
       <!-- Virtual steering body at the front-axle centre: its hinge is phi. -->
       <body name="steer_body" pos="2.5 0 0">
-        <joint name="steer_bicycle" type="hinge" axis="0 0 1" armature="0.6"/>
+        <joint name="steer_bicycle" type="hinge" axis="0 0 1" armature="46.52"/>
         <inertial pos="0 0 0" mass="0.001" diaginertia="1e-6 1e-6 1e-6"/>
         <geom class="no_fluid"/>
       </body>
 
       <!-- Kingpins are vertical through the wheel centres: zero scrub, zero trail. -->
       <body name="knuckle_left" pos="2.5 0.8 0">
+        <joint name="suspension_fl" class="suspension" stiffness="39980.332" damping="2541.6294" springref="-0.1226852"/>
         <joint name="steer_left" type="hinge" axis="0 0 1"/>
+        <site name="patch_fl" class="patch"/>
         <inertial pos="0 0 0" mass="15" diaginertia="0.1 0.1 0.1"/>
         <geom class="no_fluid"/>
         <body name="wheel_front_left">
           <joint name="wheel_fl" type="hinge" axis="0 1 0"/>
           <inertial pos="0 0 0" mass="20" diaginertia="0.5567167 0.9801 0.5567167"/>
           <geom name="tyre_front_left" class="tyre" size="0.33"/>
+          <site name="load_fl" class="load"/>
           <geom name="rim_front_left" class="rim" size="0.33 0.1"/>
           <geom class="no_fluid"/>
         </body>
       </body>
       <body name="knuckle_right" pos="2.5 -0.8 0">
+        <joint name="suspension_fr" class="suspension" stiffness="39980.332" damping="2541.6294" springref="-0.1226852"/>
         <joint name="steer_right" type="hinge" axis="0 0 1"/>
+        <site name="patch_fr" class="patch"/>
         <inertial pos="0 0 0" mass="15" diaginertia="0.1 0.1 0.1"/>
         <geom class="no_fluid"/>
         <body name="wheel_front_right">
           <joint name="wheel_fr" type="hinge" axis="0 1 0"/>
           <inertial pos="0 0 0" mass="20" diaginertia="0.5567167 0.9801 0.5567167"/>
           <geom name="tyre_front_right" class="tyre" size="0.33"/>
+          <site name="load_fr" class="load"/>
           <geom name="rim_front_right" class="rim" size="0.33 0.1"/>
           <geom class="no_fluid"/>
         </body>
       </body>
+      <!-- The rear wheels spin on their own body, so their patch sites sit on the chassis:
+           the slider is rigid but along z, so the wheel's contact point moves with them
+           but for the suspension travel. -->
+      <site name="patch_rl" class="patch" pos="0 0.8 -0.33"/>
       <body name="wheel_rear_left" pos="0 0.8 0">
+        <joint name="suspension_rl" class="suspension" stiffness="40585.927" damping="2960.7602" springref="-0.12448034"/>
         <joint name="wheel_rl" type="hinge" axis="0 1 0"/>
         <inertial pos="0 0 0" mass="20" diaginertia="0.5567167 0.9801 0.5567167"/>
         <geom name="tyre_rear_left" class="tyre" size="0.33"/>
+        <site name="load_rl" class="load"/>
         <geom name="rim_rear_left" class="rim" size="0.33 0.1"/>
         <geom class="no_fluid"/>
       </body>
+      <site name="patch_rr" class="patch" pos="0 -0.8 -0.33"/>
       <body name="wheel_rear_right" pos="0 -0.8 0">
+        <joint name="suspension_rr" class="suspension" stiffness="40585.927" damping="2960.7602" springref="-0.12448034"/>
         <joint name="wheel_rr" type="hinge" axis="0 1 0"/>
         <inertial pos="0 0 0" mass="20" diaginertia="0.5567167 0.9801 0.5567167"/>
         <geom name="tyre_rear_right" class="tyre" size="0.33"/>
+        <site name="load_rr" class="load"/>
         <geom name="rim_rear_right" class="rim" size="0.33 0.1"/>
         <geom class="no_fluid"/>
       </body>
@@ -145,13 +176,13 @@ defaults). Design, sources and reasoning: docstring of ecpid/plants/ackermann.py
          speed; with the default (solref 0.02 s) a car sliding sideways at 10-40 m/s hops
          off the road. Five times softer friction damping keeps that under a few mm, at the
          price of more creep (cornering drag 40 N at 1.1 m/s^2 lateral, slow circle). -->
-    <pair name="road_front_left" geom1="ground" geom2="tyre_front_left" condim="3"
+    <pair name="road_front_left" geom1="ground" geom2="tyre_front_left" condim="1"
           friction="1 1 0 0 0" solreffriction="0.1 1"/>
-    <pair name="road_front_right" geom1="ground" geom2="tyre_front_right" condim="3"
+    <pair name="road_front_right" geom1="ground" geom2="tyre_front_right" condim="1"
           friction="1 1 0 0 0" solreffriction="0.1 1"/>
-    <pair name="road_rear_left" geom1="ground" geom2="tyre_rear_left" condim="3"
+    <pair name="road_rear_left" geom1="ground" geom2="tyre_rear_left" condim="1"
           friction="1 1 0 0 0" solreffriction="0.1 1"/>
-    <pair name="road_rear_right" geom1="ground" geom2="tyre_rear_right" condim="3"
+    <pair name="road_rear_right" geom1="ground" geom2="tyre_rear_right" condim="1"
           friction="1 1 0 0 0" solreffriction="0.1 1"/>
   </contact>
 
@@ -173,7 +204,7 @@ defaults). Design, sources and reasoning: docstring of ecpid/plants/ackermann.py
 
   <actuator>
     <!-- control = phi (rad); critically damped: kv = 2*sqrt(kp*I_steer). -->
-    <position name="steer" joint="steer_bicycle" kp="800" kv="78.249536" ctrlrange="-0.523599 0.523599"/>
+    <position name="steer" joint="steer_bicycle" kp="20000" kv="1956.1888" ctrlrange="-0.523599 0.523599"/>
     <!-- control = total traction force at the rear contact patches (N). -->
     <motor name="drive" tendon="rear_differential" gear="1" ctrlrange="-22000 22000"/>
     <!-- Governor (engine rev limit): passive one-sided dampers on the mean rear-wheel
@@ -186,6 +217,21 @@ defaults). Design, sources and reasoning: docstring of ecpid/plants/ackermann.py
     <general name="governor_reverse" tendon="rear_differential" gainprm="0" biastype="affine"
              biasprm="-1388888.9 0 -20000" forcelimited="true" forcerange="0 44000"
              ctrllimited="false"/>
+    <!-- Tyre forces (tyre_model magic_formula), written every physics step by the plant:
+         world-frame x and y force at the patch and the spin torque of that force on the
+         wheel, with its slip damping (biasprm[2]) integrated implicitly. -->
+    <motor name="tyre_x_fl" site="patch_fl" refsite="road_frame" gear="1 0 0 0 0 0"/>
+    <motor name="tyre_y_fl" site="patch_fl" refsite="road_frame" gear="0 1 0 0 0 0"/>
+    <general name="tyre_spin_fl" joint="wheel_fl" gainprm="1" biastype="affine" biasprm="0 0 0"/>
+    <motor name="tyre_x_fr" site="patch_fr" refsite="road_frame" gear="1 0 0 0 0 0"/>
+    <motor name="tyre_y_fr" site="patch_fr" refsite="road_frame" gear="0 1 0 0 0 0"/>
+    <general name="tyre_spin_fr" joint="wheel_fr" gainprm="1" biastype="affine" biasprm="0 0 0"/>
+    <motor name="tyre_x_rl" site="patch_rl" refsite="road_frame" gear="1 0 0 0 0 0"/>
+    <motor name="tyre_y_rl" site="patch_rl" refsite="road_frame" gear="0 1 0 0 0 0"/>
+    <general name="tyre_spin_rl" joint="wheel_rl" gainprm="1" biastype="affine" biasprm="0 0 0"/>
+    <motor name="tyre_x_rr" site="patch_rr" refsite="road_frame" gear="1 0 0 0 0 0"/>
+    <motor name="tyre_y_rr" site="patch_rr" refsite="road_frame" gear="0 1 0 0 0 0"/>
+    <general name="tyre_spin_rr" joint="wheel_rr" gainprm="1" biastype="affine" biasprm="0 0 0"/>
   </actuator>
 
   <sensor>
@@ -194,5 +240,27 @@ defaults). Design, sources and reasoning: docstring of ecpid/plants/ackermann.py
     <framepos name="chassis_pos" objtype="site" objname="rear_axle"/>
     <framequat name="chassis_quat" objtype="site" objname="rear_axle"/>
     <jointpos name="steer_angle" joint="steer_bicycle"/>
+    <!-- Tyre inputs, one block of 11 per wheel (fl, fr, rl, rr): patch x and y axes and
+         velocity (world), wheel spin rate, normal force (one physics step old). -->
+    <framexaxis name="patch_x_fl" objtype="site" objname="patch_fl"/>
+    <frameyaxis name="patch_y_fl" objtype="site" objname="patch_fl"/>
+    <framelinvel name="patch_velocity_fl" objtype="site" objname="patch_fl"/>
+    <jointvel name="spin_fl" joint="wheel_fl"/>
+    <touch name="load_fl" site="load_fl"/>
+    <framexaxis name="patch_x_fr" objtype="site" objname="patch_fr"/>
+    <frameyaxis name="patch_y_fr" objtype="site" objname="patch_fr"/>
+    <framelinvel name="patch_velocity_fr" objtype="site" objname="patch_fr"/>
+    <jointvel name="spin_fr" joint="wheel_fr"/>
+    <touch name="load_fr" site="load_fr"/>
+    <framexaxis name="patch_x_rl" objtype="site" objname="patch_rl"/>
+    <frameyaxis name="patch_y_rl" objtype="site" objname="patch_rl"/>
+    <framelinvel name="patch_velocity_rl" objtype="site" objname="patch_rl"/>
+    <jointvel name="spin_rl" joint="wheel_rl"/>
+    <touch name="load_rl" site="load_rl"/>
+    <framexaxis name="patch_x_rr" objtype="site" objname="patch_rr"/>
+    <frameyaxis name="patch_y_rr" objtype="site" objname="patch_rr"/>
+    <framelinvel name="patch_velocity_rr" objtype="site" objname="patch_rr"/>
+    <jointvel name="spin_rr" joint="wheel_rr"/>
+    <touch name="load_rr" site="load_rr"/>
   </sensor>
 </mujoco>

@@ -13,8 +13,14 @@ import numpy as np
 
 from ecpid.angles import wrap_to_pi
 from ecpid.plants.base import Parameter, Plant
+from ecpid.plants.tyres import COMMONROAD_TYRE, magic_formula
 
 XML = "ackermann_car.xml"
+
+#: ``tyre_model`` values: the Magic Formula tyres on a sprung suspension (default), or
+#: MuJoCo's Coulomb contact friction on the rigid car of issue 16's baseline.
+TYRE_MODELS = ("magic_formula", "contact")
+CORNERS = ("fl", "fr", "rl", "rr")
 
 PARAMETERS: dict[str, Parameter] = {
     "mass": Parameter(2140.0, "kg", "total vehicle mass, wheels and knuckles included", 150.0),
@@ -24,13 +30,29 @@ PARAMETERS: dict[str, Parameter] = {
     "drag_coefficient": Parameter(
         0.33, "N s^2/m^2", "b in F = b*v^2, i.e. 0.5*Cd*A*rho_air", 0.0, inclusive=True
     ),
-    "tire_friction": Parameter(1.0, "1", "Coulomb friction coefficient tyre-road", 0.0),
+    "tyre_model": Parameter(
+        "magic_formula", "", "tyre forces: Pacejka's Magic Formula on a suspension, or MuJoCo's "
+        "contact friction on the rigid car", choices=TYRE_MODELS,
+    ),
+    "tire_friction": Parameter(
+        1.0, "1", "road grip: Coulomb coefficient (contact) or the Magic Formula's peak scale", 0.0
+    ),
+    "spring_rate_front": Parameter(45900.0, "N/m", "suspension spring rate at each front wheel", 0.0),
+    "spring_rate_rear": Parameter(46700.0, "N/m", "suspension spring rate at each rear wheel", 0.0),
+    "damper_rate_front": Parameter(3350.0, "N s/m", "suspension damping at each front wheel", 0.0, inclusive=True),
+    "damper_rate_rear": Parameter(3920.0, "N s/m", "suspension damping at each rear wheel", 0.0, inclusive=True),
+    "tyre_vertical_rate": Parameter(310000.0, "N/m", "radial stiffness of each tyre", 0.0),
+    "ackermann_fraction": Parameter(
+        1.0, "1", "steering geometry: 1 exact Ackermann, 0 parallel (both wheels at phi); "
+        "the wheel angles are Ackermann's for a track this many times the real one", 0.0, 2.0,
+        inclusive=True,
+    ),
     "steer_limit": Parameter(
         math.radians(30.0), "rad", "limit of the bicycle steering angle phi", 0.0, 1.0
     ),
     "force_limit": Parameter(22000.0, "N", "limit of the drive force (both signs)", 0.0),
     "steer_stiffness": Parameter(
-        800.0, "N m/rad", "steering servo gain kp; the servo is critically damped", 0.0
+        20000.0, "N m/rad", "steering servo gain kp; the servo is critically damped", 0.0
     ),
     "rev_limit": Parameter(
         250.0 / 3.6, "m/s", "governor: largest mean rear-wheel surface speed", 1.0
@@ -47,7 +69,7 @@ KNUCKLE_MASS = 15.0  # kg, each front knuckle
 KNUCKLE_INERTIA = 0.1  # kg m^2, each axis, about the wheel centre
 STEER_BODY_MASS = 0.001  # kg, virtual steering body
 STEER_BODY_INERTIA = 1e-6  # kg m^2
-STEER_ARMATURE = 0.6  # kg m^2, rack, column and motor reflected onto phi
+STEER_ARMATURE = 46.52  # kg m^2, steering wheel, column and assist motor reflected onto phi
 CG_HEIGHT = 0.55  # m above ground
 PITCH_TO_YAW = 0.95
 ROLL_GYRATION_PER_TRACK = 0.375
@@ -60,6 +82,12 @@ BODY_CLEARANCE = 0.15  # m, ground to chassis underside at rest
 REAR_OVERHANG = 1.0  # m
 FRONT_OVERHANG = 0.95  # m
 BODY_HALF_WIDTH = 0.68  # m, narrower than the track so the wheels show
+
+SUSPENSION_TRAVEL = 0.15  # m, bump and droop stops either side of the static position
+SLIP_SPEED_FLOOR = 1.0  # m/s, least speed dividing the slips (standstill, see design.md)
+TYRE_SENSOR_BLOCK = 11  # sensor values per wheel: patch x axis, y axis, velocity, spin, load
+GRAVITY = 9.81  # m/s^2, MuJoCo's default
+SETTLE_TIME = 3.0  # s, for the car on its suspension to come to rest
 
 #: Sane bounds used by ``CarPlant.insane``.
 MAX_TILT = math.radians(60.0)  # chassis up-axis from vertical: rolled over beyond this
@@ -191,12 +219,20 @@ def apply(root, p: dict[str, float], timestep: float) -> None:
         tyre = root.find("geom", f"tyre_{corner}")
         tyre.size = [r]
         mu = p["tire_friction"]
-        root.find("contact", f"road_{corner}").friction = [mu, mu, 0.0, 0.0, 0.0]
+        pair = root.find("contact", f"road_{corner}")
+        pair.friction = [mu, mu, 0.0, 0.0, 0.0]
+        pair.condim = 3 if p["tyre_model"] == "contact" else 1
         root.find("geom", f"rim_{corner}").size = [r, 0.5 * WHEEL_WIDTH]
 
-    left, right = steering_polynomials(wheelbase, track, p["steer_limit"])
+    if p["tyre_model"] == "contact":
+        _remove_tyre_model(root)
+    else:
+        _apply_suspension(root, p, mp)
+
+    steering_track = p["ackermann_fraction"] * track
+    left, right = steering_polynomials(wheelbase, steering_track, p["steer_limit"])
     phi = np.linspace(-p["steer_limit"], p["steer_limit"], 401)
-    for coef, exact in zip((left, right), ackermann_angles(phi, wheelbase, track)):
+    for coef, exact in zip((left, right), ackermann_angles(phi, wheelbase, steering_track)):
         worst = np.abs(np.polynomial.polynomial.polyval(phi, coef) - exact).max()
         if worst > MAX_FIT_ERROR:
             raise ValueError(
@@ -225,6 +261,57 @@ def apply(root, p: dict[str, float], timestep: float) -> None:
         governor.forcerange = sorted([0.0, -sign * brake])
 
 
+def _remove_tyre_model(root) -> None:
+    """Take the suspension, tyre actuators and tyre sensors out: the rigid car."""
+    for kind, names in (
+        ("joint", [f"suspension_{c}" for c in CORNERS]),
+        ("site", [f"{what}_{c}" for c in CORNERS for what in ("patch", "load")] + ["road_frame"]),
+        ("actuator", [f"tyre_{what}_{c}" for c in CORNERS for what in ("x", "y", "spin")]),
+        ("sensor", [f"{what}_{c}" for c in CORNERS
+                    for what in ("patch_x", "patch_y", "patch_velocity", "spin", "load")]),
+    ):
+        for name in names:
+            root.find(kind, name).remove()
+
+
+def corner_loads(p: dict[str, float], mp: dict) -> dict[str, float]:
+    """Static load (N) each suspension spring carries: the chassis weight shared by the
+    axles by its centre of mass, half to each side (the unsprung parts stand on the tyres)."""
+    front = mp["chassis_mass"] * GRAVITY * mp["chassis_com"][0] / p["wheelbase"] / 2.0
+    rear = mp["chassis_mass"] * GRAVITY / 2.0 - front
+    return {"fl": front, "fr": front, "rl": rear, "rr": rear}
+
+
+def corner_rates(p: dict[str, float]) -> dict[str, tuple[float, float]]:
+    """Slider stiffness (N/m) and damping (N s/m) per corner: the spring in series with the
+    tyre's radial rate (MuJoCo's contact is near-rigid), the damper seen through it."""
+    kt = p["tyre_vertical_rate"]
+    rates = {}
+    for c in CORNERS:
+        axle = "front" if c[0] == "f" else "rear"
+        ks, cs = p[f"spring_rate_{axle}"], p[f"damper_rate_{axle}"]
+        share = kt / (ks + kt)
+        rates[c] = (ks * share, cs * share * share)
+    return rates
+
+
+def _apply_suspension(root, p: dict[str, float], mp: dict) -> None:
+    """Rates, preload and travel of the sliders; patch sites under the wheel centres."""
+    r, half = p["wheel_radius"], 0.5 * p["track"]
+    loads = corner_loads(p, mp)
+    for c, (stiffness, damping) in corner_rates(p).items():
+        joint = root.find("joint", f"suspension_{c}")
+        joint.stiffness = stiffness
+        joint.damping = damping
+        # q > 0 lifts the wheel towards the chassis; at q = 0 the spring holds the static load.
+        joint.springref = -loads[c] / stiffness
+        joint.range = [-SUSPENSION_TRAVEL, SUSPENSION_TRAVEL]
+        site = root.find("site", f"patch_{c}")
+        # Front: on the knuckle (wheel centre); rear: on the chassis below the wheel.
+        site.pos = [0.0, 0.0, -r] if c[0] == "f" else [0.0, half if c[1] == "l" else -half, -r]
+        root.find("site", f"load_{c}").size = [1.2 * r]
+
+
 class CarPlant(Plant):
     """Adapter for the Ackermann car.
 
@@ -239,6 +326,9 @@ class CarPlant(Plant):
     ``rest_height`` (m) and ``rolling_radius`` (m, wheel-centre height) are measured
     once, by letting the car settle; ``reset`` starts from that resting pose so the
     car neither drops nor bounces.
+
+    With ``tyre_model = "magic_formula"``, ``step`` computes the four tyre forces before
+    every physics step (``mj_step1``, forces, ``mj_step2``); see docs/design.md.
     """
 
     name = "ackermann_car"
@@ -264,18 +354,80 @@ class CarPlant(Plant):
         }
         self._yaw_last = 0.0
         self._heading = 0.0
+        self._tyres = self.params["tyre_model"] == "magic_formula"
+        if self._tyres:
+            self._bind_tyres()
         self._settle()
         self.reset()
+
+    def _bind_tyres(self) -> None:
+        """Views and addresses the per-physics-step tyre loop uses (no lookups there)."""
+        m, d = self.model, self.data
+        first = int(m.sensor("patch_x_fl").adr[0])
+        self._tyre_inputs = d.sensordata[first : first + 4 * TYRE_SENSOR_BLOCK]
+        for k, c in enumerate(CORNERS):  # the block layout the loop unpacks
+            assert int(m.sensor(f"patch_x_{c}").adr[0]) == first + TYRE_SENSOR_BLOCK * k
+            assert int(m.sensor(f"load_{c}").adr[0]) == first + TYRE_SENSOR_BLOCK * (k + 1) - 1
+        ctrl0 = int(m.actuator("tyre_x_fl").id)
+        assert [int(m.actuator(f"tyre_{w}_{c}").id) for c in CORNERS for w in ("x", "y", "spin")] == list(
+            range(ctrl0, ctrl0 + 12))
+        self._tyre_ctrl = d.ctrl[ctrl0 : ctrl0 + 12]
+        self._spin_damping = m.actuator_biasprm[ctrl0 + 2 : ctrl0 + 12 : 3, 2]  # a view
+        self._tyre_forces = magic_formula(COMMONROAD_TYRE, self.params["tire_friction"])
+        self._slip_radius = self.params["wheel_radius"]
+
+    def step(self, nstep: int) -> None:
+        """Advance ``nstep`` physics steps; the Magic Formula tyres act at each one."""
+        if not self._tyres:
+            mujoco.mj_step(self.model, self.data, nstep=nstep)
+            return
+        m, d = self.model, self.data
+        step1, step2 = mujoco.mj_step1, mujoco.mj_step2
+        inputs, ctrl, damping = self._tyre_inputs, self._tyre_ctrl, self._spin_damping
+        forces, r, floor = self._tyre_forces, self._slip_radius, SLIP_SPEED_FLOOR
+        sqrt, atan, asin = math.sqrt, math.atan, math.asin
+        out, previous = [0.0] * 12, self._previous_along
+        for _ in range(nstep):
+            step1(m, d)  # positions, velocities and their sensors, at this state
+            values = inputs.tolist()
+            for w in range(4):
+                o = TYRE_SENSOR_BLOCK * w
+                hx, hy, _, _, _, yz, vx, vy, _, spin, load = values[o : o + TYRE_SENSOR_BLOCK]
+                # Road-plane heading of the wheel; patch velocity along and across it.
+                n = sqrt(hx * hx + hy * hy)
+                ex, ey = hx / n, hy / n
+                along = vx * ex + vy * ey
+                across = vy * ex - vx * ey
+                speed = abs(along)
+                if speed < floor:
+                    speed = floor
+                fl, ft, dfl = forces((spin * r - along) / speed, atan(across / speed), asin(yz), load)
+                # Spin torque of the patch force on the wheel, and its slope in the spin
+                # rate: MuJoCo integrates that damping implicitly (the stiff wheel mode).
+                # The slip also moves with the patch speed, by -slope/r per m/s: its
+                # change over the last step stands in for this one's.
+                slope = -r * r * n * dfl / speed
+                if slope > 0.0:  # past the peak: left explicit
+                    slope = 0.0
+                k = 3 * w
+                out[k] = fl * ex - ft * ey
+                out[k + 1] = fl * ey + ft * ex
+                out[k + 2] = -r * n * fl - slope * (spin + (along - previous[w]) / r)
+                damping[w] = slope
+                previous[w] = along
+            ctrl[:] = out
+            step2(m, d)
 
     def _settle(self) -> None:
         """Find the resting height, attitude and wheel-centre height on flat ground."""
         data = mujoco.MjData(self.model)
         mujoco.mj_forward(self.model, data)
-        for _ in range(int(round(1.5 / self.model.opt.timestep))):
+        settle = SETTLE_TIME if self._tyres else 1.5  # s; the sprung car rings longer
+        for _ in range(int(round(settle / self.model.opt.timestep))):
             mujoco.mj_step(self.model, data)
         q = self._free_q
         if not (abs(data.qvel[self._free_v + 2]) < 1e-4 and np.isfinite(data.qpos).all()):
-            raise RuntimeError("the car did not come to rest on the ground within 1.5 s")
+            raise RuntimeError(f"the car did not come to rest on the ground within {settle} s")
         self.rest_height = float(data.qpos[q + 2])
         # Attitude at rest with the yaw removed (it is ~0 anyway).
         qw, qx, qy, qz = data.qpos[q + 3 : q + 7]
@@ -295,8 +447,10 @@ class CarPlant(Plant):
         self._yaw_quat[:] = (math.cos(0.5 * heading), 0.0, 0.0, math.sin(0.5 * heading))
         mujoco.mju_mulQuat(data.qpos[q + 3 : q + 7], self._yaw_quat, self._rest_quat)
         data.qvel[v : v + 3] = (speed * math.cos(heading), speed * math.sin(heading), 0.0)
+        self._previous_along = [speed] * 4  # each patch's forward speed a step earlier (m/s)
+        spin = speed / (self.params["wheel_radius"] if self._tyres else self.rolling_radius)
         for dof in self._wheel_v:
-            data.qvel[dof] = speed / self.rolling_radius
+            data.qvel[dof] = spin  # rolling without slip
         self._heading = heading
         self._yaw_last = wrap_to_pi(heading)
 
@@ -347,7 +501,8 @@ class CarPlant(Plant):
             if not np.isfinite((x, y, heading, phi, distance)).all():
                 continue
             self.reset(x=x, y=y, heading=heading)
-            left, right = ackermann_angles(phi, self.params["wheelbase"], self.params["track"])
+            left, right = ackermann_angles(phi, self.params["wheelbase"],
+                                           self.params["ackermann_fraction"] * self.params["track"])
             data.qpos[address["steer_bicycle"]] = phi
             data.qpos[address["steer_left"]] = left
             data.qpos[address["steer_right"]] = right

@@ -27,14 +27,16 @@ _BAD_STATE_WARNINGS = (
 
 
 class Parameter(NamedTuple):
-    """One named model parameter: default value, SI unit, meaning and allowed range."""
+    """One named model parameter: default value, SI unit, meaning and allowed range,
+    or for a choice (a structural variant of the model) its allowed names."""
 
-    default: float
+    default: float | str
     unit: str
     doc: str
     minimum: float | None = None  # allowed values are > minimum (or >= if inclusive)
     maximum: float | None = None  # allowed values are < maximum
     inclusive: bool = False
+    choices: tuple[str, ...] | None = None  # a choice: one of these names, no number
 
 
 class Plant:

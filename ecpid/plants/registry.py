@@ -61,7 +61,8 @@ __all__ = [
 def resolve_parameters(
     model: str, spec: Mapping[str, Parameter], params: Mapping[str, float] | None
 ) -> dict[str, float]:
-    """Defaults overridden by ``params``, each validated; ``ValueError`` names the culprit."""
+    """Defaults overridden by ``params``, each validated (a number in its range, or one of a
+    choice's names); ``ValueError`` names the culprit."""
     values = {key: p.default for key, p in spec.items()}
     for key, value in (params or {}).items():
         if key not in spec:
@@ -70,6 +71,11 @@ def resolve_parameters(
                 f"valid parameters: {one_of(spec)}"
             )
         p = spec[key]
+        if p.choices is not None:
+            if value not in p.choices:
+                raise ValueError(f"{key} must be one of {one_of(p.choices)}, got {value!r}")
+            values[key] = value
+            continue
         value = check_finite(key, value)
         if p.minimum is not None:
             if p.inclusive and value < p.minimum:

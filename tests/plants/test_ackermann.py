@@ -19,9 +19,13 @@ DEFAULTS = plants.model_parameters(NAME)
 CONTROL_PERIOD = 0.1  # s, the scenarios' car control period
 
 
-@pytest.fixture(scope="module")
-def car():
-    return plants.make_plant(NAME)
+CONTACT = {"tyre_model": "contact"}  # the rigid car on MuJoCo's contact friction
+TYRE_MODELS = ["magic_formula", "contact"]
+
+
+@pytest.fixture(scope="module", params=TYRE_MODELS)
+def car(request):
+    return plants.make_plant(NAME, {"tyre_model": request.param})
 
 
 def run(plant, seconds, drive=None, steer=None):
@@ -33,7 +37,7 @@ def run(plant, seconds, drive=None, steer=None):
     if drive is not None:
         ctrl[plant.actuator_index("drive")] = drive
     for _ in range(round(seconds / CONTROL_PERIOD)):
-        mujoco.mj_step(plant.model, plant.data, nstep=n)
+        plant.step(n)
         yield
 
 
@@ -53,7 +57,8 @@ def test_shipped_xml_holds_the_defaults():
         "body_mass", "body_inertia", "body_ipos", "body_pos", "geom_size", "geom_pos",
         "geom_friction", "geom_fluid", "eq_data", "eq_solref", "wrap_prm",
         "actuator_gainprm", "actuator_biasprm", "actuator_ctrlrange", "actuator_forcerange",
-        "dof_armature", "pair_friction", "pair_solreffriction",
+        "dof_armature", "pair_friction", "pair_solreffriction", "pair_dim", "jnt_stiffness",
+        "dof_damping", "qpos_spring", "jnt_range", "site_pos", "site_size",
     ):
         # The XML carries 7-8 significant digits.
         np.testing.assert_allclose(getattr(raw, field), getattr(built, field), rtol=2e-6, atol=1e-9, err_msg=field)
@@ -127,8 +132,10 @@ def test_limits_are_the_actuator_ranges(car):
 
 
 def frictionless_rig(params):
-    """The car with contacts and gravity off: it floats, only the fluid acts on it."""
-    model = plants.build_model(NAME, params)
+    """The rigid car with contacts and gravity off: it floats, only the fluid acts on it.
+    (The fluid model is the same with either tyre model; without gravity the sprung
+    car's preloaded springs would pitch it.)"""
+    model = plants.build_model(NAME, {**CONTACT, **params})
     model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_GRAVITY
     return model, mujoco.MjData(model)
 
@@ -192,10 +199,11 @@ def test_polynomial_fit_is_accurate():
         assert np.degrees(np.abs(fitted - exact).max()) < 0.03  # measured 0.020 deg
 
 
+@pytest.mark.parametrize("tyres", TYRE_MODELS)
 @pytest.mark.parametrize("params", [{}, {"wheelbase": 3.0, "track": 1.5}])
-def test_wheel_angles_satisfy_ackermann(params):
+def test_wheel_angles_satisfy_ackermann(params, tyres):
     p = {**DEFAULTS, **params}
-    plant = plants.make_plant(NAME, params)
+    plant = plants.make_plant(NAME, {**params, "tyre_model": tyres})
     model, data = plant.model, plant.data
     left = model.joint("steer_left").qposadr[0]
     right = model.joint("steer_right").qposadr[0]
@@ -222,10 +230,11 @@ def fit_circle(points):
     return np.array([cx, cy]), math.sqrt(c + cx * cx + cy * cy)
 
 
+@pytest.mark.parametrize("tyres", TYRE_MODELS)
 @pytest.mark.parametrize("params, phi", [({}, 0.3), ({}, -0.2), ({"wheelbase": 3.0, "track": 1.5}, 0.25)])
-def test_slow_circle_has_bicycle_radius(params, phi):
+def test_slow_circle_has_bicycle_radius(params, phi, tyres):
     p = {**DEFAULTS, **params}
-    plant = plants.make_plant(NAME, params)
+    plant = plants.make_plant(NAME, {**params, "tyre_model": tyres})
     speed = 3.0
     radius = p["wheelbase"] / math.tan(abs(phi))
     plant.reset(speed=speed)
@@ -271,7 +280,7 @@ def test_steering_servo_is_a_critically_damped_second_order_lag(car):
         worst = 0.0
         dt = car.model.opt.timestep
         for k in range(1, 500):
-            mujoco.mj_step(car.model, car.data)
+            car.step(1)
             t = k * dt
             expected = step * (1.0 - (1.0 + natural * t) * math.exp(-natural * t))
             worst = max(worst, abs(phi() - expected))
@@ -283,10 +292,11 @@ def test_steering_servo_is_a_critically_damped_second_order_lag(car):
 # -- 3. traction -------------------------------------------------------------------
 
 
+@pytest.mark.parametrize("tyres", TYRE_MODELS)
 @pytest.mark.parametrize("params", [{}, {"mass": 1500.0, "wheel_radius": 0.4}])
-def test_early_acceleration_under_constant_drive(params):
+def test_early_acceleration_under_constant_drive(params, tyres):
     p = {**DEFAULTS, **params}
-    plant = plants.make_plant(NAME, params)
+    plant = plants.make_plant(NAME, {**params, "tyre_model": tyres})
     force = 2000.0
     plant.reset()
     speed = plant.reader("speed")
@@ -300,8 +310,10 @@ def test_early_acceleration_under_constant_drive(params):
     # -1.6 % (defaults), -2.3 % (1500 kg, r = 0.4 m); bound 5 % (issue).
     assert accel == pytest.approx(paper, rel=0.05)
     # With it included, "control = force at the contact patch" holds for any wheel
-    # radius: measured 0.04 %, 0.03 %; bound 0.2 %.
-    assert accel == pytest.approx((force - mean_drag) / rolling_inertia_mass(plant), rel=0.002)
+    # radius: measured 0.04 %, 0.03 % (contact), -0.23 %, -0.33 % (Magic Formula: the
+    # whole second runs below its 1 m/s slip-speed floor); bounds 0.2 % and 0.5 %.
+    bound = 0.002 if tyres == "contact" else 0.005
+    assert accel == pytest.approx((force - mean_drag) / rolling_inertia_mass(plant), rel=bound)
 
 
 @pytest.mark.slow
@@ -313,9 +325,12 @@ def test_top_speed_under_constant_drive(car):
     speed = car.reader("speed")
     history = [speed() for _ in run(car, 400.0, drive=force)]
     assert history[-1] == pytest.approx(top, rel=0.05)  # measured -0.11 % (tanh(3.7) = 0.9988)
-    # The whole run follows v = top*tanh(t/tau): measured worst 0.04 % after 1 s.
+    # The whole run follows v = top*tanh(t/tau): measured worst 0.04 % after 1 s
+    # (contact); 0.25 % at 0.6-0.8 m/s (Magic Formula, below its slip-speed floor), then
+    # 0.02 %.
     t = CONTROL_PERIOD * np.arange(1, len(history) + 1)
-    np.testing.assert_allclose(history[10:], top * np.tanh(t[10:] / tau), rtol=0.002)
+    np.testing.assert_allclose(history[10:], top * np.tanh(t[10:] / tau), rtol=0.003)
+    np.testing.assert_allclose(history[20:], top * np.tanh(t[20:] / tau), rtol=0.002)
     # Rolling losses: none are modelled (no rolling resistance, no bearing friction),
     # so what the drive force does not spend on drag and acceleration is ~0.
     accel = (history[-1] - history[-11]) / 1.0
@@ -329,8 +344,10 @@ def test_governor_caps_wheel_speed(car):
     car.reset(speed=65.0)
     for _ in run(car, 15.0, drive=3000.0):  # 3 kN > drag 1.6 kN at the limit
         pass
-    # kv = 20 kN s/m: 1.4 kN of surplus at the limit, less the wheels' creep; measured +0.04 m/s.
-    assert car.reader("speed")() == pytest.approx(limit, abs=0.2)
+    # kv = 20 kN s/m: 1.4 kN of surplus at the limit, less the wheels' creep; measured
+    # +0.04 m/s (contact), -0.38 m/s (Magic Formula: 0.55 % drive slip at 1.6 kN).
+    slip = 0.0 if car.params["tyre_model"] == "contact" else 0.0055 * limit
+    assert car.reader("speed")() == pytest.approx(limit - slip, abs=0.2)
     # From rest at the full 22 kN (twice the rear tyres' grip) the wheels spin at the
     # limit while the car accelerates at what the tyres transmit, and stays sane.
     car.reset()
@@ -338,8 +355,11 @@ def test_governor_caps_wheel_speed(car):
     for _ in run(car, 3.0, drive=DEFAULTS["force_limit"]):
         assert car.insane() is None
         assert car.data.qvel[wheel] * car.rolling_radius < limit + 1.5  # measured +1.1 m/s
-    # Traction-limited: measured 6.1 m/s^2 (mu*g*rear share, with load transfer).
-    assert 4.0 < car.reader("speed")() / 3.0 < 8.0
+    # Traction-limited: measured 6.1 m/s^2 (contact: mu*g*rear share, with load
+    # transfer), 3.7 m/s^2 (Magic Formula: a tyre spinning at 70 m/s slides at about
+    # half its peak force).
+    low, high = (4.0, 8.0) if car.params["tyre_model"] == "contact" else (3.0, 5.0)
+    assert low < car.reader("speed")() / 3.0 < high
 
 
 # -- plant adapter -------------------------------------------------------------------
@@ -355,10 +375,10 @@ def test_reset_at_speed_sits_on_the_ground_without_bounce(car):
     z0 = car.data.qpos[2]
     worst_z, worst_vz = 0.0, 0.0
     for _ in range(250):
-        mujoco.mj_step(car.model, car.data)
+        car.step(1)
         worst_z = max(worst_z, abs(car.data.qpos[2] - z0))
         worst_vz = max(worst_vz, abs(car.data.qvel[2]))
-    assert worst_z < 1e-5 and worst_vz < 1e-4  # measured 1e-8 m, 6e-7 m/s
+    assert worst_z < 1e-5 and worst_vz < 1e-4  # measured 1e-8 m, 6e-7 m/s (contact); 4e-6 m, 2e-5 m/s (sprung)
     # Coasting: only drag acts.
     assert read["speed"]() == pytest.approx(20.0 - 0.5 * 0.33 * 400 / rolling_inertia_mass(car), rel=1e-4)
     assert read["heading"]() == pytest.approx(2.0, abs=1e-5)
@@ -398,10 +418,11 @@ def test_insane_reasons(car):
     assert car.insane().startswith("non-finite")
 
 
-def test_same_inputs_give_the_same_numbers_bit_for_bit():
+@pytest.mark.parametrize("tyres", TYRE_MODELS)
+def test_same_inputs_give_the_same_numbers_bit_for_bit(tyres):
     runs = []
     for _ in range(2):
-        plant = plants.make_plant(NAME)
+        plant = plants.make_plant(NAME, {"tyre_model": tyres})
         plant.reset(speed=15.0, heading=0.3)
         for k, _ in enumerate(run(plant, 5.0, drive=4000.0)):
             plant.data.ctrl[plant.actuator_index("steer")] = 0.3 * math.sin(0.7 * k)
