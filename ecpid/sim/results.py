@@ -91,7 +91,7 @@ class ScenarioResult:
 
     scenario: Scenario
     seed: int
-    model_params: dict[str, float]
+    model_params: dict[str, float | str]
     runs: dict[str, ControllerRun]
     interrupted: bool = False
 

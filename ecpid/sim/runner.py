@@ -135,7 +135,7 @@ def _build_controllers(scenario: Scenario, name: str) -> list:
             for loop in scenario.loops]
 
 
-def resolved_model_params(scenario: Scenario) -> dict[str, float]:
+def resolved_model_params(scenario: Scenario) -> dict[str, float | str]:
     """The scenario's model parameters with seeded randomisation applied."""
     params = dict(scenario.model_params)
     rng = np.random.default_rng(derive_seed(scenario.seed, "randomize"))

@@ -75,10 +75,12 @@ def _check_references(s: Scenario) -> None:
         if name not in defaults:
             fail(f"model_params.{name}", f"unknown parameter{suggest(name, defaults)}; "
                                          f"allowed: {one_of(defaults)}")
+    info = _plants.parameter_info(s.model)
+    numeric = [name for name, p in info.items() if p.choices is None]
     for i, d in enumerate(s.disturbances):
-        if isinstance(d, Randomize) and d.param not in defaults:
-            fail(f"disturbances.{i}.param", f"unknown parameter '{d.param}'"
-                                            f"{suggest(d.param, defaults)}; allowed: {one_of(defaults)}")
+        if isinstance(d, Randomize) and d.param not in numeric:
+            fail(f"disturbances.{i}.param", f"unknown or non-numeric parameter '{d.param}'"
+                                            f"{suggest(d.param, numeric)}; allowed: {one_of(numeric)}")
     if s.plant == "mujoco" and s.physics.integrator is not None:
         fail("physics.integrator", "applies to plant = 'ideal' only (MuJoCo uses the model's integrator)")
     try:

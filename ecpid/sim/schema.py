@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictStr, model_validator
 
 from ecpid.sim.profiles import Signal
 
@@ -240,7 +240,7 @@ class Scenario(_Strict):
     description: str
     model: str
     plant: Literal["mujoco", "ideal"] = "mujoco"  # MJCF physics, or the paper's equations
-    model_params: dict[str, FiniteFloat] = Field(default_factory=dict)
+    model_params: dict[str, FiniteFloat | StrictStr] = Field(default_factory=dict)  # str: a choice
     duration: PositiveFloat
     seed: Annotated[int, Field(ge=0, lt=2**63)] = 0
     physics: Physics

@@ -91,7 +91,9 @@ def test_quick_report_numbers_are_finite_or_marked(quick):
         header, _, *rows = table_rows
         data_columns = [i for i, name in enumerate(header)
                         if name not in ("source", "controller", "plant", "loop", "scenario", "tau",
-                                        "claim", "verdict", "ideal twin", "MuJoCo", "figure")]
+                                        "claim", "verdict", "ideal twin", "MuJoCo", "figure",
+                                        "depends on the car's tyre model", "verdict (Magic Formula)",
+                                        "depends on the tyre model", "MuJoCo, contact tyres")]
         for row in rows:
             for i in data_columns:
                 assert CELL.match(row[i]), (header[i], row[i])
@@ -102,7 +104,7 @@ def test_quick_report_table2_has_paper_and_both_plants(quick):
     _, _, text = quick
     table2 = next(t for t in _tables(text) if t[0][0] == "source" and "rise steering (s)" in t[0])
     sources = {row[0] for row in table2[2:]}
-    assert sources == {"paper", "ideal twin", "MuJoCo"}
+    assert sources == {"paper", "ideal twin", "MuJoCo", "MuJoCo, contact tyres"}
     controllers = {row[1] for row in table2[2:] if row[0] == "MuJoCo"}
     assert set(UNTRAINED) | {"pid", "pid_aw"} <= controllers
     assert ["paper", "EC-PIDUNN", "9.65", "6.65", "1.9", "3.7", "0 %", "0 %"] in table2
@@ -146,3 +148,15 @@ def test_quick_report_reuses_the_stored_sweeps(quick):
     assert sum(s.computed for s in sweeps) == 0 and sum(s.cached for s in sweeps) > 0
     assert [(v.claim, v.controller, v.verdict, v.evidence) for v in again.verdicts] == [
         (v.claim, v.controller, v.verdict, v.evidence) for v in rep.verdicts]
+
+
+@pytest.mark.slow
+def test_quick_report_says_whether_each_car_verdict_depends_on_the_tyre_model(quick):
+    rep, _, text = quick
+    car = [v for v in rep.verdicts if v.claim in ("zero_overshoot", "faster_settling", "no_training")]
+    assert car and all(v.tyre_variant is not None for v in car)
+    assert all(v.tyre_variant is None for v in rep.verdicts if v not in car)
+    assert "### Does a car verdict depend on the tyre model?" in text
+    for v in car:
+        assert v.tyre_dependence in ("no", f"yes: with contact tyres it {v.tyre_variant}")
+        assert f"| {v.claim} | {v.controller} | **{v.verdict}** | {v.tyre_dependence} |" in text

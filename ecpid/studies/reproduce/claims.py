@@ -10,9 +10,9 @@ from dataclasses import dataclass
 
 from ecpid.studies.reproduce.evidence import (STEP_KEYS, Record, Reproduction, Verdict, cell,
                                               describe_divergence, finite, pan_tilt_rms)
-from ecpid.studies.reproduce.settings import (BASELINE, PAN_TILT_DISTURBED, PAN_TILT_STEP, PLANTS,
-                                              STEP_SCENARIOS, TABLE_SCENARIO, TUNED_BASELINES,
-                                              UNTRAINED)
+from ecpid.studies.reproduce.settings import (BASELINE, CAR_SCENARIOS, PAN_TILT_DISTURBED, PAN_TILT_STEP,
+                                              PLANTS, STEP_SCENARIOS, TABLE_SCENARIO, TUNED_BASELINES,
+                                              TYRE_VARIANT, UNTRAINED)
 
 #: Largest overshoot (%) that the paper's "0 %" rounds from.
 ZERO_OVERSHOOT_PCT = 0.5
@@ -135,8 +135,11 @@ def claim_lower_rms(rep: Reproduction, controller: str, plant: str) -> Outcome:
 def claim_no_training(rep: Reproduction, controller: str, plant: str) -> Outcome:
     if controller not in UNTRAINED:
         return None, "not swept over seeds"
+    def plant_of(scenario: str) -> str:  # the tyre variant is the car's: pan-tilt runs stay MuJoCo's
+        return plant if plant != TYRE_VARIANT or scenario in CAR_SCENARIOS else "mujoco"
+
     mine = [r for sweep in rep.seeds.values() for r in sweep.records
-            if r.controller == controller and r.plant == plant and r.error is None]
+            if r.controller == controller and r.plant == plant_of(r.scenario) and r.error is None]
     if not mine:
         return None, "no seed runs"
     diverged = sum(r.diverged for r in mine)
@@ -160,6 +163,7 @@ class Claim:
     rule: str  # how it is decided (short)
     figure: str  # the figure file that shows it
     evaluate: Callable[[Reproduction, str, str], Outcome]
+    car: bool = True  # decided on car runs too: also evaluated with the car's other tyre model
 
 
 CLAIMS: tuple[Claim, ...] = (
@@ -172,12 +176,12 @@ CLAIMS: tuple[Claim, ...] = (
           "car_steps.png", claim_faster_settling),
     Claim("critically_damped", "nearly critically damped pan-tilt response (Sec. 4.3.2, Conclusion)",
           f"both axes of {PAN_TILT_STEP} rise, overshoot <= {NEAR_CRITICAL_OVERSHOOT_PCT:g} % and settle",
-          "pan_tilt_step.png", claim_critically_damped),
+          "pan_tilt_step.png", claim_critically_damped, car=False),
     Claim("lower_rms", "lower pan-tilt tracking error than classical PID with disturbance "
                        "(0.0022 vs 0.0233 rad)",
           f"RMS over both axes of {PAN_TILT_DISTURBED} below the PID's "
           "(`pid`; `pid_tuned` for `ecpidunn_tuned`)",
-          "pan_tilt_error.png", claim_lower_rms),
+          "pan_tilt_error.png", claim_lower_rms, car=False),
     Claim("no_training", "no training needed: the untrained random-weight network works (Abstract)",
           f"no seed run diverges and every loop of both step scenarios settles in "
           f">= {100 * SEED_SUCCESS_FRACTION:g} % of seeds",
@@ -199,6 +203,10 @@ def evaluate_claims(rep: Reproduction) -> list[Verdict]:
                 outcomes[plant], evidence[plant] = claim.evaluate(rep, controller, plant)
             if all(v is None for v in outcomes.values()):
                 continue  # the claim does not apply to this controller
+            variant = None
+            if claim.car and TYRE_VARIANT in rep.variants:
+                outcomes[TYRE_VARIANT], evidence[TYRE_VARIANT] = claim.evaluate(rep, controller, TYRE_VARIANT)
+                variant = combine({"ideal": outcomes.get("ideal"), "mujoco": outcomes[TYRE_VARIANT]})
             verdicts.append(Verdict(claim.key, claim.statement, controller, outcomes, evidence,
-                                    combine(outcomes), claim.figure))
+                                    combine(outcomes), claim.figure, variant))
     return verdicts

@@ -163,6 +163,17 @@ class Verdict:
     evidence: dict[str, str]
     verdict: str
     figure: str
+    #: Car claims: the verdict with the car's other tyre model in MuJoCo's place, else None.
+    tyre_variant: str | None = None
+
+    @property
+    def tyre_dependence(self) -> str:
+        """Whether the verdict depends on the car's tyre model, for the report."""
+        if self.tyre_variant is None:
+            return "n/a (no car)"
+        if self.tyre_variant == self.verdict:
+            return "no"
+        return f"yes: with contact tyres it {self.tyre_variant}"
 
 
 @dataclass
@@ -180,6 +191,7 @@ class Reproduction:
     robustness: dict[str, Sweep] = field(default_factory=dict)  # by scenario
     verdicts: list[Verdict] = field(default_factory=list)
     wall_time_s: float = 0.0
+    variants: list[str] = field(default_factory=list)  # the car's other tyre model, if run
 
     @property
     def available(self) -> list[str]:

@@ -21,10 +21,10 @@ from ecpid.sim.runner import run_scenario
 from ecpid.sim.scenario import load_scenario
 from ecpid.studies.reproduce.claims import evaluate_claims
 from ecpid.studies.reproduce.evidence import Record, Reproduction, Sweep
-from ecpid.studies.reproduce.settings import (DIRECT_SCENARIOS, PLANT_LABELS, PLANTS, ROBUSTNESS,
-                                              SEED_SCENARIOS, SENSITIVITY_SCENARIO, TABLE_SCENARIO,
-                                              UNTRAINED, Settings, make_settings, plant_overrides,
-                                              prepare_output)
+from ecpid.studies.reproduce.settings import (CAR_SCENARIOS, DIRECT_SCENARIOS, PLANT_LABELS, PLANTS,
+                                              ROBUSTNESS, SEED_SCENARIOS, SENSITIVITY_SCENARIO,
+                                              TABLE_SCENARIO, TYRE_VARIANT, UNTRAINED, Settings,
+                                              make_settings, plant_overrides, prepare_output)
 from ecpid.studies.sweep import sweep
 from ecpid.text import progress_bar
 
@@ -140,13 +140,16 @@ def reproduce(settings: Settings | None = None, *, out: str | Path | None = None
     if not available:
         raise ConfigError("no plant can run the paper's scenarios: "
                           + "; ".join(f"{p}: {why}" for p, why in plants.items()))
-    stages = len(DIRECT_SCENARIOS) * len(available) + len(SEED_SCENARIOS) + len(UNTRAINED) + len(ROBUSTNESS)
+    # The car's other tyre model runs where MuJoCo does, on the car scenarios only.
+    variants = [TYRE_VARIANT] if "mujoco" in available else []
+    stages = ((len(DIRECT_SCENARIOS) * len(available)) + len(CAR_SCENARIOS) * len(variants)
+              + len(SEED_SCENARIOS) + len(UNTRAINED) + len(ROBUSTNESS))
     bar = progress_bar(stages, "reproduce", unit="stage", delay=0.0, leave=True, enabled=progress)
     try:
         runs, records, paths = {}, {}, {}
         controllers: list[str] = []
         for name in DIRECT_SCENARIOS:
-            for plant in available:
+            for plant in available + (variants if name in CAR_SCENARIOS else []):
                 bar.set_postfix_str(f"{name} ({PLANT_LABELS[plant]})")
                 result = run_direct(name, plant)
                 runs[name, plant] = result
@@ -154,15 +157,16 @@ def reproduce(settings: Settings | None = None, *, out: str | Path | None = None
                     if controller not in controllers:
                         controllers.append(controller)
                     records[name, plant, controller] = Record.of(name, plant, run, seed=result.seed)
-                if name == TABLE_SCENARIO:
+                if name == TABLE_SCENARIO and plant in available:
                     paths.update({(plant, c): xy for c, xy in car_paths(result).items()})
                 bar.update(1)
-        rep = Reproduction(settings, plants, controllers, runs, records, paths)
+        rep = Reproduction(settings, plants, controllers, runs, records, paths, variants=variants)
 
         seeds = list(range(settings.seeds))
         for name in SEED_SCENARIOS:
             bar.set_postfix_str(f"seeds: {name}")
-            rep.seeds[name] = sweep_plants(settings, name, f"seeds-{name}", available, seeds=seeds,
+            plants = available + (variants if name in CAR_SCENARIOS else [])
+            rep.seeds[name] = sweep_plants(settings, name, f"seeds-{name}", plants, seeds=seeds,
                                            controllers=list(UNTRAINED), progress=progress)
             bar.update(1)
         for controller in UNTRAINED:

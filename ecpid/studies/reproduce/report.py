@@ -19,9 +19,9 @@ from ecpid.studies.reproduce.evidence import (MISSING, STEP_KEYS, TABLE_SEGMENT,
                                               describe_divergence, grid_cell, headline, pan_tilt_rms,
                                               robustness_values, sensitivity_values)
 from ecpid.studies.reproduce.figures import MAIN_FIGURE, make_figures
-from ecpid.studies.reproduce.settings import (CAR_STEP_SCENARIO, PAN_TILT_DISTURBED, PAN_TILT_SCENARIO,
+from ecpid.studies.reproduce.settings import (CAR_SCENARIOS, CAR_STEP_SCENARIO, PAN_TILT_DISTURBED, PAN_TILT_SCENARIO,
                                               PLANT_LABELS, PLANT_PHRASES, SENSITIVITY_SCENARIO,
-                                              TABLE_SCENARIO)
+                                              TABLE_SCENARIO, TYRE_VARIANT)
 
 
 def metric_cell(record: Record | None, loop: str, metric: str) -> str:
@@ -62,7 +62,7 @@ def table2_rows(rep: Reproduction, scenario: str, with_paper: bool) -> list[list
             rows.append(["paper", label,
                          *(f"{loops[loop][m]:g}" + (" %" if m == "overshoot_pct" else "")
                            for m in STEP_KEYS for loop in ("yaw", "speed"))])
-    for plant in rep.available:
+    for plant in rep.available + (rep.variants if scenario in CAR_SCENARIOS else []):
         for controller in rep.controllers:
             record = rep.record(scenario, plant, controller)
             if record is None:
@@ -80,7 +80,7 @@ TABLE2_HEADER = ["source", "controller", "rise steering (s)", "rise speed (s)",
 def divergence_notes(rep: Reproduction, scenarios) -> list[str]:
     notes = []
     for scenario in scenarios:
-        for plant in rep.available:
+        for plant in rep.available + (rep.variants if scenario in CAR_SCENARIOS else []):
             for controller in rep.controllers:
                 record = rep.record(scenario, plant, controller)
                 if record is not None and record.diverged:
@@ -203,7 +203,7 @@ def section_seeds(rep: Reproduction, figures: dict[str, str]) -> list[str]:
     rows = []
     for scenario in rep.seeds:
         loaded = rep.runs[scenario, rep.available[0]].scenario
-        for plant in rep.available:
+        for plant in rep.available + (rep.variants if scenario in CAR_SCENARIOS else []):
             loops = list(rep.runs[scenario, plant].scenario.loops)
             stats = rep.seeds[scenario].summary(plant, loops)  # Table 2 segments' step metrics
             for controller, entry in stats.items():
@@ -316,6 +316,22 @@ def section_verdicts(rep: Reproduction) -> list[str]:
                 v.evidence.get("mujoco", ""), v.figure] for v in rep.verdicts]),
         "",
     ]
+    if rep.variants:
+        lines += [
+            "### Does a car verdict depend on the tyre model?",
+            "",
+            "MuJoCo's car runs the Magic Formula tyres on a sprung suspension (the default, "
+            "validated against CommonRoad's multi-body model: README, Validation). Each claim "
+            "decided on car runs is decided again with MuJoCo's contact friction on the rigid "
+            f"car (`model_params.tyre_model = \"contact\"`) in MuJoCo's place: "
+            f"{', '.join(f'`{c}`' for c in CAR_SCENARIOS)} and their seed sweeps.",
+            "",
+            table(["claim", "controller", "verdict (Magic Formula)", "depends on the tyre model",
+                   "MuJoCo, contact tyres"],
+                  [[v.claim, v.controller, f"**{v.verdict}**", v.tyre_dependence,
+                    v.evidence.get(TYRE_VARIANT, "")] for v in rep.verdicts if v.tyre_variant is not None]),
+            "",
+        ]
     return lines
 
 
@@ -381,8 +397,8 @@ def render(rep: Reproduction, figures: dict[str, str]) -> str:
         "",
         "## Summary",
         "",
-        table(["claim", "controller", "verdict"], [[v.statement, v.controller, f"**{v.verdict}**"]
-                                                   for v in rep.verdicts]),
+        table(["claim", "controller", "verdict", "depends on the car's tyre model"],
+              [[v.statement, v.controller, f"**{v.verdict}**", v.tyre_dependence] for v in rep.verdicts]),
         "",
         *findings(rep),
         "",

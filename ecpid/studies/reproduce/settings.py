@@ -14,8 +14,12 @@ from ecpid.studies.backends import BACKENDS, import_ray
 
 #: Plants compared, in report order (each selected by the override ``plant=...``).
 PLANTS: tuple[str, ...] = ("ideal", "mujoco")
-PLANT_LABELS = {"ideal": "ideal twin", "mujoco": "MuJoCo"}
-PLANT_PHRASES = {"ideal": "on the ideal twin", "mujoco": "under MuJoCo"}
+#: The car's other tyre model, run beside the default one for the car's claims only: the
+#: report says for each car verdict whether it depends on the tyre model.
+TYRE_VARIANT = "mujoco_contact"
+PLANT_LABELS = {"ideal": "ideal twin", "mujoco": "MuJoCo", TYRE_VARIANT: "MuJoCo, contact tyres"}
+PLANT_PHRASES = {"ideal": "on the ideal twin", "mujoco": "under MuJoCo",
+                 TYRE_VARIANT: "under MuJoCo with contact tyres"}
 #: The paper's car experiment (Table 2).
 TABLE_SCENARIO = "ackermann_paper"
 #: A Table-2-style step the MuJoCo car's tyres can follow (shown beside Table 2).
@@ -34,6 +38,8 @@ TUNED_BASELINES = {"ecpidunn_tuned": "pid_tuned"}
 UNTRAINED = ("ecpidunn", "ecpidunn_ref")
 #: Seed robustness: the paper's two experiments and the two step scenarios.
 SEED_SCENARIOS = (TABLE_SCENARIO, CAR_STEP_SCENARIO, PAN_TILT_STEP, PAN_TILT_DISTURBED)
+#: The car scenarios among them: also run with the car's other tyre model.
+CAR_SCENARIOS = (TABLE_SCENARIO, CAR_STEP_SCENARIO)
 STEP_SCENARIOS = (CAR_STEP_SCENARIO, PAN_TILT_STEP)
 #: tau x rho0 sensitivity: the pan-tilt step (the report says why).
 SENSITIVITY_SCENARIO = PAN_TILT_STEP
@@ -104,10 +110,13 @@ def _checked(name: str, check, *args):
 
 
 def plant_overrides(plant: str) -> dict[str, Any]:
-    """The overrides that select ``plant`` (``ideal`` or ``mujoco``).
+    """The overrides that select ``plant`` (``ideal``, ``mujoco``, or ``TYRE_VARIANT``: the
+    MuJoCo car on MuJoCo's contact friction, for car scenarios only).
 
     The ideal twin's integrator needs no pinning: the validated scenario carries the
     resolved order, so a stored sweep run (hashed on it) never stands for another one."""
+    if plant == TYRE_VARIANT:
+        return {"plant": "mujoco", "model_params.tyre_model": "contact"}
     return {"plant": plant}
 
 
