@@ -6,14 +6,14 @@ rear-axle centre at wheel-centre height (the kinematic bicycle's reference point
 
 The numbers below are the defaults written out by ecpid.plants.registry (build_model recomputes
 every derived value from the named parameters; a test checks this file equals the
-defaults). Design, sources and reasoning: docstring of ecpid/plants/ackermann.py.
+defaults). Design, sources and reasoning: docs/design.md, section ecpid.plants.ackermann.
 
   mass 2140 kg total (paper), wheelbase 2.5 m (paper), track 1.6 m, wheel radius 0.33 m
   wheels 20 kg, spin inertia 0.45*m*r^2 = 0.980 kg m^2; front knuckles 15 kg
   centre of mass at mid-wheelbase, 0.55 m above ground
   whole-car inertia about the COM: roll 770, pitch 3177, yaw 3344 kg m^2
-  steering servo: kp 800 N m/rad, I_steer 1.913 kg m^2, natural frequency 20.4 rad/s,
-    critically damped (kv = 2*sqrt(kp*I_steer) = 78.25 N m s/rad)
+  steering servo: kp 20000 N m/rad, I_steer 47.83 kg m^2 (armature 46.52), natural
+    frequency 20.4 rad/s, critically damped (kv = 2*sqrt(kp*I_steer) = 1956 N m s/rad)
   drag b = 0.33 N s^2/m^2 (paper): MuJoCo ellipsoid fluid model on the massless sphere
     drag_proxy, blunt coefficient b / (rho*pi*R^2), rho = 1.204 kg/m^3, R = 0.2 m;
     all other bodies carry zero-coefficient fluid geoms (class no_fluid) so MuJoCo's
@@ -22,8 +22,15 @@ defaults). Design, sources and reasoning: docstring of ecpid/plants/ackermann.py
     phi through quartic joint equalities fitted to exact Ackermann angles
   drive: tendon rear_differential, coef r/2 on each rear wheel = open differential;
     actuator "drive" control = total traction force at the rear contact patches (N)
-  tyres: sphere contacts in explicit pairs with the road, Coulomb friction 1.0, no rolling
-    friction; governor: passive brakes on the differential past 250 km/h wheel speed
+  tyres (tyre_model magic_formula, the default written here): frictionless sphere contacts
+    (condim 1) in explicit pairs with the road carry the normal load; the Magic Formula
+    force (ecpid.plants.tyres) enters every physics step through the tyre_* actuators at
+    the patch_* sites; suspension: vertical sliders suspension_*, spring in series with
+    the tyre rate (40.0 / 40.6 kN/m front / rear), damping 2542 / 2961 N s/m, preloaded to
+    the static corner loads, travel +-0.15 m. tyre_model contact removes the sliders,
+    sites, tyre actuators and sensors and gives the pairs condim 3, Coulomb friction 1.0,
+    no rolling friction (the rigid car)
+  governor: passive brakes on the differential past 250 km/h wheel speed
   timestep 0.002 s, implicitfast, Newton, elliptic friction cones
 -->
 <mujoco model="ackermann_car">
@@ -170,7 +177,9 @@ defaults). Design, sources and reasoning: docstring of ecpid/plants/ackermann.py
   </worldbody>
 
   <contact>
-    <!-- Tyre-road contacts: Coulomb friction (tire_friction) in both tangent directions,
+    <!-- Tyre-road contacts. magic_formula (as written): condim 1, the normal force only.
+         contact (tyre_model contact) gives them condim 3:
+         Coulomb friction (tire_friction) in both tangent directions,
          none rolling or torsional. solreffriction 0.1 s: MuJoCo's soft friction pushes
          sliding bodies apart in proportion to the friction rows' damping times the slip
          speed; with the default (solref 0.02 s) a car sliding sideways at 10-40 m/s hops

@@ -446,7 +446,12 @@ class CarPlant(Plant):
         data.qpos[q : q + 3] = (state["x"], state["y"], self.rest_height)
         self._yaw_quat[:] = (math.cos(0.5 * heading), 0.0, 0.0, math.sin(0.5 * heading))
         mujoco.mju_mulQuat(data.qpos[q + 3 : q + 7], self._yaw_quat, self._rest_quat)
-        data.qvel[v : v + 3] = (speed * math.cos(heading), speed * math.sin(heading), 0.0)
+        # Level with the road, scaled so that its component along the chassis x axis (pitched
+        # at rest by a fraction of a milliradian on the suspension) reads back ``speed``.
+        qw, qx, qy, qz = data.qpos[q + 3 : q + 7]
+        c, s = math.cos(heading), math.sin(heading)
+        level = speed / ((1.0 - 2.0 * (qy * qy + qz * qz)) * c + 2.0 * (qx * qy + qw * qz) * s)
+        data.qvel[v : v + 3] = (level * c, level * s, 0.0)
         self._previous_along = [speed] * 4  # each patch's forward speed a step earlier (m/s)
         spin = speed / (self.params["wheel_radius"] if self._tyres else self.rolling_radius)
         for dof in self._wheel_v:
