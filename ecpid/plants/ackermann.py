@@ -453,6 +453,8 @@ class CarPlant(Plant):
         level = speed / ((1.0 - 2.0 * (qy * qy + qz * qz)) * c + 2.0 * (qx * qy + qw * qz) * s)
         data.qvel[v : v + 3] = (level * c, level * s, 0.0)
         self._previous_along = [speed] * 4  # each patch's forward speed a step earlier (m/s)
+        if self._tyres:  # the reset's mj_forward must not see the last run's spin damping
+            self._spin_damping[:] = 0.0
         spin = speed / (self.params["wheel_radius"] if self._tyres else self.rolling_radius)
         for dof in self._wheel_v:
             data.qvel[dof] = spin  # rolling without slip

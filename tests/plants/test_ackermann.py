@@ -436,3 +436,20 @@ def test_unknown_signal_and_initial_key(car):
         car.reader("velocity")
     with pytest.raises(ValueError, match="valid keys: 'heading', 'speed', 'x', 'y'$"):
         car.reset(yaw=1.0)
+
+
+def test_a_reset_forgets_the_last_run():
+    """A plant reused for a second run gives the numbers of a fresh one (the tyre loop's
+    state lives in the model's actuator bias and in the plant)."""
+    fresh = plants.make_plant(NAME)
+    used = plants.make_plant(NAME)
+    used.reset(speed=5.0)
+    for _ in run(used, 2.0, drive=20000.0, steer=0.3):
+        pass
+    states = []
+    for plant in (fresh, used):
+        plant.reset(speed=12.0)
+        for _ in run(plant, 1.0, drive=3000.0, steer=0.1):
+            pass
+        states.append(plant.data.qpos.copy())
+    assert states[0].tobytes() == states[1].tobytes()
