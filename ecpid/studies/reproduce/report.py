@@ -342,7 +342,7 @@ def findings(rep: Reproduction) -> list[str]:
     for controller in rep.controllers:
         if rep.kind(controller) != "ecpidunn":
             continue
-        mine = [r for (s, p, c), r in rep.records.items() if c == controller]
+        mine = [r for (s, p, c), r in rep.records.items() if c == controller and p in rep.available]
         diverged = [r for r in mine if r.diverged]
         text = f"- `{controller}` diverged in {len(diverged)} of {len(mine)} scenario runs"
         if diverged:
@@ -373,7 +373,10 @@ def render(rep: Reproduction, figures: dict[str, str]) -> str:
     computed, cached = sum(w.computed for w in sweeps), sum(w.cached for w in sweeps)
     described = {"ideal": "the paper's plant equations, one Euler step per control period "
                           f"({_ideal_integrator(rep)} update order, `ecpid/plants/ideal.py`)",
-                 "mujoco": "the MJCF rigid-body models under MuJoCo"}
+                 "mujoco": "the MJCF rigid-body models under MuJoCo (the car on its Magic Formula "
+                           "tyres and suspension"
+                           + ("; the car's claims decided again with contact tyres, section 6)"
+                              if rep.variants else ")")}
     plants = "; ".join(f"{PLANT_LABELS[p]}: " + (described[p] if why is None else
                                                     f"not available ({why})")
                        for p, why in rep.plants.items())
