@@ -26,7 +26,7 @@ from ecpid.sim.scenario import load_scenario
 
 def bare_replay(scenario, run) -> float:
     """Wall seconds of the physics alone, replaying ``run``'s applied controls."""
-    plant = models.make_plant(scenario.model, resolved_model_params(scenario),
+    plant = models.make_plant(scenario.model_ref, resolved_model_params(scenario),
                               timestep=scenario.physics.timestep)
     plant.reset(**scenario.initial)
     indices = [plant.actuator_index(scenario.loops[name].actuator) for name in scenario.loops]
@@ -43,6 +43,8 @@ def bare_replay(scenario, run) -> float:
 
 
 def main() -> None:
+    """Print, per controller, closed-loop and bare-physics seconds, their ratio, and the
+    loop's own cost per control step (closed minus bare, us): what a controller adds."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("scenario", nargs="?", default="ackermann_paper")
     parser.add_argument("--repeats", type=int, default=3)
@@ -51,7 +53,7 @@ def main() -> None:
 
     print(f"{scenario.name}: {scenario.n_control_steps} control steps x "
           f"{scenario.control_substeps} physics steps, median of {args.repeats}")
-    print(f"{'controller':<14}{'closed s':>10}{'bare s':>10}{'ratio':>8}")
+    print(f"{'controller':<14}{'closed s':>10}{'bare s':>10}{'ratio':>8}{'us/step':>10}")
     for name in scenario.controllers:
         closed, bare = [], []
         for _ in range(args.repeats):
@@ -61,7 +63,8 @@ def main() -> None:
             bare.append(bare_replay(scenario, run))
         c, b = statistics.median(closed), statistics.median(bare)
         note = f"  (diverged at {run.diverged_at:.3g} s)" if run.diverged else ""
-        print(f"{name:<14}{c:>10.3f}{b:>10.3f}{c / b:>8.3f}{note}")
+        overhead_us = (c - b) / max(run.steps_done, 1) * 1e6  # loop + controller per control step
+        print(f"{name:<14}{c:>10.3f}{b:>10.3f}{c / b:>8.3f}{overhead_us:>10.1f}{note}")
 
     # With recording: the whole job (all controllers) against the bare physics of all.
     with tempfile.TemporaryDirectory() as tmp:

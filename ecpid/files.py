@@ -40,6 +40,28 @@ def write_json(path: str | Path, document, *, indent: int = 2) -> None:
     write_atomic(path, json.dumps(json_safe(document), indent=indent) + "\n")
 
 
+def write_parquet(path: str | Path, table) -> None:
+    """Write a pyarrow ``table`` as Parquet, atomically (readers never see half a file)."""
+    import pyarrow.parquet as pq  # Parquet only where a table is written
+
+    path = Path(path)
+    tmp = temporary_path(path)
+    pq.write_table(table, tmp)
+    os.replace(tmp, path)
+
+
+def run_folder(out_dir: str | Path, name: str, *, overwrite: bool = False) -> Path:
+    """The folder a run of ``name`` writes into: ``out_dir/name``, or, when that already
+    holds a run (``results.json``) and not ``overwrite``, the first free ``name-2``,
+    ``name-3``, ...; created and proven writable (``output_folder``)."""
+    folder = output_folder(out_dir, name)
+    number = 2
+    while not overwrite and (folder / "results.json").exists():
+        folder = output_folder(out_dir, f"{name}-{number}")
+        number += 1
+    return folder
+
+
 def output_folder(out_dir: str | Path, name: str) -> Path:
     """Create ``out_dir/name`` and prove it writable, before any work; ConfigError if not."""
     if not name or name in (".", "..") or any(c in name for c in "/\\"):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from ecpid.cli import common
-from ecpid.cli.run import run_all
+from ecpid.cli.run import add_output_options, run_all
 
 
 def cmd_check(args) -> int:
@@ -30,5 +30,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("check", help="run scenarios and check their expectations (exit 1 on failure)")
     p.add_argument("scenarios", nargs="*", metavar="SCENARIO", help="default: all shipped scenarios")
     common.add_run_options(p, out_default=None)
+    add_output_options(p)
     p.set_defaults(handler=cmd_check)
     return p

@@ -27,20 +27,30 @@ def run_all(args, *, record: bool):
     for s, names in zip(scenarios, selections):
         bar = progress_bar(len(names) * s.n_control_steps, s.name, unit="step")
         try:
-            result = run_scenario(s, names, out=args.out, recording=record and args.out is not None or None,
-                                  progress=bar.update)
+            result = run_scenario(s, names, out=args.out, overwrite=args.force,
+                                  traces=not args.no_traces,
+                                  recording=record and args.out is not None or None, progress=bar.update)
         finally:
             bar.close()
         print(f"\n{s.name} (seed {s.seed})")
         print(result.table())
-        if args.out is not None:
-            print(f"results: {args.out}/{s.name}/results.json"
-                  + (f"\nrecording: {args.out}/{s.name}/recording.rrd" if record else ""))
+        if result.folder is not None:
+            print(f"results: {result.folder / 'results.json'}"
+                  + ("" if args.no_traces else f"\ntraces: {result.folder / 'traces.parquet'}")
+                  + (f"\nrecording: {result.folder / 'recording.rrd'}" if record else ""))
         results.append(result)
         if result.interrupted:
             print("ecpid: interrupted; results so far are saved", file=sys.stderr)
             raise SystemExit(130)
     return results
+
+
+def add_output_options(p: argparse.ArgumentParser) -> None:
+    """How a run's files are written: ``--no-traces`` and ``--force``."""
+    p.add_argument("--no-traces", action="store_true", help="do not write traces.parquet")
+    p.add_argument("--force", action="store_true",
+                   help="write into OUT/<scenario> even if it holds an earlier run (default: a new "
+                        "folder OUT/<scenario>-2, -3, ...)")
 
 
 def cmd_run(args) -> int:
@@ -53,5 +63,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="shipped name or path to a .toml")
     common.add_run_options(p, out_default="runs")
     p.add_argument("--no-record", action="store_true", help="do not write recording.rrd")
+    add_output_options(p)
     p.set_defaults(handler=cmd_run)
     return p

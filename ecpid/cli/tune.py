@@ -19,7 +19,8 @@ def cmd_tune(args) -> int:
         result = tune(args.scenario, args.controller, name=args.name, objective=args.objective,
                       trials=args.trials, seeds=args.seeds, storage=args.storage, study=args.study,
                       jobs=args.jobs, out=args.out, sampler_seed=args.sampler_seed,
-                      overrides=common.overrides(args), overlays=args.overlay or [], progress=True)
+                      overrides=common.overrides(args), overlays=args.overlay or [], params=args.param,
+                      progress=True)
     except KeyboardInterrupt:
         print("ecpid: interrupted; the study is saved, run the same command to continue", file=sys.stderr)
         return 130
@@ -59,5 +60,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR", help=f"output folder (default: {DEFAULT_OUT})")
     p.add_argument("--sampler-seed", type=int, default=0, metavar="S", help="TPE sampler seed (default: 0)")
     common.add_scenario_options(p, seed=False)
+    p.add_argument("--param", action="append", metavar="NAME",
+                   help="search only these values (repeatable): <loop>.kp/ki/kd, tau, rho0_p/i/d, or an "
+                        "option of a module:Class controller (default: all gains the class takes, "
+                        "EC-PIDUNN's tau and rho0, a user class's float options)")
     p.set_defaults(handler=cmd_tune)
     return p

@@ -10,6 +10,7 @@ import functools
 import sys
 import warnings
 from collections.abc import Mapping
+from pathlib import Path
 from types import ModuleType
 
 import mujoco
@@ -27,6 +28,7 @@ from ecpid.plants.ackermann import CarPlant, ackermann_angles
 from ecpid.plants.ideal import IdealCarPlant, IdealPanTiltPlant, IdealPlant, make_ideal_plant
 from ecpid.plants.pan_tilt import PanTiltPlant, aim_angles
 from ecpid.plants.base import Parameter, Plant
+from ecpid.plants.mjcf import MjcfKind, MjcfPlant
 from ecpid.resources import models_dir
 
 _KINDS: dict[str, tuple[ModuleType, type[Plant]]] = {
@@ -82,14 +84,30 @@ def resolve_parameters(
     return values
 
 
-def _kind(name: str) -> tuple[ModuleType, type[Plant]]:
+def is_model_file(name) -> bool:
+    """Whether ``name`` names a user's MJCF file rather than a shipped model."""
+    return isinstance(name, (str, Path)) and str(name).endswith(".xml")
+
+
+def _kind(name: str):
+    """``(kind, plant factory)`` of a shipped model name or a user's MJCF file path."""
+    if is_model_file(name):
+        path = Path(name)
+        if not path.is_file():
+            raise ValueError(f"no such MJCF file: {path}")
+        kind = _mjcf_kind(str(path.resolve()))
+        return kind, kind.make
     try:
         return _KINDS[name]
     except (KeyError, TypeError):
         raise ValueError(
             f"unknown model '{name}'{suggest(str(name), MODEL_NAMES)}; "
-            f"valid models: {one_of(MODEL_NAMES)}"
+            f"valid models: {one_of(MODEL_NAMES)}, or the path of an MJCF file (.xml)"
         ) from None
+
+
+def _mjcf_kind(path: str) -> MjcfKind:
+    return MjcfKind(path)
 
 
 def parameter_info(name: str) -> dict[str, Parameter]:
@@ -146,6 +164,8 @@ def make_plant(
                          f"valid backends: {one_of(BACKENDS)}")
     module, values, step = _resolve(name, params, timestep)
     if backend == "ideal":
+        if is_model_file(name):
+            raise ValueError(f"the ideal twin exists for {one_of(MODEL_NAMES)} only, not for {name}")
         return make_ideal_plant(name, values, None if timestep is None else step,
                                 integrator=integrator or "euler", **getattr(module, "TWIN_OPTIONS", {}))
     return _kind(name)[1](_compile(module, values, step), values)
@@ -160,13 +180,15 @@ def scene_plant(plant: Plant | IdealPlant) -> Plant:
     return make_plant(plant.name, plant.params)
 
 
-def _compile(module: ModuleType, values: dict[str, float], timestep: float) -> mujoco.MjModel:
+def _compile(module, values: dict[str, float], timestep: float) -> mujoco.MjModel:
     """A fresh ``MjModel`` (the caller may change it): a copy of a cached compilation.
 
     Loading, editing and compiling the MJCF takes 17-27 ms, most of a short run; sweeps
     and tuning build the same model again and again, so the compiled model is kept and
-    copied (under 1 ms).
+    copied (under 1 ms). A user's MJCF file compiles itself (``MjcfKind``, cached alike).
     """
+    if isinstance(module, MjcfKind):
+        return module.compile(values, timestep)
     return copy.copy(_compiled(module.__name__, tuple(sorted(values.items())), timestep))
 
 

@@ -157,10 +157,16 @@ def simulate(scenario: Scenario, run, plan: Plan, plant, controllers: Sequence, 
                     error = sp - y
                     trace.setpoint[k] = sp
                 trace.error[k] = error
-                u = ctrl.update(sp, seen)
-                trace.command[k] = u
-                trace.internals[k] = ctrl.signals
-                if not math.isfinite(u):
+                try:  # free in Python 3.11 unless raised
+                    u = ctrl.update(sp, seen)
+                    trace.command[k] = u
+                    trace.internals[k] = ctrl.signals
+                    finite = math.isfinite(u)
+                except Exception as error:  # a controller's bug ends its own run, not the scenario
+                    _diverge(run, k, f"loop '{loop_names[i]}': controller update raised "
+                                     f"{type(error).__name__}: {error}")
+                    return
+                if not finite:
                     _diverge(run, k, f"loop '{loop_names[i]}': controller output is not finite ({u})")
                     return
                 if a_delay:

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 
 from ecpid.files import json_safe, write_json
 from ecpid.resources import __version__, mujoco_version
@@ -94,6 +95,7 @@ class ScenarioResult:
     model_params: dict[str, float]
     runs: dict[str, ControllerRun]
     interrupted: bool = False
+    folder: Path | None = None  # where the run's files went (None: in memory only)
 
     @property
     def metrics(self) -> dict[str, dict[str, dict[str, float | None]]]:
@@ -147,6 +149,39 @@ class ScenarioResult:
         return cls(scenario, int(document["seed"]), dict(document["model_params"]), runs,
                    bool(document["interrupted"]))
 
+    def traces(self) -> pa.Table:
+        """Every trace as one long table (pyarrow; ``.to_pandas()`` with pandas): a row per
+        control step per controller and loop, columns ``controller``, ``loop``, ``time``
+        (s), ``setpoint``, ``measured``, ``error``, ``command``, ``applied`` (the loop's
+        units, as :class:`LoopTrace`), then one column per internal signal of any
+        controller (null where a controller has none; ``internal.<name>`` if the name is
+        one of the fixed columns). Only the steps simulated; empty for a stored result."""
+        internal: list[str] = []
+        for run in self.runs.values():
+            for trace in run.loops.values():
+                internal += [n for n in trace.internal_names if n not in internal]
+        fixed = ("controller", "loop", "time", *TRACE_SERIES)
+        names = {n: f"internal.{n}" if n in fixed else n for n in internal}
+        pieces = []
+        for name, run in self.runs.items():
+            n = run.steps_done
+            for loop in run.loops:
+                trace = run.trimmed(loop)
+                columns = {"controller": pa.array([name] * n, pa.string()),
+                           "loop": pa.array([loop] * n, pa.string()),
+                           "time": pa.array(run.time[:n], pa.float64())}
+                columns.update((series, pa.array(getattr(trace, series), pa.float64()))
+                               for series in TRACE_SERIES)
+                own = {signal: j for j, signal in enumerate(trace.internal_names)}
+                for signal in internal:
+                    columns[names[signal]] = (pa.array(trace.internals[:, own[signal]], pa.float64())
+                                              if signal in own else pa.nulls(n, pa.float64()))
+                pieces.append(pa.table(columns))
+        if not pieces:
+            return pa.table({c: pa.array([], pa.string() if c in ("controller", "loop") else pa.float64())
+                             for c in fixed})
+        return pa.concat_tables(pieces)
+
     def write(self, path: str | Path) -> None:
         """Write ``results.json`` atomically (a crash never leaves half a file)."""
         write_json(path, self.to_dict())
@@ -163,5 +198,8 @@ class ScenarioResult:
         notes = [f"diverged {n}: {r.reason}" for n, r in self.runs.items() if r.diverged]
         return "\n".join([layout_table(header, rows), *notes])
 
+
+#: The per-step series of every loop, in the order of ``traces()``'s columns.
+TRACE_SERIES = ("setpoint", "measured", "error", "command", "applied")
 
 TABLE_METRICS = ("rise_time", "settling_time", "overshoot_pct", "rms_error", "control_rms")

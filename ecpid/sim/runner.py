@@ -18,7 +18,7 @@ import numpy as np
 from ecpid.analysis.segments import compute_metrics
 from ecpid.controllers import registry as _controllers
 from ecpid.errors import ConfigError, one_of, suggest
-from ecpid.files import output_folder
+from ecpid.files import run_folder, write_parquet
 from ecpid.plants import registry as _plants
 from ecpid.recording.recorder import Recorder
 from ecpid.sim.loop import Plan, simulate
@@ -33,6 +33,8 @@ def run_scenario(
     *,
     seed: int | None = None,
     out: str | Path | None = None,
+    overwrite: bool = False,
+    traces: bool = True,
     recording: bool | str | Path | None = None,
     recording_options: Mapping[str, Any] | None = None,
     progress: Callable[[int], None] | None = None,
@@ -41,8 +43,10 @@ def run_scenario(
     """Run the scenario's controllers (all, or the named ones) one after another.
 
     ``seed`` replaces the scenario's seed. With ``out`` the run writes
-    ``<out>/<scenario>/results.json`` (also when interrupted, or with the controllers that
-    finished when one raises);
+    ``<out>/<scenario>/results.json`` and, with ``traces``, ``traces.parquet``
+    (:meth:`ScenarioResult.traces`), also when interrupted, or with the controllers that
+    finished when one raises; a folder that holds an earlier run is left alone (the run
+    goes to ``<scenario>-2``, ...) unless ``overwrite`` (``result.folder`` says where);
     ``recording`` is True for ``<out>/<scenario>/recording.rrd``, or a file path, or
     None for none, with ``recording_options`` the keyword options of
     :class:`~ecpid.recording.recorder.Recorder` (``scene``, ``cameras``, ``camera_rate``,
@@ -55,18 +59,18 @@ def run_scenario(
     if seed is not None:
         scenario = with_seed(scenario, seed)
     names = select_controllers(scenario, controllers)
-    folder = output_folder(out, scenario.name) if out is not None else None
+    folder = run_folder(out, scenario.name, overwrite=overwrite) if out is not None else None
     if recording is True:
         if folder is None:
             raise ConfigError("recording=True writes into the output folder: give out as well",
                               argument="recording")
         recording = folder / "recording.rrd"
     params = resolved_model_params(scenario)
-    plant = _plants.make_plant(scenario.model, params, timestep=scenario.timestep,
+    plant = _plants.make_plant(scenario.model_ref, params, timestep=scenario.timestep,
                                backend=scenario.plant, integrator=scenario.physics.integrator)
     plan = Plan(scenario, plant)
     built = {name: _build_controllers(scenario, name) for name in names}
-    result = ScenarioResult(scenario, scenario.seed, params, {})
+    result = ScenarioResult(scenario, scenario.seed, params, {}, folder=folder)
     recorder = None
     if recording:
         recorder = Recorder(recording, scenario, plant, _plants.scene_plant(plant),
@@ -92,11 +96,11 @@ def run_scenario(
             if result.interrupted:
                 break
         if folder is not None:
-            result.write(folder / "results.json")
+            _write_outputs(result, folder, traces)
     except Exception:
         if folder is not None:  # keep the controllers that finished; the failing one has no metrics
             result.runs = {n: r for n, r in result.runs.items() if r.metrics}
-            result.write(folder / "results.json")
+            _write_outputs(result, folder, traces)
         raise
     finally:
         if recorder is not None:
@@ -121,6 +125,13 @@ def select_controllers(scenario: Scenario, names: Sequence[str] | None) -> list[
     return list(dict.fromkeys(names))
 
 
+def _write_outputs(result: ScenarioResult, folder: Path, traces: bool) -> None:
+    """``results.json`` first (small, and what a person looks for), then the traces."""
+    result.write(folder / "results.json")
+    if traces:
+        write_parquet(folder / "traces.parquet", result.traces())
+
+
 def with_seed(scenario: Scenario, seed: int) -> Scenario:
     """``scenario`` with another seed, recorded among its overrides like ``--seed``."""
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
@@ -131,8 +142,39 @@ def with_seed(scenario: Scenario, seed: int) -> Scenario:
 def _build_controllers(scenario: Scenario, name: str) -> list:
     """One controller ``name`` per loop, in loop order, its network seeds resolved."""
     dt = scenario.physics.control_period
-    return [_controllers.make_controller(controller_spec(scenario, name, loop), dt=dt)
+    return [_adapted(_controllers.make_controller(controller_spec(scenario, name, loop), dt=dt,
+                                                  search_path=scenario.folder))
             for loop in scenario.loops]
+
+
+class _Plain:
+    """A controller written to the bare contract (``update``, ``reset``), given what the
+    runner reads: its own ``signal_names``/``signals`` if it has them (none otherwise),
+    actuator limits passed on if it takes them. ``update`` is the controller's own bound
+    method: no cost per step."""
+
+    def __init__(self, controller):
+        self.controller = controller
+        self.update = controller.update
+        self.reset = controller.reset
+        self.signal_names = tuple(getattr(controller, "signal_names", ()))
+        self._none = np.zeros(0)
+
+    @property
+    def signals(self):
+        return self.controller.signals if self.signal_names else self._none
+
+    def set_actuator_limits(self, low: float, high: float) -> None:
+        tell = getattr(self.controller, "set_actuator_limits", None)
+        if tell is not None:
+            tell(low, high)
+
+
+def _adapted(controller):
+    """``controller`` itself if it has everything the runner reads, else a :class:`_Plain`."""
+    if all(hasattr(controller, a) for a in ("signal_names", "signals", "set_actuator_limits")):
+        return controller
+    return _Plain(controller)
 
 
 def resolved_model_params(scenario: Scenario) -> dict[str, float]:
@@ -148,7 +190,7 @@ def resolved_model_params(scenario: Scenario) -> dict[str, float]:
 def controller_spec(scenario: Scenario, controller: str, loop: str) -> dict:
     """The factory dict of one controller on one loop, with its network seed resolved."""
     spec = scenario.controller_spec(controller, loop)
-    if "seed" in _controllers.controller_options(spec["kind"]):
+    if "seed" in _controllers.controller_options(spec["kind"], scenario.folder):
         pinned = spec.get("seed")
         spec["seed"] = (derive_seed(int(pinned), loop) if pinned is not None
                         else derive_seed(scenario.seed, "controller", controller, loop))

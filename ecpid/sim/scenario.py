@@ -53,10 +53,15 @@ def validate(data: dict, *, source: str = "<memory>", text: str = "", overrides=
         scenario = Scenario.model_validate(data)
     except ValidationError as error:
         raise config_error(error, source) from None
-    timestep = (_plants.default_timestep(scenario.model)
-                if scenario.model in _plants.MODEL_NAMES else None)
-    scenario = scenario.model_copy(update={"source": source, "text": text, "model_timestep": timestep,
+    path = Path(source)
+    folder = str(path.resolve().parent) if path.is_file() else str(Path.cwd())
+    scenario = scenario.model_copy(update={"source": source, "text": text, "folder": folder,
                                            "overrides": tuple(overrides), "overlays": tuple(overlays)})
+    try:
+        timestep = _plants.default_timestep(scenario.model_ref)
+    except ValueError as error:
+        raise ConfigError(str(error), source=source, key="model") from None
+    scenario = scenario.model_copy(update={"model_timestep": timestep})
     _check_references(scenario)
     return scenario
 
@@ -67,10 +72,7 @@ def _check_references(s: Scenario) -> None:
     def fail(key: str, message: str):
         raise ConfigError(message, source=s.source, key=key)
 
-    if s.model not in _plants.MODEL_NAMES:
-        fail("model", f"unknown model '{s.model}'{suggest(s.model, _plants.MODEL_NAMES)}; "
-                      f"allowed: {one_of(_plants.MODEL_NAMES)}")
-    defaults = _plants.model_parameters(s.model)
+    defaults = _plants.model_parameters(s.model_ref)
     for name in s.model_params:
         if name not in defaults:
             fail(f"model_params.{name}", f"unknown parameter{suggest(name, defaults)}; "
@@ -82,10 +84,10 @@ def _check_references(s: Scenario) -> None:
     if s.plant == "mujoco" and s.physics.integrator is not None:
         fail("physics.integrator", "applies to plant = 'ideal' only (MuJoCo uses the model's integrator)")
     try:
-        plant = _plants.make_plant(s.model, s.model_params, timestep=s.timestep, backend=s.plant,
+        plant = _plants.make_plant(s.model_ref, s.model_params, timestep=s.timestep, backend=s.plant,
                                    integrator=s.physics.integrator)
     except ValueError as error:
-        fail("model_params", str(error))
+        fail("plant" if "ideal twin" in str(error) else "model_params", str(error))
 
     timestep = plant.timestep
     ratio = s.physics.control_period / timestep
@@ -136,12 +138,14 @@ def _check_references(s: Scenario) -> None:
         if isinstance(d, Wind) and not any(d.direction):
             fail(f"disturbances.{i}.direction", "must not be the zero vector")
 
+    folder = s.folder
     for cname, entry in s.controllers.items():
-        kinds = _controllers.CONTROLLER_KINDS
-        if entry.kind not in kinds:
-            fail(f"controllers.{cname}.kind", f"unknown kind '{entry.kind}'{suggest(entry.kind, kinds)}; "
-                                              f"allowed: {one_of(kinds)}")
-        allowed = set(_controllers.controller_options(entry.kind)) - {"dt", "kp", "ki", "kd"}
+        try:
+            options = _controllers.controller_options(entry.kind, folder)
+        except ValueError as error:
+            fail(f"controllers.{cname}.kind", str(error).removeprefix("kind: "))
+        gains = {g for g in _controllers.GAINS if g in options}
+        allowed = set(options) - set(_controllers.GAINS)
         for key in entry.options:
             if key not in allowed:
                 fail(f"controllers.{cname}.{key}", f"unknown option{suggest(key, allowed)} for kind "
@@ -151,14 +155,14 @@ def _check_references(s: Scenario) -> None:
                 fail(f"controllers.{cname}.loops.{loop_name}",
                      f"unknown loop{suggest(loop_name, s.loops)}; allowed: {one_of(s.loops)}")
             for key in overrides:
-                if key not in allowed | {"kp", "ki", "kd"}:
+                if key not in allowed | gains:
                     fail(f"controllers.{cname}.loops.{loop_name}.{key}",
-                         f"unknown option{suggest(key, allowed)} for kind '{entry.kind}'; "
-                         f"allowed: {one_of(allowed | {'kp', 'ki', 'kd'})}")
+                         f"unknown option{suggest(key, allowed | gains)} for kind '{entry.kind}'; "
+                         f"allowed: {one_of(allowed | gains)}")
         for loop_name in s.loops:
             try:  # build once, so a bad value is reported before any simulation
                 _controllers.make_controller(s.controller_spec(cname, loop_name),
-                                             dt=s.physics.control_period)
+                                             dt=s.physics.control_period, search_path=folder)
             except (ValueError, TypeError) as error:
                 fail(f"controllers.{cname}", f"loop '{loop_name}': {error}")
 

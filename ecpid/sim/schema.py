@@ -7,6 +7,7 @@ cross-references against the model and error messages live in ``sim.scenario``.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -14,7 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from ecpid.sim.profiles import Signal
 
 #: Keys of a Scenario that say where it came from; never keys of a file.
-PROVENANCE = ("source", "text", "overrides", "overlays", "model_timestep")
+PROVENANCE = ("source", "text", "overrides", "overlays", "model_timestep", "folder")
 
 PositiveFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
@@ -260,6 +261,17 @@ class Scenario(_Strict):
     # The model's default physics timestep (s), filled in by validation from the plant
     # registry, so the schema needs no model.
     model_timestep: float | None = Field(default=None, exclude=True)
+    # The scenario file's folder (absolute), where a user model and a ``module:Class``
+    # controller are found; filled in by validation.
+    folder: str | None = Field(default=None, exclude=True)
+
+    @property
+    def model_ref(self) -> str:
+        """What the plant registry builds: a shipped model's name, or a user's MJCF file
+        (``model`` ending in ``.xml``) resolved against the scenario's folder."""
+        if self.model.endswith(".xml") and self.folder is not None:
+            return str(Path(self.folder) / self.model)
+        return self.model
 
     @property
     def control_substeps(self) -> int:

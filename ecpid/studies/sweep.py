@@ -22,8 +22,9 @@ from typing import Any
 from ecpid.analysis.metrics import METRICS
 from ecpid.analysis.summary import summarize
 from ecpid.checks import check_positive_int
+from ecpid.controllers.registry import kind_source
 from ecpid.errors import ConfigError, argument_error, one_of
-from ecpid.files import output_folder, temporary_path, write_json
+from ecpid.files import output_folder, write_json, write_parquet
 from ecpid.resources import __version__, mujoco_version
 from ecpid.sim.loading import override_texts, toml_value
 from ecpid.sim.results import ControllerRun, ScenarioResult
@@ -60,8 +61,19 @@ def run_config(scenario, controller: str) -> dict:
     # A run of one controller reads no other controller's entry: leaving the others out
     # lets a sweep over one controller's options compute the other controllers once.
     dump["controllers"] = {controller: dump["controllers"][controller]}
-    return {"scenario": dump, "controllers": [controller],
-            "ecpid_version": __version__, "mujoco_version": mujoco_version()}
+    config = {"scenario": dump, "controllers": [controller],
+              "ecpid_version": __version__, "mujoco_version": mujoco_version()}
+    # A user's model or controller file can change under the same scenario: its content
+    # is part of the configuration, so an edited file is never served a stale result.
+    files = {}
+    if scenario.model_ref != scenario.model:
+        files["model"] = Path(scenario.model_ref)
+    source = kind_source(scenario.controllers[controller].kind, scenario.folder)
+    if source is not None:
+        files["controller"] = source
+    if files:
+        config["files"] = {k: hashlib.sha256(p.read_bytes()).hexdigest() for k, p in files.items()}
+    return config
 
 
 def run_hash(config: dict) -> str:
@@ -149,7 +161,7 @@ def run_task(task: Task) -> dict:
     the run becomes the document's ``error`` and the sweep goes on."""
     document = _document(task, None)
     try:
-        result = run_scenario(task.scenario, [task.controller], out=task.record_dir,
+        result = run_scenario(task.scenario, [task.controller], out=task.record_dir, overwrite=True,
                               recording=task.record_dir is not None or None)
     except Exception as error:  # a failed run is a result of the sweep, not its end
         document["error"] = f"{type(error).__name__}: {error}"
@@ -231,7 +243,6 @@ def table_rows(runs: Sequence[SweepRun], loops: Sequence[str]) -> list[dict]:
 def write_table(rows: list[dict], path: Path, swept: Sequence[str]) -> None:
     """Write the rows as Parquet, atomically, with fixed column types."""
     import pyarrow as pa  # Parquet only when a table is written
-    import pyarrow.parquet as pq
 
     columns = list(rows[0]) if rows else []
     arrays = {}
@@ -250,9 +261,7 @@ def write_table(rows: list[dict], path: Path, swept: Sequence[str]) -> None:
             arrays[name] = pa.array(values, pa.string())
         else:
             arrays[name] = pa.array(values, pa.float64())
-    tmp = temporary_path(path)
-    pq.write_table(pa.table(arrays), tmp)
-    os.replace(tmp, path)
+    write_parquet(path, pa.table(arrays))
 
 
 @dataclass

@@ -115,3 +115,41 @@ def test_spec_is_not_modified():
     assert spec == {"kind": "pid", "kp": 1, "ki": 1, "kd": 1}
     with pytest.raises(ValueError, match="mapping"):
         make_controller([("kind", "pid")], dt=0.01)
+
+
+def test_installed_kinds_come_from_the_entry_point_group(tmp_path, monkeypatch):
+    import importlib.metadata as md
+
+    from ecpid.controllers import registry
+
+    (tmp_path / "plugin_mod.py").write_text(
+        "class Gain:\n"
+        "    def __init__(self, *, dt, k=1.0):\n        self.k = k\n"
+        "    def update(self, setpoint, measurement):\n        return self.k * (setpoint - measurement)\n"
+        "    def reset(self):\n        pass\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    points = md.EntryPoints([md.EntryPoint(name="gain", value="plugin_mod:Gain", group=registry.ENTRY_POINT_GROUP)])
+    monkeypatch.setattr(registry.importlib.metadata, "entry_points",
+                        lambda group=None: points if group == registry.ENTRY_POINT_GROUP else md.EntryPoints([]))
+    assert registry.installed_kinds() == {"gain": "plugin_mod:Gain"}
+    assert "installed (plugin_mod:Gain)" in registry.available_kinds()["gain"]
+    controller = registry.make_controller({"kind": "gain", "k": 3.0, "kp": 9.0}, dt=0.01)
+    assert controller.update(1.0, 0.5) == 1.5  # kp is not passed: Gain does not take it
+    with pytest.raises(ValueError, match="unknown controller kind 'gian' \\(did you mean 'gain'\\?\\)"):
+        registry.controller_class("gian")
+
+
+def test_module_class_kind_is_imported_from_the_given_folder_first(tmp_path):
+    from ecpid.controllers import registry
+
+    (tmp_path / "folder_first_mod.py").write_text(
+        "class Twice:\n"
+        "    def __init__(self, *, dt, kp):\n        self.kp = kp\n"
+        "    def update(self, setpoint, measurement):\n        return 2 * self.kp * (setpoint - measurement)\n"
+        "    def reset(self):\n        pass\n")
+    controller = registry.make_controller({"kind": "folder_first_mod:Twice", "kp": 1.5, "ki": 7.0}, dt=0.01,
+                                          search_path=tmp_path)
+    assert controller.update(1.0, 0.0) == 3.0  # kp passed (the class takes it), ki dropped
+    assert str(tmp_path) not in __import__("sys").path  # the folder is not left on sys.path
+    with pytest.raises(ValueError, match="kp: missing, required for kind 'folder_first_mod:Twice'"):
+        registry.make_controller({"kind": "folder_first_mod:Twice"}, dt=0.01, search_path=tmp_path)

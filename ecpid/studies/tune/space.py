@@ -5,10 +5,11 @@ Design notes and definitions: ``docs/design.md`` (section ``ecpid.studies.tune.s
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from ecpid.controllers.registry import controller_options
+from ecpid.controllers.registry import REQUIRED, controller_options
 from ecpid.errors import ConfigError, one_of, suggest
 from ecpid.sim.schema import Scenario
 
@@ -21,9 +22,9 @@ TAU_FACTOR = 20.0
 #: Range of each ``rho0`` component (widened to include the start value).
 RHO0_RANGE = (0.0, 1.0)
 RHO0_NAMES = ("rho0_p", "rho0_i", "rho0_d")
-#: The controller kinds a study can tune.
-TUNABLE_KINDS = ("ecpidunn", "pid")
 GAINS = ("kp", "ki", "kd")
+#: Options never searched: a network seed is what the seeds vary.
+UNTUNABLE = ("seed",)
 
 
 @dataclass(frozen=True)
@@ -64,14 +65,11 @@ class SearchSpace:
     argument ``controller``.
     """
 
-    def __init__(self, scenario: Scenario, controller: str):
+    def __init__(self, scenario: Scenario, controller: str, params: Sequence[str] | None = None):
         if controller not in scenario.controllers:
             raise ConfigError(f"unknown controller '{controller}'{suggest(controller, scenario.controllers)}; "
                               f"allowed: {one_of(scenario.controllers)}", argument="controller")
         source = scenario.controllers[controller]
-        if source.kind not in TUNABLE_KINDS:
-            raise ConfigError(f"cannot tune kind '{source.kind}'; allowed: {one_of(TUNABLE_KINDS)}",
-                              argument="controller")
         if "seed" in source.options or any("seed" in table for table in source.loops.values()):
             raise ConfigError(f"controller '{controller}' pins its network seed; the tuned result would "
                               "describe one draw of weights (remove 'seed', the seeds vary it)",
@@ -80,22 +78,46 @@ class SearchSpace:
         self.kind = source.kind
         self.source = source
         self.loops = list(scenario.loops)
-        params: list[Parameter] = []
+        options = controller_options(source.kind, scenario.folder)
+        gains = [g for g in GAINS if g in options]
+        candidates: list[Parameter] = []
         for loop in self.loops:
             spec = scenario.controller_spec(controller, loop)
-            params += [gain_parameter(f"{loop}.{g}", float(spec[g])) for g in GAINS]
-        self.tuned_options: tuple[str, ...] = GAINS
+            candidates += [gain_parameter(f"{loop}.{g}", float(spec[g])) for g in gains]
+        spec = {**{k: v for k, v in options.items() if v is not REQUIRED},
+                **scenario.controller_spec(controller, self.loops[0])}
         if self.kind == "ecpidunn":
-            defaults = controller_options("ecpidunn")
-            spec = {"tau": defaults["tau"], "rho0": defaults["rho0"],
-                    **scenario.controller_spec(controller, self.loops[0])}
             tau = float(spec["tau"])
-            params.append(Parameter("tau", tau / TAU_FACTOR, tau * TAU_FACTOR, True, tau))
+            candidates.append(Parameter("tau", tau / TAU_FACTOR, tau * TAU_FACTOR, True, tau))
             for name, rho in zip(RHO0_NAMES, spec["rho0"]):
                 rho = float(rho)
-                params.append(Parameter(name, min(RHO0_RANGE[0], rho), max(RHO0_RANGE[1], rho), False, rho))
-            self.tuned_options += ("tau", "rho0")
-        self.parameters = params
+                candidates.append(Parameter(name, min(RHO0_RANGE[0], rho), max(RHO0_RANGE[1], rho), False, rho))
+        elif self.kind != "pid":  # a user's class: its float options, shared by the loops
+            for name in options:
+                value = spec.get(name)
+                explicit = params is not None and name in params
+                if name in GAINS or name in UNTUNABLE or isinstance(value, bool):
+                    continue
+                if isinstance(value, float) or (explicit and isinstance(value, int)):
+                    candidates.append(gain_parameter(name, float(value)))
+        if params is not None:
+            by_name = {p.name: p for p in candidates}
+            for name in params:
+                if name not in by_name:
+                    raise ConfigError(f"'{name}' is not a tunable value of '{controller}'"
+                                      f"{suggest(name, by_name)}; tunable: {one_of(by_name)}",
+                                      argument="params")
+            candidates = [p for p in candidates if p.name in params]
+        if not candidates:
+            raise ConfigError(f"controller '{controller}' has nothing to tune (no gains kp/ki/kd and no "
+                              "float option)", argument="controller")
+        names = {p.name for p in candidates}
+        self.tuned_options: tuple[str, ...] = tuple(
+            dict.fromkeys([*(g for g in gains if any(n.endswith(f".{g}") for n in names)),
+                           *(["tau"] if "tau" in names else []),
+                           *(["rho0"] if names & set(RHO0_NAMES) else []),
+                           *(n for n in names if "." not in n and n not in ("tau", *RHO0_NAMES))]))
+        self.parameters = candidates
 
     @property
     def distributions(self) -> dict:
@@ -120,13 +142,18 @@ class SearchSpace:
         values = self.values(params)
         entry: dict[str, Any] = {"kind": self.kind}
         entry.update((k, v) for k, v in self.source.options.items() if k not in self.tuned_options)
-        if self.kind == "ecpidunn":
+        if "tau" in values:
             entry["tau"] = values["tau"]
+        if all(n in values for n in RHO0_NAMES):
             entry["rho0"] = [values[n] for n in RHO0_NAMES]
+        elif any(n in values for n in RHO0_NAMES):  # some components searched, the others kept
+            start = self.source.options.get("rho0", controller_options("ecpidunn")["rho0"])
+            entry["rho0"] = [values.get(n, float(r)) for n, r in zip(RHO0_NAMES, start)]
+        entry.update((n, v) for n, v in values.items() if "." not in n and n not in ("tau", *RHO0_NAMES))
         loops = {}
         for loop in self.loops:
             table = {k: v for k, v in self.source.loops.get(loop, {}).items() if k not in self.tuned_options}
-            table.update((g, values[f"{loop}.{g}"]) for g in GAINS)
+            table.update((n.split(".", 1)[1], v) for n, v in values.items() if n.startswith(f"{loop}."))
             loops[loop] = table
         entry["loops"] = loops
         return entry

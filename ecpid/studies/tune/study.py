@@ -144,6 +144,7 @@ def tune(
     sampler_seed: int = 0,
     overrides: Mapping[str, Any] | Sequence[str] = (),
     overlays: Sequence[str | Path] = (),
+    params: Sequence[str] | None = None,
     command: str | None = None,
     progress: bool = False,
 ) -> TuneResult:
@@ -157,7 +158,9 @@ def tune(
     SQLAlchemy URL, default ``sqlite:///<out>/<study>/study.db``); the tuned controller is
     ``name`` (default ``<controller>_tuned``). The overlay's header records ``command``, by
     default the ``ecpid tune`` command line of these arguments (:func:`tune_command`).
-    ``progress`` shows a bar on stderr. Bad arguments are ConfigErrors naming them;
+    ``params`` names the values searched (``<loop>.kp``, ``tau``, a user class's option;
+    default: every loop gain the class takes, EC-PIDUNN's ``tau`` and ``rho0``, and every
+    float option of a user's class). ``progress`` shows a bar on stderr. Bad arguments are ConfigErrors naming them;
     Ctrl-C fails the trials in flight, writes ``trials.csv`` and raises KeyboardInterrupt.
     """
     import optuna  # slow to import: only a study loads it
@@ -172,7 +175,7 @@ def tune(
     texts = override_texts(overrides)
     base = load_scenario(scenario, texts, overlays=list(overlays))
     check_objective(base, objective)
-    space = SearchSpace(base, controller)
+    space = SearchSpace(base, controller, params)
     name = name or f"{controller}_tuned"
     if name == controller:
         raise ConfigError(f"the tuned controller needs a name other than '{controller}'", argument="name")
@@ -206,8 +209,8 @@ def tune(
         f"the median over seeds {seed_list[0]}..{seed_list[-1]}. Command:",
         "  " + (command or tune_command(scenario, controller, name=name, objective=objective, trials=trials,
                                         seeds=seeds, jobs=jobs, sampler_seed=sampler_seed,
-                                        overrides=texts, overlays=overlays)),
-        f"Run it: ecpid run {base.name} --overlay THIS_FILE --controllers {name}"
+                                        overrides=texts, overlays=overlays, params=params)),
+        f"Run it: ecpid run {scenario} --overlay THIS_FILE --controllers {name}"
         + (" (with the same --set/--overlay options)" if texts or overlays else ""),
     ]
     write_atomic(overlay_path, overlay_text(name, entry, header))
@@ -234,7 +237,7 @@ def tune(
 
 def tune_command(scenario: str | Path, controller: str, *, name: str, objective: str, trials: int, seeds: int,
                  jobs: int = 1, sampler_seed: int = 0, overrides: Sequence[str] = (),
-                 overlays: Sequence[str | Path] = ()) -> str:
+                 overlays: Sequence[str | Path] = (), params: Sequence[str] | None = None) -> str:
     """The ``ecpid tune`` command line that reproduces a study (where it is stored aside)."""
     parts = ["ecpid", "tune", str(scenario), "--controller", controller, "--name", name,
              "--objective", objective, "--trials", str(trials), "--seeds", str(seeds)]
@@ -246,6 +249,8 @@ def tune_command(scenario: str | Path, controller: str, *, name: str, objective:
         parts += ["--set", o]
     for o in overlays:
         parts += ["--overlay", str(o)]
+    for p in params or ():
+        parts += ["--param", p]
     return shlex.join(parts)
 
 
