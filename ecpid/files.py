@@ -40,13 +40,19 @@ def write_json(path: str | Path, document, *, indent: int = 2) -> None:
     write_atomic(path, json.dumps(json_safe(document), indent=indent) + "\n")
 
 
-def write_parquet(path: str | Path, table) -> None:
-    """Write a pyarrow ``table`` as Parquet, atomically (readers never see half a file)."""
+def write_parquet(path: str | Path, table=None, *, schema=None, batches=()) -> None:
+    """Write a pyarrow ``table``, or record ``batches`` of ``schema`` one at a time (so a
+    long table is never held whole), as Parquet, atomically (never half a file)."""
     import pyarrow.parquet as pq  # Parquet only where a table is written
 
     path = Path(path)
     tmp = temporary_path(path)
-    pq.write_table(table, tmp)
+    if table is not None:
+        pq.write_table(table, tmp)
+    else:
+        with pq.ParquetWriter(tmp, schema) as writer:
+            for batch in batches:
+                writer.write_batch(batch)
     os.replace(tmp, path)
 
 

@@ -7,6 +7,7 @@ source checkout reads them from the repository's top-level ``models/`` and ``sce
 
 from __future__ import annotations
 
+import os
 from importlib.metadata import PackageNotFoundError, version as _version
 from pathlib import Path
 
@@ -40,3 +41,25 @@ def mujoco_version() -> str:
     import mujoco  # its own __version__, not the wheel's metadata; loaded only when asked
 
     return mujoco.__version__
+
+
+#: A run may hold at most this fraction of the machine's memory, or 4 GiB, whichever is less.
+MEMORY_FRACTION = 0.5
+MEMORY_CAP_GIB = 4.0
+
+
+def memory_limit() -> float:
+    """Bytes one run may hold (``ECPID_MEMORY_LIMIT_GB`` sets it, in GiB; default: half
+    the machine's memory, at most 4 GiB)."""
+    given = os.environ.get("ECPID_MEMORY_LIMIT_GB")
+    if given:
+        try:
+            value = float(given)
+        except ValueError:
+            raise ValueError(f"ECPID_MEMORY_LIMIT_GB must be a number of GiB, got {given!r}") from None
+        return value * 2**30
+    try:
+        total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # not POSIX: the cap alone
+        total = 2 * MEMORY_CAP_GIB * 2**30
+    return min(MEMORY_FRACTION * total, MEMORY_CAP_GIB * 2**30)

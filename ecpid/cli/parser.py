@@ -3,12 +3,15 @@
 ``run_commands(commands, argv)`` builds ``ecpid``'s parser from the command modules
 (each has ``add_parser(subparsers)``, which sets ``handler``), runs the chosen
 handler and turns errors into one line on stderr: ConfigError exits 2, Ctrl-C 130.
+SIGTERM and SIGHUP stop it the way Ctrl-C does (results saved, children ended).
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 from types import ModuleType
 
@@ -39,6 +42,8 @@ def run_commands(commands: Sequence[ModuleType], argv: list[str] | None = None) 
     if args.command is None:
         parser.print_help()
         return 0
+    main_thread = threading.current_thread() is threading.main_thread()  # where signals can be caught
+    previous = {s: signal.signal(s, _interrupt) for s in _STOP_SIGNALS} if main_thread else {}
     try:
         return args.handler(args)
     except ConfigError as error:
@@ -49,3 +54,14 @@ def run_commands(commands: Sequence[ModuleType], argv: list[str] | None = None) 
     except KeyboardInterrupt:
         print("ecpid: interrupted", file=sys.stderr)
         return 130
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+
+
+#: Signals that stop ecpid like Ctrl-C does: results saved, child processes ended.
+_STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGHUP") if hasattr(signal, name))
+
+
+def _interrupt(number, frame) -> None:
+    raise KeyboardInterrupt(signal.Signals(number).name)

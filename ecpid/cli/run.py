@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from ecpid.cli import common
+from ecpid.errors import ConfigError
 
 
 def run_all(args, *, record: bool):
@@ -23,13 +24,20 @@ def run_all(args, *, record: bool):
     if args.out is not None:
         for s in scenarios:
             output_folder(args.out, s.name)
+    options = camera_options(getattr(args, "camera", None))
     results = []
     for s, names in zip(scenarios, selections):
         bar = progress_bar(len(names) * s.n_control_steps, s.name, unit="step")
         try:
             result = run_scenario(s, names, out=args.out, overwrite=args.force,
-                                  traces=not args.no_traces,
-                                  recording=record and args.out is not None or None, progress=bar.update)
+                                  traces=not args.no_traces, recording=record and args.out is not None or None,
+                                  recording_options=options, progress=bar.update,
+                                  notify=lambda message, bar=bar: (bar.clear(), _say(message)))
+        except KeyboardInterrupt:
+            bar.close()
+            done = f"; the {len(results)} scenarios before it are saved" if results else ""
+            print(f"ecpid: interrupted while setting up {s.name}: nothing of it was run{done}", file=sys.stderr)
+            raise SystemExit(130) from None
         finally:
             bar.close()
         print(f"\n{s.name} (seed {s.seed})")
@@ -53,6 +61,25 @@ def add_output_options(p: argparse.ArgumentParser) -> None:
                         "folder OUT/<scenario>-2, -3, ...)")
 
 
+def _say(message: str) -> None:
+    print(f"ecpid: {message}", file=sys.stderr, flush=True)
+
+
+def camera_options(camera: str | None) -> dict:
+    """Recorder options of ``--camera off|RATE`` (RATE in Hz)."""
+    if camera is None:
+        return {}
+    if camera == "off":
+        return {"cameras": ()}
+    try:
+        rate = float(camera)
+    except ValueError:
+        rate = float("nan")
+    if not rate > 0 or rate == float("inf"):
+        raise ConfigError(f"expects 'off' or a rate in Hz > 0, got '{camera}'", argument="camera")
+    return {"camera_rate": rate}
+
+
 def cmd_run(args) -> int:
     run_all(args, record=not args.no_record)
     return 0
@@ -63,6 +90,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="shipped name or path to a .toml")
     common.add_run_options(p, out_default="runs")
     p.add_argument("--no-record", action="store_true", help="do not write recording.rrd")
+    p.add_argument("--camera", metavar="off|RATE",
+                   help="camera images in the recording: off, or at RATE Hz (default 10); on software "
+                        "OpenGL they are most of a recording's cost (MUJOCO_GL picks egl or osmesa)")
     add_output_options(p)
     p.set_defaults(handler=cmd_run)
     return p

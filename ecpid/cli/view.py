@@ -8,17 +8,16 @@ until Ctrl-C.
 from __future__ import annotations
 
 import argparse
-import subprocess
 
-from ecpid.recording.viewer import (GRPC_PORT, WEB_PORT, has_display, rerun_command, resolve_recording,
-                                    web_command, web_url)
+from ecpid.recording.viewer import (GRPC_PORT, WEB_PORT, has_display, rerun_command, resolve_recording, start,
+                                    wait, web_command, web_url)
 
 
 def cmd_view(args) -> int:
     recording = resolve_recording(args.path)
     if args.web:
         print(f"serving {recording} at {web_url(args.port, args.grpc_port)} (Ctrl-C to stop)", flush=True)
-        return subprocess.call(web_command(recording, port=args.port, grpc_port=args.grpc_port))
+        return wait(start(web_command(recording, port=args.port, grpc_port=args.grpc_port)))
     if not has_display():
         print(f"ecpid: no display to open the viewer on. To look at {recording}:\n"
               f"  in a browser:   ecpid view --web {args.path}   (then open {web_url(args.port, args.grpc_port)};\n"
@@ -27,7 +26,7 @@ def cmd_view(args) -> int:
               f"  elsewhere:      copy the file to a machine with a display and run "
               f"`rerun {recording.name}` (pip install 'rerun-sdk==0.41.*')")
         return 1
-    return subprocess.call(rerun_command(str(recording)))
+    return wait(start(rerun_command(str(recording))))
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 
 import mujoco
 import numpy as np
@@ -121,6 +122,9 @@ class CameraRenderer:
         glob = model.vis.global_
         glob.offwidth, glob.offheight = max(glob.offwidth, self.width), max(glob.offheight, self.height)
         software = any(word in self.gl_renderer.lower() for word in _SOFTWARE_GL)
+        self.software = software
+        self.frames = 0  # rendered so far, and the wall seconds they took: what the camera costs
+        self.seconds = 0.0
         if software:
             model.vis.quality.offsamples = 0
         self._gl.make_current()
@@ -140,12 +144,16 @@ class CameraRenderer:
 
     def render(self, data: mujoco.MjData) -> np.ndarray:
         """The camera's view of ``data``: a new ``(height, width, 3)`` uint8 array, top row first."""
+        started = time.perf_counter()
         self._gl.make_current()
         mujoco.mjv_updateScene(self._model, data, self._option, self._perturb, self._camera,
                                mujoco.mjtCatBit.mjCAT_ALL, self._scene)
         mujoco.mjr_render(self._viewport, self._scene, self._mjr)
         mujoco.mjr_readPixels(self._pixels, None, self._viewport, self._mjr)
-        return np.flipud(self._pixels).copy()  # OpenGL rows run bottom-up
+        image = np.flipud(self._pixels).copy()  # OpenGL rows run bottom-up
+        self.frames += 1
+        self.seconds += time.perf_counter() - started
+        return image
 
     def close(self) -> None:
         """Free the GPU-side resources of this model (the shared context stays)."""

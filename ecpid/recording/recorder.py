@@ -168,6 +168,20 @@ class Recorder:
                 run = dataclasses.replace(run, frames=dataclasses.replace(run.frames, qpos=qpos))
             self.scene.log_run(self.stream, run, self.colors.get(run.name, _scene.PALETTE[0]))
 
+    def camera_report(self) -> str | None:
+        """One line on what the camera images cost (frames, seconds, the OpenGL renderer),
+        or None when none were rendered."""
+        renderers = self.scene.renderers if self.scene is not None else []
+        frames = sum(r.frames for r in renderers)
+        if not frames:
+            return None
+        seconds = sum(r.seconds for r in renderers)
+        software = any(r.software for r in renderers)
+        kind = "software OpenGL" if software else "OpenGL"
+        return (f"camera: {frames} frames rendered in {seconds:.1f} s on {kind} "
+                f"({renderers[0].gl_renderer}, MUJOCO_GL={renderers[0].backend})"
+                + ("; --camera off skips them, --camera RATE sets their rate (Hz)" if software else ""))
+
     def close(self) -> None:
         """Flush and finalise the file (safe to call twice)."""
         if self.stream is not None:

@@ -59,10 +59,11 @@ class Plan:
         self.sensor_delay = [0] * nl
         self.actuator_delay = [0] * nl
         self.wind = None
-        nbody, nv = plant.xfrc_applied.shape[0], plant.qfrc_applied.shape[0]
-        world_wrench = np.zeros((nbody, 6, n))
+        # Only the bodies and joints a disturbance names get a column over the grid, so the
+        # plan grows with the duration times what is disturbed, not times the model's size.
+        world_wrench: dict[int, np.ndarray] = {}  # body -> (6, n) world-frame wrench
         body_frame: list[tuple[int, int, np.ndarray, np.ndarray]] = []  # (body, offset, axis, values)
-        joint_torque = np.zeros((n, nv))
+        joint_torque: dict[int, np.ndarray] = {}  # dof -> (n,) generalised force
         for j, d in enumerate(s.disturbances):
             rng = np.random.default_rng(derive_seed(s.seed, "disturbance", str(j)))
             if isinstance(d, (SensorNoise, ActuatorNoise)):
@@ -79,24 +80,31 @@ class Plan:
                 wind = np.outer(d.signal.sample(t, rng), direction)
                 self.wind = wind if self.wind is None else self.wind + wind
             elif isinstance(d, JointTorque):
-                joint_torque[:, plant.joint_dof(d.joint)] += d.signal.sample(t, rng)
+                dof = plant.joint_dof(d.joint)
+                column = joint_torque.setdefault(dof, np.zeros(n))
+                column += d.signal.sample(t, rng)
             elif isinstance(d, (Force, Torque)):
                 body = plant.body_index(d.body)
                 offset = 0 if isinstance(d, Force) else 3
                 axis = np.asarray(d.axis, dtype=float)
                 values = d.signal.sample(t, rng)
                 if d.frame == "world":
-                    world_wrench[body, offset:offset + 3] += np.outer(axis, values)
+                    wrench = world_wrench.setdefault(body, np.zeros((6, n)))
+                    wrench[offset:offset + 3] += np.outer(axis, values)
                 else:
                     body_frame.append((body, offset, axis, values))
-        used = [b for b in range(nbody) if np.any(world_wrench[b])]
+        used = [b for b, wrench in world_wrench.items() if np.any(wrench)]
         self.wrench_bodies = np.asarray(sorted(set(used) | {b for b, *_ in body_frame}), dtype=int)
         # Row k: the (n_bodies, 6) world-frame wrenches to hold during step k.
-        self.world_wrench = np.ascontiguousarray(
-            np.moveaxis(world_wrench[self.wrench_bodies], 2, 0))
+        self.world_wrench = np.zeros((n, len(self.wrench_bodies), 6))
+        for i, body in enumerate(self.wrench_bodies):
+            if body in world_wrench:
+                self.world_wrench[:, i] = world_wrench[body].T
         self.body_frame = body_frame
-        self.joint_dofs = np.flatnonzero(np.any(joint_torque, axis=0))
-        self.joint_torque = np.ascontiguousarray(joint_torque[:, self.joint_dofs])
+        self.joint_dofs = np.asarray(sorted(d for d, column in joint_torque.items() if np.any(column)), dtype=int)
+        self.joint_torque = np.zeros((n, len(self.joint_dofs)))
+        for i, dof in enumerate(self.joint_dofs):
+            self.joint_torque[:, i] = joint_torque[dof]
 
 
 def simulate(scenario: Scenario, run, plan: Plan, plant, controllers: Sequence, progress) -> None:

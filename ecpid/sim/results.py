@@ -156,31 +156,41 @@ class ScenarioResult:
         units, as :class:`LoopTrace`), then one column per internal signal of any
         controller (null where a controller has none; ``internal.<name>`` if the name is
         one of the fixed columns). Only the steps simulated; empty for a stored result."""
-        internal: list[str] = []
-        for run in self.runs.values():
-            for trace in run.loops.values():
-                internal += [n for n in trace.internal_names if n not in internal]
-        fixed = ("controller", "loop", "time", *TRACE_SERIES)
-        names = {n: f"internal.{n}" if n in fixed else n for n in internal}
-        pieces = []
+        return pa.Table.from_batches(list(self.trace_batches()), schema=self.trace_schema())
+
+    def trace_schema(self) -> pa.Schema:
+        """The columns of :meth:`traces`."""
+        fields = [pa.field("controller", pa.string()), pa.field("loop", pa.string()),
+                  pa.field("time", pa.float64())]
+        fields += [pa.field(series, pa.float64()) for series in TRACE_SERIES]
+        fields += [pa.field(column, pa.float64()) for column in self._internal_columns().values()]
+        return pa.schema(fields)
+
+    def trace_batches(self):
+        """:meth:`traces` one record batch per controller and loop, so a writer can stream
+        them (``files.write_parquet``) without holding the whole table."""
+        columns = self._internal_columns()
         for name, run in self.runs.items():
             n = run.steps_done
             for loop in run.loops:
                 trace = run.trimmed(loop)
-                columns = {"controller": pa.array([name] * n, pa.string()),
-                           "loop": pa.array([loop] * n, pa.string()),
-                           "time": pa.array(run.time[:n], pa.float64())}
-                columns.update((series, pa.array(getattr(trace, series), pa.float64()))
-                               for series in TRACE_SERIES)
                 own = {signal: j for j, signal in enumerate(trace.internal_names)}
-                for signal in internal:
-                    columns[names[signal]] = (pa.array(trace.internals[:, own[signal]], pa.float64())
-                                              if signal in own else pa.nulls(n, pa.float64()))
-                pieces.append(pa.table(columns))
-        if not pieces:
-            return pa.table({c: pa.array([], pa.string() if c in ("controller", "loop") else pa.float64())
-                             for c in fixed})
-        return pa.concat_tables(pieces)
+                arrays = [pa.array([name] * n, pa.string()), pa.array([loop] * n, pa.string()),
+                          pa.array(run.time[:n], pa.float64())]
+                arrays += [pa.array(getattr(trace, series), pa.float64()) for series in TRACE_SERIES]
+                arrays += [pa.array(np.ascontiguousarray(trace.internals[:, own[signal]]), pa.float64())
+                           if signal in own else pa.nulls(n, pa.float64()) for signal in columns]
+                yield pa.RecordBatch.from_arrays(arrays, schema=self.trace_schema())
+
+    def _internal_columns(self) -> dict[str, str]:
+        """Internal signal name -> its column in :meth:`traces`, in order of appearance."""
+        fixed = ("controller", "loop", "time", *TRACE_SERIES)
+        names: dict[str, str] = {}
+        for run in self.runs.values():
+            for trace in run.loops.values():
+                for signal in trace.internal_names:
+                    names.setdefault(signal, f"internal.{signal}" if signal in fixed else signal)
+        return names
 
     def write(self, path: str | Path) -> None:
         """Write ``results.json`` atomically (a crash never leaves half a file)."""

@@ -20,7 +20,8 @@ from ecpid.controllers import registry as _controllers
 from ecpid.errors import ConfigError, one_of, suggest
 from ecpid.files import run_folder, write_parquet
 from ecpid.plants import registry as _plants
-from ecpid.recording.recorder import Recorder
+from ecpid.recording.recorder import FRAME_RATE, Recorder
+from ecpid.resources import memory_limit
 from ecpid.sim.loop import Plan, simulate
 from ecpid.sim.results import ControllerRun, Frames, LoopTrace, ScenarioResult
 from ecpid.sim.schema import Randomize, Scenario
@@ -38,7 +39,9 @@ def run_scenario(
     recording: bool | str | Path | None = None,
     recording_options: Mapping[str, Any] | None = None,
     progress: Callable[[int], None] | None = None,
+    notify: Callable[[str], None] | None = None,
     frame_rate: float | None = None,
+    memory_limit: float | None = None,
 ) -> ScenarioResult:
     """Run the scenario's controllers (all, or the named ones) one after another.
 
@@ -54,49 +57,84 @@ def run_scenario(
     called with the number of control steps just simulated; with ``frame_rate`` (Hz)
     the plant state is captured at least that often (``run.frames``) even without a
     recording. A Ctrl-C stops the run: the controller in progress keeps its partial
-    traces, the rest do not run, and the result says ``interrupted``.
+    traces, the rest do not run, the result says ``interrupted`` and is written at once;
+    the interrupted controller's recording is saved after that, and a second Ctrl-C
+    skips it (``notify`` is told each step, one line). A Ctrl-C before any simulation
+    raises KeyboardInterrupt and leaves no folder. A run whose estimated memory
+    (:func:`estimate_memory`) exceeds ``memory_limit`` bytes (default
+    :func:`ecpid.resources.memory_limit`) is refused before anything is allocated.
     """
     if seed is not None:
         scenario = with_seed(scenario, seed)
     names = select_controllers(scenario, controllers)
     folder = run_folder(out, scenario.name, overwrite=overwrite) if out is not None else None
-    if recording is True:
-        if folder is None:
-            raise ConfigError("recording=True writes into the output folder: give out as well",
-                              argument="recording")
-        recording = folder / "recording.rrd"
-    params = resolved_model_params(scenario)
-    plant = _plants.make_plant(scenario.model_ref, params, timestep=scenario.timestep,
-                               backend=scenario.plant, integrator=scenario.physics.integrator)
-    plan = Plan(scenario, plant)
-    built = {name: _build_controllers(scenario, name) for name in names}
-    result = ScenarioResult(scenario, scenario.seed, params, {}, folder=folder)
+    say = notify or (lambda message: None)
     recorder = None
-    if recording:
-        recorder = Recorder(recording, scenario, plant, _plants.scene_plant(plant),
-                            controllers=names,
-                            internals={loop: {name: built[name][i].signal_names for name in names}
-                                       for i, loop in enumerate(scenario.loops)},
-                            **(recording_options or {}))
-        if recorder.frame_rate is not None:
-            frame_rate = recorder.frame_rate if frame_rate is None else max(frame_rate, recorder.frame_rate)
     try:
-        for name in names:
-            run = _new_run(scenario, name, plan, plant, built[name])
-            if frame_rate is not None:
-                run.frames = _new_frames(scenario, plant, frame_rate)
-            result.runs[name] = run
-            try:
-                simulate(scenario, run, plan, plant, built[name], progress)
-            except KeyboardInterrupt:
-                run.interrupted = result.interrupted = True
-            compute_metrics(scenario, run)
-            if recorder is not None:
-                recorder.log_run(run)
-            if result.interrupted:
-                break
+        if recording is True:
+            if folder is None:
+                raise ConfigError("recording=True writes into the output folder: give out as well",
+                                  argument="recording")
+            recording = folder / "recording.rrd"
+        params = resolved_model_params(scenario)
+        plant = _plants.make_plant(scenario.model_ref, params, timestep=scenario.timestep,
+                                   backend=scenario.plant, integrator=scenario.physics.integrator)
+        built = {name: _build_controllers(scenario, name) for name in names}
+        capture = frame_rate
+        if recording and (recording_options or {}).get("scene", True):
+            capture = max(frame_rate or 0.0, (recording_options or {}).get("frame_rate", FRAME_RATE))
+        check_memory(scenario, built, plant, frame_rate=capture, limit=memory_limit)
+        plan = Plan(scenario, plant)
+        result = ScenarioResult(scenario, scenario.seed, params, {}, folder=folder)
+        if recording:
+            recorder = Recorder(recording, scenario, plant, _plants.scene_plant(plant),
+                                controllers=names,
+                                internals={loop: {name: built[name][i].signal_names for name in names}
+                                           for i, loop in enumerate(scenario.loops)},
+                                **(recording_options or {}))
+            if recorder.frame_rate is not None:
+                frame_rate = recorder.frame_rate if frame_rate is None else max(frame_rate, recorder.frame_rate)
+    except BaseException:  # nothing ran: leave no empty folder behind
+        if recorder is not None:
+            recorder.close()
+        _discard_if_empty(folder, recording if recording else None)
+        raise
+
+    unrecorded: list[ControllerRun] = []
+    try:
+        try:
+            for name in names:
+                run = _new_run(scenario, name, plan, plant, built[name])
+                if frame_rate is not None:
+                    run.frames = _new_frames(scenario, plant, frame_rate)
+                result.runs[name] = run
+                try:
+                    simulate(scenario, run, plan, plant, built[name], progress)
+                except KeyboardInterrupt:
+                    run.interrupted = result.interrupted = True
+                compute_metrics(scenario, run)
+                if result.interrupted:  # results first; its recording after them, skippable
+                    unrecorded.append(run)
+                    break
+                if recorder is not None:
+                    recorder.log_run(run)
+        except KeyboardInterrupt:  # between simulations (metrics, a finished run's recording)
+            result.interrupted = True
+            for run in result.runs.values():
+                if not run.metrics:
+                    run.interrupted = True
+                    compute_metrics(scenario, run)
         if folder is not None:
             _write_outputs(result, folder, traces)
+            if result.interrupted:
+                say(f"interrupted: results saved to {folder / 'results.json'}")
+        if recorder is not None and unrecorded:
+            say("saving the recording of what ran... (Ctrl-C again to skip)")
+            try:
+                for run in unrecorded:
+                    recorder.log_run(run)
+            except KeyboardInterrupt:
+                say("recording: the interrupted controller's part was skipped; the file holds the rest")
     except Exception:
         if folder is not None:  # keep the controllers that finished; the failing one has no metrics
             result.runs = {n: r for n, r in result.runs.items() if r.metrics}
@@ -104,7 +142,10 @@ def run_scenario(
         raise
     finally:
         if recorder is not None:
+            report = recorder.camera_report()
             recorder.close()
+            if report is not None:
+                say(report)
     return result
 
 
@@ -125,11 +166,61 @@ def select_controllers(scenario: Scenario, names: Sequence[str] | None) -> list[
     return list(dict.fromkeys(names))
 
 
+def estimate_memory(scenario: Scenario, controllers: Mapping[str, Sequence], plant, *,
+                    frame_rate: float | None) -> dict[str, float]:
+    """Bytes a run will hold, by part (what grows with the duration): the control-grid
+    plan, every controller's traces (kept for the result), the traces table while it is
+    written (one controller's share) and, at ``frame_rate`` Hz, the captured frames.
+    ``controllers`` maps names to their built controllers (one per loop)."""
+    n = scenario.n_control_steps
+    loops = len(scenario.loops)
+    disturbed = sum(6 if d.type in ("force", "torque") else 3 if d.type == "wind" else 1
+                    for d in scenario.disturbances)
+    plan = 8 * n * (1 + 3 * loops + (2 if scenario.target is not None else 0) + disturbed)
+    per_controller = [8 * n * sum(5 + len(c.signal_names) for c in built) for built in controllers.values()]
+    parts = {"plan": float(plan), "traces": float(sum(per_controller)),
+             "traces table": float(max(per_controller, default=0))}
+    if frame_rate is not None:
+        stride = frame_substeps(scenario, frame_rate)
+        every = frame_every(scenario, frame_rate) if stride == scenario.control_substeps else 1
+        frames = -(-n // every) * (scenario.control_substeps // stride) + 1
+        row = 1 + len(plant.qpos) + int(np.size(plant.mocap_pos))
+        parts["frames"] = float(8 * frames * row * len(controllers))
+    return parts
+
+
+def check_memory(scenario: Scenario, controllers: Mapping[str, Sequence], plant, *,
+                 frame_rate: float | None, limit: float | None = None) -> None:
+    """Refuse, with one line on the scenario's ``duration``, a run that would need more
+    than ``limit`` bytes (default :func:`ecpid.resources.memory_limit`)."""
+    limit = memory_limit() if limit is None else limit
+    parts = estimate_memory(scenario, controllers, plant, frame_rate=frame_rate)
+    total = sum(parts.values())
+    if total > limit:
+        detail = ", ".join(f"{k} {v / 2**30:.3g}" for k, v in parts.items())
+        raise ConfigError(f"a run of {scenario.n_control_steps:.3g} control steps x {len(controllers)} "
+                          f"controllers needs about {total / 2**30:.3g} GiB ({detail} GiB), over the "
+                          f"limit of {limit / 2**30:.3g} GiB (ECPID_MEMORY_LIMIT_GB); shorten the run, "
+                          "run fewer controllers at a time, or raise the limit",
+                          source=scenario.source, key="duration")
+
+
+def _discard_if_empty(folder: Path | None, recording) -> None:
+    """Remove the run's folder (and a recording file just opened) when nothing was run."""
+    if isinstance(recording, (str, Path)) and folder is not None and Path(recording).parent == folder:
+        Path(recording).unlink(missing_ok=True)
+    if folder is not None:
+        try:
+            folder.rmdir()  # only if empty: an earlier run's files are never removed
+        except OSError:
+            pass
+
+
 def _write_outputs(result: ScenarioResult, folder: Path, traces: bool) -> None:
     """``results.json`` first (small, and what a person looks for), then the traces."""
     result.write(folder / "results.json")
     if traces:
-        write_parquet(folder / "traces.parquet", result.traces())
+        write_parquet(folder / "traces.parquet", schema=result.trace_schema(), batches=result.trace_batches())
 
 
 def with_seed(scenario: Scenario, seed: int) -> Scenario:

@@ -12,8 +12,11 @@ from ecpid.recording.viewer import (GRPC_PORT, WEB_PORT, has_display, rerun_comm
 def test_resolve_recording_takes_a_file_or_a_run_folder(tmp_path):
     rrd = tmp_path / "run" / "recording.rrd"
     rrd.parent.mkdir()
-    rrd.write_bytes(b"x")
+    rrd.write_bytes(b"RRF2 and the rest")
     assert resolve_recording(rrd) == rrd and resolve_recording(str(rrd.parent)) == rrd
+    rrd.write_bytes(b"# a README")
+    with pytest.raises(ConfigError, match="not a Rerun recording"):
+        resolve_recording(rrd)
     for missing in (tmp_path, tmp_path / "other.rrd"):
         with pytest.raises(ConfigError, match="no recording here") as info:
             resolve_recording(missing)
@@ -32,8 +35,9 @@ def test_has_display(monkeypatch):
 
 def test_web_viewer_binds_to_localhost_and_is_told_where_the_data_is(tmp_path):
     command = web_command(tmp_path / "r.rrd", port=8001, grpc_port=8002)
-    assert command[:3] == rerun_command()[:3] == [sys.executable, "-m", "rerun_cli"]
-    assert command[3] == str(tmp_path / "r.rrd")
+    # The rerun binary itself (not the python wrapper, which would outlive a stop signal).
+    assert command[0] == rerun_command()[0] and command[0].endswith("rerun_cli/rerun")
+    assert command[1] == str(tmp_path / "r.rrd")
     assert "--web-viewer" in command and command[command.index("--bind") + 1] == "127.0.0.1"
     assert command[command.index("--web-viewer-port") + 1] == "8001"
     assert command[command.index("--port") + 1] == "8002"

@@ -1,0 +1,137 @@
+"""Ctrl-C, SIGTERM and SIGHUP, with real subprocesses: results first, recording skippable,
+nothing left running."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from ecpid.__main__ import main
+
+ECPID = [sys.executable, "-m", "ecpid"]
+
+
+def _wait_for(predicate, timeout: float, step: float = 0.05) -> float:
+    """Seconds until ``predicate()`` held; fails the test after ``timeout``."""
+    started = time.monotonic()
+    while not predicate():
+        if time.monotonic() - started > timeout:
+            pytest.fail(f"not within {timeout} s")
+        time.sleep(step)
+    return time.monotonic() - started
+
+
+@pytest.mark.slow
+def test_ctrl_c_saves_results_first_and_a_second_ctrl_c_skips_only_the_recording(tmp_path):
+    out = tmp_path / "out"
+    proc = subprocess.Popen([*ECPID, "run", "pan_tilt_step", "--duration", "3600", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    folder = out / "pan_tilt_step"
+    _wait_for(lambda: (folder / "recording.rrd").exists(), 60)  # set up: the simulation runs
+    time.sleep(2.0)
+    proc.send_signal(signal.SIGINT)
+    # results.json promptly: measured 0.10 s on an idle 2-core machine (metrics of ~10^5
+    # steps included); 3 s leaves room for a loaded CI machine and still fails the old
+    # behaviour (146-225 s of rendering before anything was saved).
+    assert _wait_for(lambda: (folder / "results.json").exists(), 10) < 3.0
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)  # skip the recording of the interrupted controller
+    started = time.monotonic()
+    stdout, stderr = proc.communicate(timeout=30)
+    assert time.monotonic() - started < 5
+    assert proc.returncode == 130, stderr
+    assert "saving the recording of what ran... (Ctrl-C again to skip)" in stderr
+    assert "part was skipped" in stderr and "Traceback" not in stderr
+    results = json.loads((folder / "results.json").read_text())
+    assert results["interrupted"] and results["controllers"]["pid"]["interrupted"]
+    assert 0 < results["controllers"]["pid"]["steps"] < 360000
+    assert list(results["controllers"]) == ["pid"]  # the others did not run
+    assert (folder / "recording.rrd").read_bytes()[:4] == b"RRF2"
+
+
+def test_ctrl_c_during_setup_says_nothing_was_run_and_leaves_no_folder(tmp_path, monkeypatch, capsys):
+    from ecpid.sim import runner
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(runner, "Plan", interrupted)
+    code = 0
+    try:
+        main(["run", "pan_tilt_step", "--duration", "1", "--out", str(tmp_path / "out")])
+    except SystemExit as stop:
+        code = stop.code
+    assert code == 130
+    assert "interrupted while setting up pan_tilt_step: nothing of it was run" in capsys.readouterr().err
+    assert list((tmp_path / "out").iterdir()) == []
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _children(pid: int) -> list[int]:
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                found.append(int(entry.name))
+    return found
+
+
+def _descendants(pid: int) -> list[int]:
+    found, queue = [], [pid]
+    while queue:
+        for child in _children(queue.pop()):
+            found.append(child)
+            queue.append(child)
+    return found
+
+
+def _gone(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return True
+    return state == "Z"  # a zombie has ended; only its parent's wait is missing
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("how", ["SIGTERM", "SIGHUP", "SIGKILL"])
+def test_view_web_server_ends_with_ecpid_whatever_the_signal(tmp_path, how):
+    recording = tmp_path / "rec"
+    assert main(["run", "pan_tilt_step", "--duration", "0.2", "--out", str(recording), "--camera", "off"]) == 0
+    proc = subprocess.Popen([*ECPID, "view", "--web", str(recording / "pan_tilt_step"), "--port",
+                             str(_free_port()), "--grpc-port", str(_free_port())],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        _wait_for(lambda: _children(proc.pid), 30)
+        time.sleep(1.0)
+        started = _descendants(proc.pid)  # the viewer server and anything it started
+        proc.send_signal(getattr(signal, how))
+        proc.wait(timeout=15)
+        _wait_for(lambda: all(_gone(pid) for pid in started), 15)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+def test_view_refuses_a_file_that_is_not_a_recording(tmp_path, capsys):
+    readme = tmp_path / "README.md"
+    readme.write_text("# not a recording\n")
+    assert main(["view", str(readme)]) == 2
+    err = capsys.readouterr().err
+    assert "not a Rerun recording" in err and len(err.strip().splitlines()) == 1
