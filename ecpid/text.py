@@ -20,6 +20,32 @@ def format_number(value, unit: str = "", missing: str = "-") -> str:
     return f"{value:.4g}" + (f" {unit}" if unit else "")
 
 
+#: Cells where a number cannot stand, the same in every table, each explained under it
+#: (``legend``): a response that never got there, a diverged run, a metric that does
+#: not apply.
+NEVER = "never"
+DIVERGED = "div"
+NOT_APPLICABLE = "n/a"
+SYMBOLS = {
+    NEVER: "did not reach 90 % of the step (rise_time) or stay within 2 % of it (settling_time) "
+           "before the run ended",
+    DIVERGED: "the controller diverged, so the run has no metrics",
+    NOT_APPLICABLE: "no setpoint step in this loop, so step metrics do not apply",
+}
+
+
+def legend(rows: Sequence[Sequence[str]]) -> str:
+    """One line explaining the symbols (``SYMBOLS``) that ``rows`` use, in the form
+    ``never: ...; div: ...``; empty when they use none."""
+    cells = {str(c).split(" ", 1)[0] for row in rows for c in row}
+    return "; ".join(f"{symbol}: {meaning}" for symbol, meaning in SYMBOLS.items() if symbol in cells)
+
+
+def with_unit(name: str, unit: str) -> str:
+    """A column header with its unit: ``rms_error (rad)``; ``name`` alone without one."""
+    return f"{name} ({unit})" if unit else name
+
+
 def layout_table(header: Sequence[str], rows: Sequence[Sequence[str]], *, rule: bool = True) -> str:
     """Columns left-aligned to their widest cell, two spaces apart; a dashed rule under
     the header unless ``rule=False``."""
@@ -33,8 +59,19 @@ def layout_table(header: Sequence[str], rows: Sequence[Sequence[str]], *, rule: 
 
 def progress_bar(total: int, desc: str, *, unit: str, delay: float = 2.0, leave: bool = False,
                  initial: int = 0, enabled: bool = True):
-    """A tqdm bar on stderr; ``delay``: only work longer than that shows one."""
+    """A tqdm bar on stderr; ``delay``: only work longer than that shows one. Shown only
+    where stderr is a terminal: a bar redraws itself with carriage returns, which a log
+    file or a pipe would keep as noise."""
     from tqdm import tqdm  # only work that shows progress pays for its import
 
+    shown = enabled and stream_is_terminal(sys.stderr)
     return tqdm(total=total, initial=initial, desc=desc, unit=unit, delay=delay, leave=leave,
-                disable=not enabled, file=sys.stderr, dynamic_ncols=True)
+                disable=not shown, file=sys.stderr, dynamic_ncols=True)
+
+
+def stream_is_terminal(stream) -> bool:
+    """Whether ``stream`` is an interactive terminal (False for files, pipes, captures)."""
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):  # no isatty, or a closed stream
+        return False

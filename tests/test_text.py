@@ -1,6 +1,10 @@
-"""ecpid.text: the number format and the table layout."""
+"""ecpid.text: the number format, the table layout and the progress bar."""
 
+import io
 import math
+import sys
+
+import pytest
 
 from ecpid.text import format_number, layout_table, progress_bar
 
@@ -22,3 +26,19 @@ def test_progress_bar_can_be_disabled():
     bar = progress_bar(10, "work", unit="step", enabled=False)
     bar.update(3)
     bar.close()
+
+
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+@pytest.mark.parametrize("stream, enabled, shown", [
+    (_Terminal(), True, True), (_Terminal(), False, False), (io.StringIO(), True, False)])
+def test_progress_bar_draws_only_on_a_terminal(monkeypatch, stream, enabled, shown):
+    monkeypatch.setattr(sys, "stderr", stream)
+    bar = progress_bar(10, "work", unit="step", delay=0.0, enabled=enabled)
+    bar.update(3)
+    bar.close()
+    assert ("\r" in stream.getvalue() and "work" in stream.getvalue()) is shown
+    assert shown or stream.getvalue() == ""

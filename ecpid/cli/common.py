@@ -12,6 +12,13 @@ def add_run_options(p: argparse.ArgumentParser, *, out_default: str | None) -> N
                    "output folder (default: none, nothing is written)")
     p.add_argument("--controllers", metavar="A,B", help="run only these controllers")
     add_scenario_options(p)
+    add_quiet_option(p)
+
+
+def add_quiet_option(p: argparse.ArgumentParser) -> None:
+    """``--quiet``: no progress bars (they are shown only on a terminal anyway)."""
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress bars on stderr (they are shown only where stderr is a terminal)")
 
 
 def add_scenario_options(p: argparse.ArgumentParser, *, seed: bool = True) -> None:

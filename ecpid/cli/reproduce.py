@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ecpid.cli import common
 # Constants only (no simulation code): the choices and defaults shown in --help.
 from ecpid.studies.backends import BACKENDS
 from ecpid.studies.reproduce.settings import DEFAULT_OUT, DEFAULT_SEEDS, QUICK_SEEDS
@@ -20,7 +21,7 @@ def cmd_reproduce(args) -> int:
                              quick=args.quick)
     prepare_output(settings)  # before any computing
     try:
-        rep = reproduce(settings)
+        rep = reproduce(settings, progress=not args.quiet)
     except KeyboardInterrupt:
         print("ecpid: reproduce interrupted; finished sweep runs are stored, run the same command "
               "again to complete it", file=sys.stderr)
@@ -48,5 +49,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="local process pool (default) or ray")
     p.add_argument("--quick", action="store_true",
                    help="reduced version: few seeds, 2 x 2 grid, 2 noise levels")
+    common.add_quiet_option(p)
     p.set_defaults(handler=cmd_reproduce)
     return p

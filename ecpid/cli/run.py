@@ -25,7 +25,7 @@ def run_all(args, *, record: bool):
             output_folder(args.out, s.name)
     results = []
     for s, names in zip(scenarios, selections):
-        bar = progress_bar(len(names) * s.n_control_steps, s.name, unit="step")
+        bar = progress_bar(len(names) * s.n_control_steps, s.name, unit="step", enabled=not args.quiet)
         try:
             result = run_scenario(s, names, out=args.out, overwrite=args.force,
                                   traces=not args.no_traces,
@@ -59,7 +59,11 @@ def cmd_run(args) -> int:
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subparsers.add_parser("run", help="run scenarios headless; write results.json and recording.rrd")
+    p = subparsers.add_parser(
+        "run", help="run scenarios headless; write results.json and recording.rrd",
+        description="Run each scenario's controllers headless, print a table of their metrics and "
+                    "write OUT/<scenario>/results.json, traces.parquet and recording.rrd (a new "
+                    "folder OUT/<scenario>-2, -3, ... when OUT/<scenario> holds a run, unless --force).")
     p.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="shipped name or path to a .toml")
     common.add_run_options(p, out_default="runs")
     p.add_argument("--no-record", action="store_true", help="do not write recording.rrd")

@@ -96,7 +96,7 @@ def cmd_sweep(args) -> int:
         result = sweep(args.scenario, grid=grid, seeds=seeds, controllers=common.controller_names(args),
                        overrides=common.overrides(args), overlays=args.overlay, jobs=args.jobs,
                        backend=args.backend, out=args.out, name=args.name, record=args.record,
-                       progress=True)
+                       progress=not args.quiet)
     except KeyboardInterrupt:
         print("ecpid: sweep interrupted; finished runs are stored, run the same command again "
               "to complete it", file=sys.stderr)

@@ -20,7 +20,7 @@ def cmd_tune(args) -> int:
                       trials=args.trials, seeds=args.seeds, storage=args.storage, study=args.study,
                       jobs=args.jobs, out=args.out, sampler_seed=args.sampler_seed,
                       overrides=common.overrides(args), overlays=args.overlay or [], params=args.param,
-                      progress=True)
+                      progress=not args.quiet)
     except KeyboardInterrupt:
         print("ecpid: interrupted; the study is saved, run the same command to continue", file=sys.stderr)
         return 130
@@ -28,6 +28,10 @@ def cmd_tune(args) -> int:
           f"best #{result.best_number}, {result.objective} = {result.best_value:.6g}")
     print(f"median over seeds {result.seeds[0]}..{result.seeds[-1]}:")
     print(result.table())
+    if result.all_diverged:
+        print(f"warning: every one of the {result.trials_finished} finished trials diverged at every "
+              f"seed; {result.overlay_path} holds the trial that diverged latest, not a working "
+              f"tuning (its header says so)", file=sys.stderr)
     if result.tuned.value != result.best_value:
         print(f"warning: the overlay replays to {result.tuned.value!r}, not the best trial's "
               f"{result.best_value!r}", file=sys.stderr)
@@ -60,6 +64,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR", help=f"output folder (default: {DEFAULT_OUT})")
     p.add_argument("--sampler-seed", type=int, default=0, metavar="S", help="TPE sampler seed (default: 0)")
     common.add_scenario_options(p, seed=False)
+    common.add_quiet_option(p)
     p.add_argument("--param", action="append", metavar="NAME",
                    help="search only these values (repeatable): <loop>.kp/ki/kd, tau, rho0_p/i/d, or an "
                         "option of a module:Class controller (default: all gains the class takes, "

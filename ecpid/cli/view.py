@@ -10,12 +10,31 @@ from __future__ import annotations
 import argparse
 import subprocess
 
+from ecpid.errors import ConfigError
 from ecpid.recording.viewer import (GRPC_PORT, WEB_PORT, has_display, rerun_command, resolve_recording,
                                     web_command, web_url)
 
 
+#: The first bytes of every Rerun recording (``RRF`` and a format version digit).
+RRD_MAGIC = b"RRF"
+
+
+def check_recording(recording) -> None:
+    """ConfigError unless ``recording`` starts like a Rerun recording: a README or a
+    results.json is bad input found here, not by the viewer after it starts."""
+    try:
+        with open(recording, "rb") as stream:
+            head = stream.read(len(RRD_MAGIC))
+    except OSError as error:
+        raise ConfigError(f"cannot read: {error.strerror}", source=str(recording)) from None
+    if head != RRD_MAGIC:
+        raise ConfigError("not a Rerun recording (.rrd files start with 'RRF'); give a recording.rrd "
+                          "or a run folder holding one", source=str(recording))
+
+
 def cmd_view(args) -> int:
     recording = resolve_recording(args.path)
+    check_recording(recording)
     if args.web:
         print(f"serving {recording} at {web_url(args.port, args.grpc_port)} (Ctrl-C to stop)", flush=True)
         return subprocess.call(web_command(recording, port=args.port, grpc_port=args.grpc_port))

@@ -38,6 +38,10 @@ PARAMETERS: dict[str, Parameter] = {
 }
 
 TIMESTEP = 0.002  # s
+#: SI units of the signals and actuators (tables and headers): ``steer`` is a position
+#: servo commanded in rad, ``drive`` a force on the rear differential.
+UNITS = {"speed": "m/s", "heading": "rad", "yaw_rate": "rad/s", "x": "m", "y": "m", "steer_angle": "rad",
+         "steer": "rad", "drive": "N"}
 
 # Fixed design constants (documented in the module docstring).
 WHEEL_MASS = 20.0  # kg, each

@@ -32,6 +32,7 @@ class MjcfKind:
         base = _load(str(self.path), _digest(self.path))
         self.TIMESTEP = float(base.opt.timestep)
         self.PARAMETERS = _parameters(base)
+        self.UNITS = _units(base)
         self.name = self.path.stem
 
     def compile(self, values: Mapping[str, float], timestep: float) -> mujoco.MjModel:
@@ -54,6 +55,36 @@ class MjcfKind:
 
     def make(self, model: mujoco.MjModel, values: Mapping[str, float]) -> "MjcfPlant":
         return MjcfPlant(model, values, name=self.name)
+
+
+def _units(model: mujoco.MjModel) -> dict[str, str]:
+    """SI units of the signals and actuators of ``model`` where the model says them: a
+    hinge's position and rate (rad, rad/s), a slide's (m, m/s), and a motor's control on
+    a hinge (N m) or a slide (N), joint position and velocity sensors; other sensors and
+    actuators have no unit ecpid knows."""
+    units: dict[str, str] = {}
+    kinds = {int(mujoco.mjtJoint.mjJNT_HINGE): ("rad", "rad/s", "N m"),
+             int(mujoco.mjtJoint.mjJNT_SLIDE): ("m", "m/s", "N")}
+    for j in range(model.njnt):
+        joint = model.joint(j)
+        if joint.name and int(joint.type[0]) in kinds:
+            position, rate, _ = kinds[int(joint.type[0])]
+            units[f"joint:{joint.name}"], units[f"joint_rate:{joint.name}"] = position, rate
+    for s in range(model.nsensor):
+        sensor = model.sensor(s)
+        sensed = {int(mujoco.mjtSensor.mjSENS_JOINTPOS): 0, int(mujoco.mjtSensor.mjSENS_JOINTVEL): 1}
+        if (sensor.name and int(sensor.type[0]) in sensed
+                and int(model.jnt_type[sensor.objid[0]]) in kinds):
+            units[f"sensor:{sensor.name}"] = kinds[int(model.jnt_type[sensor.objid[0]])][sensed[int(sensor.type[0])]]
+    for a in range(model.nu):
+        actuator = model.actuator(a)
+        is_motor = (int(actuator.trntype[0]) == int(mujoco.mjtTrn.mjTRN_JOINT)
+                    and int(actuator.gaintype[0]) == int(mujoco.mjtGain.mjGAIN_FIXED)
+                    and int(actuator.biastype[0]) == int(mujoco.mjtBias.mjBIAS_NONE))
+        joint_type = int(model.jnt_type[actuator.trnid[0]]) if is_motor else None
+        if actuator.name and joint_type in kinds:
+            units[actuator.name] = kinds[joint_type][2]
+    return units
 
 
 def _digest(path: Path) -> str:

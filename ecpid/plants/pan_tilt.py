@@ -31,6 +31,9 @@ PARAMETERS: dict[str, Parameter] = {
 }
 
 TIMESTEP = 0.001  # s
+#: SI units of the signals and actuators (tables and headers).
+UNITS = {"pan": "rad", "tilt": "rad", "pan_rate": "rad/s", "tilt_rate": "rad/s",
+         "pan_torque": "N m", "tilt_torque": "N m"}
 PIVOT = (0.0, 0.0, 1.0)  # m, world position of the axes' intersection
 #: What the ideal twin takes from this model: where to draw its target in the scene.
 TWIN_OPTIONS = {"pivot": PIVOT}

@@ -120,6 +120,12 @@ def model_parameters(name: str) -> dict[str, float]:
     return {key: p.default for key, p in _kind(name)[0].PARAMETERS.items()}
 
 
+def units(name: str) -> dict[str, str]:
+    """SI units of the signals and actuators of model ``name`` that have one (``rad``,
+    ``m/s``, ``N m``, ...); a name not in it has no unit ecpid knows (a user's sensor)."""
+    return dict(_kind(name)[0].UNITS)
+
+
 def default_timestep(name: str) -> float:
     """The physics timestep (s) model ``name`` is built with unless told otherwise."""
     return _kind(name)[0].TIMESTEP

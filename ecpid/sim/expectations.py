@@ -1,4 +1,10 @@
-"""A scenario's ``[expect]`` bounds checked against a result (``ecpid check``, pytest)."""
+"""A scenario's ``[expect]`` bounds checked against a result (``ecpid check``, pytest).
+
+The divergence rule: every controller that ran is expected not to diverge unless its
+``[expect.<controller>]`` says ``diverged = true`` (then it must diverge); a controller
+whose divergence is not as expected fails that check and its metric bounds are not
+checked (a diverged run has no metrics).
+"""
 
 from __future__ import annotations
 
@@ -31,7 +37,21 @@ class Failure:
 
 def check_expectations(result: ScenarioResult) -> list[Failure]:
     """Every expectation of the scenario that this result does not meet."""
+    return _evaluate(result)[0]
+
+
+def checks_made(result: ScenarioResult) -> tuple[int, int]:
+    """``(divergence checks, metric bounds checked)`` that :func:`check_expectations`
+    makes for ``result``: one divergence check per controller that ran, and the bounds
+    of each controller whose divergence was as expected."""
+    _, divergence, bounds = _evaluate(result)
+    return divergence, bounds
+
+
+def _evaluate(result: ScenarioResult) -> tuple[list[Failure], int, int]:
+    """The failures, the divergence checks and the metric bounds checked (module docstring)."""
     failures = []
+    checked = 0
     scenario = result.scenario
     for name, run in result.runs.items():
         expectation = scenario.expect.get(name)
@@ -41,10 +61,11 @@ def check_expectations(result: ScenarioResult) -> list[Failure]:
             continue
         for loop, bounds in expectation_bounds(scenario, name).items():
             for metric, bound in bounds.items():
+                checked += 1
                 value = run.metrics[loop].get(metric)
                 if not bound.check(value):
                     failures.append(Failure(name, loop, metric, value, bound.describe()))
-    return failures
+    return failures, len(result.runs), checked
 
 
 def format_failures(failures: list[Failure]) -> str:

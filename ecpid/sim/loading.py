@@ -137,8 +137,28 @@ def read_scenario(
         text = f"{text}\n# ---- overlay {overlay_path.name} ----\n{extra_text}"
     for override in texts:
         key, value = parse_override(override)
+        _check_named_entry(data, key, str(path))
         apply_override(data, key, value)
     return ScenarioSource(data, str(path), text, tuple(texts), tuple(str(o) for o in overlays or ()))
+
+
+#: Tables of named entries, and what one entry is called in messages.
+NAMED_TABLES = {"loops": "loop", "controllers": "controller"}
+
+
+def _check_named_entry(data: dict, key: list[str], source: str) -> None:
+    """An override inside a loop or controller the scenario does not have is a typo (or
+    a wrong scenario), not a new entry: say so and list the entries. A whole new entry
+    is still one override of its table (``loops.NAME={...}``)."""
+    what = NAMED_TABLES.get(key[0])
+    if what is None or len(key) < 3:
+        return
+    entries = data.get(key[0])
+    entries = entries if isinstance(entries, dict) else {}
+    if key[1] not in entries:
+        raise ConfigError(f"no {what} '{key[1]}' in this scenario{suggest(key[1], entries)}; its "
+                          f"{key[0]} are {one_of(entries)} (a new {what} is set as one table: "
+                          f"{key[0]}.{key[1]}={{...}})", source=source, key=".".join(key))
 
 
 def _read_toml(path: Path) -> tuple[dict, str]:
@@ -162,16 +182,30 @@ def _read_with_bases(path: Path, chain: tuple[Path, ...]) -> tuple[dict, str]:
         return data, text
     if not isinstance(base_name, str):
         raise ConfigError("must be a scenario name or a path", source=str(path), key="extends")
-    candidate = path.parent / base_name
-    try:
-        base_path = candidate if candidate.suffix == ".toml" and candidate.is_file() else resolve_path(base_name)
-    except ConfigError as error:
-        raise ConfigError(error.message, source=str(path), key="extends") from None
+    base_path = _base_path(base_name, path)
     if base_path.resolve() in chain:
         raise ConfigError("scenarios extend each other in a cycle", source=str(path), key="extends")
     base, base_text = _read_with_bases(base_path, chain + (path.resolve(),))
     merged = _deep_merge(base, data)
     return merged, f"{text}\n# ---- extends {base_path.name} ----\n{base_text}"
+
+
+def _base_path(base_name: str, path: Path) -> Path:
+    """The file ``extends = base_name`` in ``path`` names: a file beside ``path`` (or at a
+    path relative to it), else a shipped base or scenario of that name, wherever ``path``
+    is; ConfigError naming where it looked."""
+    beside = path.parent / base_name
+    if beside.is_file():
+        return beside
+    shipped = scenarios_dir() / Path(base_name).name
+    if shipped.suffix == ".toml" and shipped.is_file() and Path(base_name).name == base_name:
+        return shipped
+    if base_name in shipped_scenarios():
+        return shipped_scenarios()[base_name]
+    bases = sorted(p.name for p in scenarios_dir().glob("_*.toml"))
+    raise ConfigError(f"no scenario file '{base_name}': not at {beside} and not a shipped base "
+                      f"({', '.join(bases) or 'none'}) or scenario in {scenarios_dir()}",
+                      source=str(path), key="extends")
 
 
 def _deep_merge(base: dict, top: dict) -> dict:

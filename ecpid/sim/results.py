@@ -15,10 +15,11 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
+from ecpid.analysis.metrics import STEP_METRICS
 from ecpid.files import json_safe, write_json
 from ecpid.resources import __version__, mujoco_version
 from ecpid.sim.schema import Scenario
-from ecpid.text import format_number, layout_table
+from ecpid.text import DIVERGED, NEVER, NOT_APPLICABLE, format_number, layout_table, legend, with_unit
 
 @dataclass
 class LoopTrace:
@@ -108,7 +109,7 @@ class ScenarioResult:
         for name, run in self.runs.items():
             controllers[name] = {
                 "diverged": run.diverged,
-                "diverged_at": run.diverged_at,
+                "diverged_at": on_grid(run.diverged_at, self.scenario.physics.control_period),
                 "reason": run.reason,
                 "interrupted": run.interrupted,
                 "wall_time_s": round(run.wall_time_s, 4),
@@ -187,19 +188,60 @@ class ScenarioResult:
         write_json(path, self.to_dict())
 
     def table(self) -> str:
-        """Plain-text table: controller x loop, with the main metrics."""
-        header = ["controller", "loop", *TABLE_METRICS, "diverged"]
-        rows = []
-        for name, run in self.runs.items():
-            for loop, metrics in run.metrics.items():
-                status = f"at {run.diverged_at:.3g} s" if run.diverged else (
-                    "interrupted" if run.interrupted else "no")
-                rows.append([name, loop, *(format_number(metrics.get(m)) for m in TABLE_METRICS), status])
+        """Plain-text table of the main metrics, controller x loop, units in the headers
+        (one table per kind of loop: loops measured and driven in the same units share
+        one), the reasons of divergence and the symbols used explained under it."""
+        units = self.scenario.units
+        kinds: dict[tuple[str, str], list[str]] = {}
+        for loop_name, loop in self.scenario.loops.items():
+            kinds.setdefault((units.get(loop.measure, ""), units.get(loop.actuator, "")), []).append(loop_name)
+        dt = self.scenario.physics.control_period
+        blocks, cells = [], []
+        for (measured, actuated), loops in kinds.items():
+            header = ["controller", "loop", *(with_unit(m, {"rms_error": measured, "control_rms": actuated}
+                                                        .get(m, TABLE_UNITS.get(m, ""))) for m in TABLE_METRICS),
+                      "diverged"]
+            rows = []
+            for name, run in self.runs.items():
+                for loop in loops:
+                    if loop not in run.metrics:
+                        continue
+                    status = f"at {format_number(on_grid(run.diverged_at, dt))} s" if run.diverged else (
+                        "interrupted" if run.interrupted else "no")
+                    rows.append([name, loop, *(metric_cell(run, loop, m) for m in TABLE_METRICS), status])
+            blocks.append(layout_table(header, rows))
+            cells += rows
         notes = [f"diverged {n}: {r.reason}" for n, r in self.runs.items() if r.diverged]
-        return "\n".join([layout_table(header, rows), *notes])
+        explained = legend(cells)
+        return "\n".join(["\n\n".join(blocks), *notes, *([explained] if explained else [])])
+
+
+def metric_cell(run: ControllerRun, loop: str, metric: str) -> str:
+    """One metric of one loop as a table cell: its number, or the symbol saying why there
+    is none (``ecpid.text.SYMBOLS``)."""
+    if run.diverged:
+        return DIVERGED
+    if metric in STEP_METRICS and not run.segments.get(loop):
+        return NOT_APPLICABLE
+    value = run.metrics.get(loop, {}).get(metric)
+    if value is None or value != value:
+        return NEVER if metric in STEP_METRICS else format_number(None)
+    return format_number(value)
+
+
+def on_grid(time: float | None, period: float) -> float | None:
+    """``time`` (s) of a control step as the decimal number the control grid has:
+    ``57 * 0.01`` is 0.5700000000000001 in floating point, on the grid 0.57."""
+    if time is None:
+        return None
+    digits = next((n for n in range(16) if round(period, n) == period), 15)
+    return round(round(time / period) * period, digits)
 
 
 #: The per-step series of every loop, in the order of ``traces()``'s columns.
 TRACE_SERIES = ("setpoint", "measured", "error", "command", "applied")
 
 TABLE_METRICS = ("rise_time", "settling_time", "overshoot_pct", "rms_error", "control_rms")
+#: Units of the table's metrics that do not depend on the loop (the others are the
+#: loop's measured and actuator units).
+TABLE_UNITS = {"rise_time": "s", "settling_time": "s", "overshoot_pct": "%"}

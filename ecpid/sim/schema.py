@@ -15,7 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from ecpid.sim.profiles import Signal
 
 #: Keys of a Scenario that say where it came from; never keys of a file.
-PROVENANCE = ("source", "text", "overrides", "overlays", "model_timestep", "folder")
+PROVENANCE = ("source", "text", "overrides", "overlays", "model_timestep", "folder", "units")
 
 PositiveFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
@@ -204,6 +204,14 @@ class Bound(_Strict):
     max: FiniteFloat | None = None
     nan: bool = False
 
+    @model_validator(mode="after")
+    def _possible(self) -> "Bound":
+        if self.min is not None and self.max is not None and self.min > self.max:
+            raise ValueError(f"impossible bound: min {self.min:g} is above max {self.max:g}")
+        if self.nan and (self.min is not None or self.max is not None):
+            raise ValueError("impossible bound: nan = true expects no value, so it takes no min or max")
+        return self
+
     def check(self, value: float | None) -> bool:
         if value is None or math.isnan(value):
             return self.nan
@@ -264,6 +272,9 @@ class Scenario(_Strict):
     # The scenario file's folder (absolute), where a user model and a ``module:Class``
     # controller are found; filled in by validation.
     folder: str | None = Field(default=None, exclude=True)
+    # SI units of the model's signals and actuators (``rad``, ``N m``; none for what the
+    # model does not say), for table headers; filled in by validation.
+    units: dict[str, str] = Field(default_factory=dict, exclude=True, repr=False)
 
     @property
     def model_ref(self) -> str:

@@ -71,8 +71,9 @@ def test_control_period_not_a_multiple_exits_2(ecpid, write_scenario):
 def test_unknown_controller_exits_2(ecpid, write_scenario):
     line = _one_clear_line(ecpid("run", str(write_scenario()), "--controllers", "pid,pdi"))
     assert "did you mean 'pid'" in line and "--controllers: " in line
-    line = _one_clear_line(ecpid("run", str(write_scenario()), "--controllers", ","))
-    assert "--controllers: no controller named" in line
+    for empty in (",", "", " "):
+        line = _one_clear_line(ecpid("run", str(write_scenario()), "--controllers", empty))
+        assert "--controllers: no controller named" in line
 
 
 def test_unwritable_output_folder_is_reported_before_simulating(ecpid, write_scenario, tmp_path, monkeypatch):
@@ -116,10 +117,67 @@ def test_check_exits_1_when_an_expectation_fails(ecpid, write_scenario):
     unmet = write_scenario(name="unmet", extra="[expect.pid.pan]\nrms_error = { max = 0.01 }\n")
     out = ecpid("check", str(met), "--controllers", "pid")
     assert out.returncode == 0, out.stderr
-    assert "met: all expectations met" in out.stdout
-    out = ecpid("check", str(met), str(unmet), "--controllers", "pid")
+    assert "met: all expectations met (1 divergence check and 1 metric bound checked)" in out.stdout
+    out = ecpid("check", str(met), str(unmet), "--controllers", "pid,pid_aw")
     assert out.returncode == 1, out.stderr
-    assert "FAILED expectations of unmet:" in out.stdout and "rms_error" in out.stdout
+    assert ("FAILED 1 expectation of unmet (2 divergence checks and 1 metric bound checked):"
+            in out.stdout and "rms_error" in out.stdout)
+
+
+def test_check_refuses_an_impossible_bound_given_by_set(ecpid, write_scenario):
+    met = write_scenario(name="met", extra="[expect.pid.pan]\nrms_error = { max = 1.0 }\n")
+    line = _one_clear_line(ecpid("check", str(met), "--set", "expect.pid.pan.rms_error.min=2"))
+    assert line == (f"ecpid: error: {met}: expect.pid.pan.rms_error: impossible bound: min 2 is above "
+                    "max 1 (got {'max': 1.0, 'min': 2})")
+
+
+@pytest.mark.parametrize("command", ["run", "check", "sweep", "tune", "reproduce"])
+@pytest.mark.parametrize("quiet", [False, True])
+def test_quiet_turns_off_the_progress_bars(write_scenario, tmp_path, monkeypatch, capsys, command, quiet):
+    import ecpid.studies.reproduce.plan
+    import ecpid.studies.sweep
+    import ecpid.studies.tune.optimize
+    import ecpid.text
+    from ecpid.__main__ import main
+
+    asked, real = [], ecpid.text.progress_bar
+
+    def recording_bar(*args, enabled=True, **kwargs):
+        asked.append(enabled)
+        return real(*args, enabled=False, **kwargs)
+
+    for module in (ecpid.text, ecpid.studies.sweep, ecpid.studies.tune.optimize, ecpid.studies.reproduce.plan):
+        monkeypatch.setattr(module, "progress_bar", recording_bar)
+
+    def fake_reproduce(settings, *, progress=True):  # the report itself takes minutes
+        asked.append(progress)
+        raise KeyboardInterrupt
+    monkeypatch.setattr(ecpid.studies.reproduce.plan, "reproduce", fake_reproduce)
+    path = str(write_scenario(duration=0.2))
+    argv = {"run": ["run", path, "--controllers", "pid", "--no-record", "--out", str(tmp_path)],
+            "check": ["check", path, "--controllers", "pid"],
+            "sweep": ["sweep", path, "--controllers", "pid", "--jobs", "1", "--out", str(tmp_path)],
+            "tune": ["tune", path, "--controller", "pid_aw", "--trials", "1", "--seeds", "1",
+                     "--out", str(tmp_path)],
+            "reproduce": ["reproduce", "--quick", "--out", str(tmp_path / "reproduce")]}[command]
+    assert main(argv + ["--quiet"] * quiet) == (130 if command == "reproduce" else 0), capsys.readouterr().err
+    assert asked and all(enabled is not quiet for enabled in asked)
+
+
+@pytest.mark.slow  # a real program, about 5 s
+def test_progress_is_not_drawn_into_a_pipe(tmp_path):
+    # 40 s of pan_tilt_step for its 6 controllers takes a few seconds: longer than the
+    # bar's 2 s delay, so a bar would be drawn if stderr were taken for a terminal.
+    done = subprocess.run([*ECPID, "run", "pan_tilt_step", "--duration", "40", "--no-record", "--no-traces",
+                           "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "\r" not in done.stderr and "step/s" not in done.stderr
+
+
+@pytest.mark.parametrize("command, words", [("run", "print a table"), ("check", "diverged = true")])
+def test_run_and_check_help_describe_the_command(ecpid, command, words):
+    out = ecpid(command, "--help")
+    assert out.returncode == 0 and words in " ".join(out.stdout.split())
 
 
 def test_library_arguments_are_shown_as_their_flags(capsys):

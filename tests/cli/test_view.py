@@ -39,6 +39,19 @@ def test_view_without_display_says_how(recording, monkeypatch, capsys):
     assert len(err) == 1 and "missing.rrd: no recording here" in err[0]
 
 
+@pytest.mark.parametrize("name, content", [("README.md", b"# ecpid\n"), ("empty.rrd", b"")])
+def test_view_of_a_file_that_is_no_recording_is_one_line_and_exit_2(tmp_path, monkeypatch, capsys, name, content):
+    monkeypatch.setenv("DISPLAY", ":0")  # the check comes before any viewer would start
+    monkeypatch.setattr(subprocess, "Popen", lambda *a, **k: pytest.fail("started the viewer"))
+    path = tmp_path / name
+    path.write_bytes(content)
+    for extra in ([], ["--web"]):
+        assert main(["view", *extra, str(path)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err == [f"ecpid: error: {path}: not a Rerun recording (.rrd files start with 'RRF'); "
+                       "give a recording.rrd or a run folder holding one"]
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -7,7 +7,8 @@ scenario files, each with the measured value and the margin.
 
 import pytest
 
-from ecpid.sim.expectations import Failure, check_expectations, expectation_bounds, format_failures
+from ecpid.errors import ConfigError
+from ecpid.sim.expectations import Failure, check_expectations, checks_made, expectation_bounds, format_failures
 from ecpid.sim.loading import shipped_scenarios
 from ecpid.sim.runner import run_scenario
 from ecpid.sim.scenario import load_scenario
@@ -54,4 +55,18 @@ def test_unmet_expectations_are_listed_one_per_line(short_scenario):
     lines = format_failures(failures).splitlines()
     assert lines[0].split() == ["controller", "loop", "metric", "value", "expected"]
     assert len(lines) == 4 and lines[3].split() == ["pid_aw", "-", "diverged", "False", "True"]
+    # One divergence check per controller; pid_aw's bounds (none) are skipped, pid's 3 and
+    # ecpidunn_ref's 1 are checked.
+    assert checks_made(result) == (3, 4)
     assert check_expectations(run_scenario(s, ["ecpidunn_ref"])) == []  # only what ran is checked
+
+
+@pytest.mark.parametrize("where, bound", [
+    ("file", "overshoot_pct = { min = 5.0, max = 1.0 }"),
+    ("file", "overshoot_pct = { nan = true, max = 1.0 }"),
+    ("set", "overshoot_pct.min=50"),
+])
+def test_impossible_bounds_are_refused(short_scenario, where, bound):
+    extra = "[expect.pid.pan]\n" + ("overshoot_pct = { max = 40.0 }" if where == "set" else bound)
+    with pytest.raises(ConfigError, match="expect.pid.pan.overshoot_pct: impossible bound"):
+        short_scenario(extra=extra, overrides=[f"expect.pid.pan.{bound}"] if where == "set" else None)

@@ -102,3 +102,34 @@ def test_read_scenario_merges_bases_overlays_then_overrides(tmp_path):
     overlay.write_text('extends = "child.toml"\n')
     with pytest.raises(ConfigError, match="cannot extend"):
         read_scenario("pan_tilt_step", overlays=[overlay])
+
+
+@pytest.mark.parametrize("override, message", [
+    ("loops.yaw.gains.kp=1", "loops.yaw.gains.kp: no loop 'yaw' in this scenario; its loops are 'pan' or 'tilt'"),
+    ("controllers.pdi.tau=1", "controllers.pdi.tau: no controller 'pdi' in this scenario (did you mean 'pid'?)"),
+])
+def test_override_inside_a_missing_loop_or_controller_names_the_ones_there(override, message):
+    with pytest.raises(ConfigError) as error:
+        read_scenario("pan_tilt_step", [override])
+    assert message in str(error.value) and "missing required key" not in str(error.value)
+    # A new entry given as one whole table is still an override like any other.
+    read = read_scenario("pan_tilt_step", ['loops.extra={ measure = "pan", actuator = "pan_torque" }'])
+    assert read.data["loops"]["extra"]["measure"] == "pan"
+
+
+def test_a_copied_scenario_finds_the_shipped_base_it_extends(tmp_path):
+    copy = tmp_path / "elsewhere" / "pan_tilt_paper.toml"
+    copy.parent.mkdir()
+    copy.write_text((scenarios_dir() / "pan_tilt_paper.toml").read_text())
+    assert read_scenario(str(copy)).data == read_scenario("pan_tilt_paper").data
+    # A file beside the scenario wins over the shipped base of the same name.
+    (copy.parent / "_controllers.toml").write_text('[controllers.only]\nkind = "pid"\n')
+    assert set(read_scenario(str(copy)).data["controllers"]) >= {"only"}
+    assert "pid_aw" not in read_scenario(str(copy)).data["controllers"]
+    copy.write_text(copy.read_text().replace('extends = "_controllers.toml"', 'extends = "_controlers.toml"'))
+    with pytest.raises(ConfigError) as error:
+        read_scenario(str(copy))
+    text = str(error.value)
+    assert text.startswith(f"{copy}: extends: no scenario file '_controlers.toml': not at "
+                           f"{copy.parent / '_controlers.toml'}")
+    assert "_controllers.toml" in text and str(scenarios_dir()) in text

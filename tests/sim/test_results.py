@@ -9,6 +9,7 @@ import pytest
 from ecpid.resources import __version__, mujoco_version
 from ecpid.sim.results import ScenarioResult
 from ecpid.sim.runner import run_scenario
+from ecpid.sim.scenario import load_scenario
 
 
 @pytest.fixture
@@ -74,10 +75,35 @@ def test_trimmed_traces_stop_where_the_run_stopped(result):
 
 def test_table_has_a_row_per_controller_and_loop_and_says_why_runs_diverged(result):
     lines = result.table().splitlines()
-    assert lines[0].split() == ["controller", "loop", "rise_time", "settling_time", "overshoot_pct",
-                                "rms_error", "control_rms", "diverged"]
+    assert lines[0].split("  ")[:1] == ["controller"]
+    assert [c.strip() for c in lines[0].split("  ") if c.strip()] == [
+        "controller", "loop", "rise_time (s)", "settling_time (s)", "overshoot_pct (%)", "rms_error (rad)",
+        "control_rms (N m)", "diverged"]
     rows = [line.split() for line in lines[2:8]]
     assert [r[:2] for r in rows] == [[c, loop] for c in ("pid", "pid_aw", "ecpidunn_ref") for loop in ("pan", "tilt")]
-    assert rows[0][2:7] == ["-"] * 5 and rows[0][7] == "at"  # diverged: no metrics
-    assert rows[2][-1] == "no" and rows[2][3] == "NaN"  # pid_aw never settled
-    assert lines[-1].startswith("diverged pid: loop 'pan': controller output is not finite")
+    assert rows[0][2:7] == ["div"] * 5 and rows[0][7] == "at"  # diverged: no metrics
+    assert rows[2][-1] == "no" and rows[2][3] == "never"  # pid_aw never settled
+    assert lines[8].startswith("diverged pid: loop 'pan': controller output is not finite")
+    assert lines[9] == ("never: did not reach 90 % of the step (rise_time) or stay within 2 % of it "
+                        "(settling_time) before the run ended; div: the controller diverged, so the run "
+                        "has no metrics")
+
+
+def test_table_marks_what_does_not_apply_and_groups_loops_by_unit(short_scenario):
+    s = short_scenario(overrides=['loops.tilt.setpoint={ type = "sinusoid", amplitude = 0.1, omega = 1.0 }'])
+    table = run_scenario(s, ["pid"]).table().splitlines()
+    tilt = table[3].split()
+    assert tilt[:5] == ["pid", "tilt", "n/a", "n/a", "n/a"] and float(tilt[5]) > 0  # tracking: rms error
+    assert table[-1].endswith("; n/a: no setpoint step in this loop, so step metrics do not apply")
+    car = load_scenario("ackermann_step", ["duration=0.5"])
+    headers = [line for line in run_scenario(car, ["pid"]).table().splitlines() if line.startswith("controller")]
+    assert ["rms_error (m/s)" in h and "control_rms (N)" in h for h in headers] == [True, False]
+    assert ["rms_error (rad)" in h and "control_rms (rad)" in h for h in headers] == [False, True]
+
+
+def test_diverged_at_is_on_the_control_grid(result):
+    run = result.runs["pid"]
+    steps = round(run.diverged_at / 0.01)
+    document = result.to_dict()["controllers"]["pid"]
+    assert document["diverged_at"] == round(steps * 0.01, 2) == float(f"{steps / 100:.2f}")
+    assert f"at {document['diverged_at']:g} s" in result.table()

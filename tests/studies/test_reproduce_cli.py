@@ -20,9 +20,18 @@ def test_cli_rejects_bad_counts_before_running(tmp_path, capsys, argv, flag):
     assert not (tmp_path / "out").exists()
 
 
-def test_cli_checks_the_output_folder_before_running(tmp_path, capsys):
+@pytest.mark.parametrize("where", ["under a file", "/proc"])
+def test_cli_checks_the_output_folder_before_running(tmp_path, capsys, monkeypatch, where):
+    from ecpid.studies.reproduce import plan
+
+    def must_not_run(*args, **kwargs):
+        raise AssertionError("computed before checking the output folder")
+
+    monkeypatch.setattr(plan, "reproduce", must_not_run)
+    monkeypatch.setattr(plan, "run_direct", must_not_run)
     blocker = tmp_path / "file"
     blocker.write_text("")
-    assert _reproduce("--out", str(blocker / "out"), "--quick") == 2
+    out = blocker / "out" if where == "under a file" else "/proc/x"
+    assert _reproduce("--out", str(out), "--quick") == 2
     err = capsys.readouterr().err
     assert "not writable" in err and len(err.strip().splitlines()) == 1

@@ -41,7 +41,8 @@ def test_short_study_improves_on_the_start(tmp_path):
     assert start.user_attrs["start"] and start.value == result.default.value
     # Measured: 8.78 at the start, 3.79 for the best of 10 (ratio 0.43); bound 0.6.
     assert result.best_value < 0.6 * start.value
-    assert result.tuned.value == result.best_value
+    assert result.tuned.value == result.best_value and not result.all_diverged
+    assert not (tmp_path / result.study_name / "tuned.toml").read_text().startswith("# WARNING")
     table = result.table()
     assert "step objective" in table and "pid_tuned (tuned)" in table
 
@@ -111,6 +112,21 @@ def test_diverging_and_failing_trials_do_not_stop_the_study(tmp_path, monkeypatc
     for t in (trials[0], trials[2]):
         assert t.user_attrs["diverged"] == [True]
         assert DIVERGED_SCORE < t.value < ERROR_SCORE
+
+
+def test_a_study_whose_every_trial_diverged_says_so(tmp_path, capsys):
+    import json
+
+    argv = ["tune", "pan_tilt_step", "--controller", "ecpidunn", "--objective", "step", "--trials", "3",
+            "--seeds", "1", "--set", "duration=3", "--out", str(tmp_path), "--quiet"]
+    assert run_commands([ecpid.cli.tune], argv) == 0
+    err = capsys.readouterr().err
+    folder = tmp_path / "pan_tilt_step-ecpidunn_tuned-step"
+    assert (f"warning: every one of the 3 finished trials diverged at every seed; {folder / 'tuned.toml'} "
+            "holds the trial that diverged latest, not a working tuning") in err
+    header = (folder / "tuned.toml").read_text().splitlines()[0]
+    assert header.startswith("# WARNING: every one of the 3 finished trials diverged at every seed")
+    assert json.loads((folder / "summary.json").read_text())["all_trials_diverged"] is True
 
 
 @pytest.mark.parametrize("kwargs, argument, message", [

@@ -63,6 +63,7 @@ class TuneResult:
     summary_path: Path
     default: Evaluation
     tuned: Evaluation
+    all_diverged: bool = False  # every finished trial diverged at every seed: nothing was tuned
 
     def table(self) -> str:
         """Default-versus-tuned table: objective, diverged seeds and median metrics per loop."""
@@ -200,9 +201,12 @@ def tune(
 
     best = optuna_study.best_trial
     entry = space.entry(best.params)
-    finished = len(optuna_study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)))
+    complete = optuna_study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+    finished = len(complete)
+    all_diverged = all(all(t.user_attrs.get("diverged") or [False]) for t in complete)
     overlay_path = folder / "tuned.toml"
-    header = [
+    header = [*([f"WARNING: every one of the {finished} finished trials diverged at every seed: these "
+                 "values are the trial that diverged latest, not a working tuning."] if all_diverged else []),
         f"Tuned by ecpid tune (ecpid {__version__}, optuna {optuna.__version__}, MuJoCo {mujoco_version()}):",
         f"controller '{name}' is '{controller}' of {base.name} with the best of {finished} finished",
         f"trials (#{best.number}): objective '{objective}' = {best.value!r},",
@@ -223,10 +227,11 @@ def tune(
         controller=controller, name=name, objective=objective, seeds=seed_list, loops=list(base.loops),
         trials_finished=finished, best_number=best.number, best_value=float(best.value),
         best_params=space.values(best.params), entry=entry, overlay_path=overlay_path,
-        history_path=history_path, summary_path=folder / "summary.json", default=default, tuned=tuned)
+        history_path=history_path, summary_path=folder / "summary.json", default=default, tuned=tuned,
+        all_diverged=all_diverged)
     summary = {
         "study": study_name, "storage": storage_url, **settings, "trials_finished": finished,
-        "sampler_seed": sampler_seed, "best": {"number": best.number, "value": best.value,
+        "sampler_seed": sampler_seed, "all_trials_diverged": all_diverged, "best": {"number": best.number, "value": best.value,
                                                "params": result.best_params},
         "default": evaluation_summary(default, result.loops),
         "tuned": evaluation_summary(tuned, result.loops),
