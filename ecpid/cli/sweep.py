@@ -75,7 +75,6 @@ def parse_seed_list(text: str) -> list[int]:
 
 def cmd_sweep(args) -> int:
     """Run, print where the table is and the summary."""
-    from ecpid.analysis.summary import format_summary
     from ecpid.studies.sweep import sweep
 
     seeds = None
@@ -96,7 +95,7 @@ def cmd_sweep(args) -> int:
         result = sweep(args.scenario, grid=grid, seeds=seeds, controllers=common.controller_names(args),
                        overrides=common.overrides(args), overlays=args.overlay, jobs=args.jobs,
                        backend=args.backend, out=args.out, name=args.name, record=args.record,
-                       progress=not args.quiet)
+                       progress=not args.quiet, force=args.force)
     except KeyboardInterrupt:
         print("ecpid: sweep interrupted; finished runs are stored, run the same command again "
               "to complete it", file=sys.stderr)
@@ -109,7 +108,7 @@ def cmd_sweep(args) -> int:
         print(f"ecpid: {result.failed + result.lost} runs have no result (see the table's error "
               "column); running the sweep again retries them", file=sys.stderr)
     print(f"table: {result.table}\n")
-    print(format_summary(result.summary))
+    print(result.format_summary())
     return 0
 
 
@@ -130,5 +129,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="local process pool (default) or ray (RAY_ADDRESS, else a local instance)")
     p.add_argument("--name", help="sweep folder name (default: <scenario>-sweep)")
     p.add_argument("--record", action="store_true", help="keep a recording.rrd of every run")
+    p.add_argument("--force", action="store_true",
+                   help="replace the table of a sweep of another grid in the same folder (its stored runs "
+                        "are kept and reused; default: refuse)")
     p.set_defaults(handler=cmd_sweep)
     return p

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from ecpid.analysis.metrics import METRICS
-from ecpid.analysis.summary import summarize
+from ecpid.analysis.summary import format_summary, summarize_points
 from ecpid.checks import check_positive_int
 from ecpid.controllers.registry import kind_source
 from ecpid.errors import ConfigError, argument_error, one_of
@@ -34,6 +34,9 @@ from ecpid.studies.backends import BACKENDS, Lost, import_ray, open_backend
 from ecpid.text import progress_bar
 
 TABLE_NAME = "results.parquet"
+#: What a sweep folder's table is of: the scenario, grid, seeds, controllers, overrides
+#: and overlays of the sweep that wrote it (another sweep is refused there without force).
+DEFINITION_NAME = "sweep.json"
 _HASH_DIGITS = 16
 
 
@@ -283,11 +286,33 @@ class SweepResult:
     table: Path
     runs: list[SweepRun]
     rows: list[dict]
-    summary: dict[str, dict]
+    summary: list[dict]  # analysis.summary.summarize_points: per grid point and controller
     computed: int  # runs simulated and stored by this call
     cached: int  # runs found stored
     failed: int  # runs that raised (not stored)
     lost: int  # runs whose worker was lost (not stored)
+    units: dict[str, str] = field(default_factory=dict)  # loop -> unit of its measured signal
+    stepped: list[str] = field(default_factory=list)  # loops with a setpoint step in some run
+
+    def format_summary(self) -> str:
+        """The printed summary (``analysis.summary.format_summary``) with the loops' units."""
+        return format_summary(self.summary, units=self.units, stepped=self.stepped)
+
+
+def claim_folder(folder: Path, definition: dict, *, force: bool) -> None:
+    """Write ``definition`` as the folder's ``sweep.json``; ConfigError, before any run,
+    if the folder holds the table of a sweep of another definition and not ``force``."""
+    path = folder / DEFINITION_NAME
+    try:
+        before = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        before = None
+    if before is not None and before != json.loads(json.dumps(definition)) and not force:
+        changed = [k for k in definition if before.get(k) != json.loads(json.dumps(definition[k]))]
+        raise ConfigError(f"holds the table of another sweep (other {' and '.join(changed)}: see "
+                          f"{DEFINITION_NAME}); give another --name, or --force to replace its table "
+                          "(its stored runs are kept and reused)", source=str(folder))
+    write_json(path, definition)
 
 
 def default_jobs() -> int:
@@ -313,6 +338,7 @@ def sweep(
     record: bool = False,
     progress: bool = False,
     limit: int | None = None,
+    force: bool = False,
 ) -> SweepResult:
     """Validate every point, run what is not stored yet, write the table.
 
@@ -322,7 +348,10 @@ def sweep(
     ``ray``); results go to ``<out>/<name>`` (default name ``<scenario>-sweep``), with a
     recording per run if ``record``. ``limit`` computes at most that many missing runs
     (the others' rows say ``error = "not run"``). A Ctrl-C stops the sweep
-    (KeyboardInterrupt); the finished runs stay stored.
+    (KeyboardInterrupt); the finished runs stay stored. A folder holding the table of
+    another sweep (other grid, seeds, controllers, overrides or overlays: its
+    ``sweep.json``) is refused (ConfigError) unless ``force``, which replaces the table
+    and reuses the stored runs; the same sweep again resumes.
     """
     try:
         jobs = default_jobs() if jobs is None else check_positive_int("jobs", jobs)
@@ -341,6 +370,12 @@ def sweep(
         tasks = plan_sweep(scenario, grid=grid, seeds=seeds, controllers=controllers, overrides=overrides,
                            overlays=overlays, progress=progress, mapper=pool.map)
         folder = output_folder(out, name if name is not None else f"{tasks[0].scenario.name}-sweep")
+        definition = {"scenario": tasks[0].scenario.name, "source": tasks[0].scenario.source,
+                      "grid": {k: list(v) for k, v in (grid or {}).items()},
+                      "seeds": None if seeds is None else [int(s) for s in seeds],
+                      "controllers": None if controllers is None else list(controllers),
+                      "overrides": override_texts(overrides), "overlays": [str(o) for o in overlays or []]}
+        claim_folder(folder, definition, force=force)
         runs_dir = folder / "runs"
         runs_dir.mkdir(exist_ok=True)
         if record:
@@ -397,5 +432,12 @@ def sweep(
         loops += [loop for loop in task.scenario.loops if loop not in loops]
     rows = table_rows(runs, loops)
     table = folder / TABLE_NAME
-    write_table(rows, table, [k for k in (grid or {}) if k != "seed"])
-    return SweepResult(folder, table, runs, rows, summarize(rows), computed, cached, failed, lost)
+    swept = [k for k in (grid or {}) if k != "seed"]
+    write_table(rows, table, swept)
+    units = {}
+    for task in tasks:
+        for loop, spec in task.scenario.loops.items():
+            units.setdefault(loop, task.scenario.units.get(spec.measure, ""))
+    stepped = [loop for loop in loops if any(r.run is not None and r.run.segments.get(loop) for r in runs)]
+    return SweepResult(folder, table, runs, rows, summarize_points(rows, swept), computed, cached, failed, lost,
+                       units, stepped)

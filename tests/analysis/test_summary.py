@@ -1,13 +1,14 @@
-"""ecpid.analysis.summary: per controller and loop, median and 5-95 % range, divergences."""
+"""ecpid.analysis.summary: per grid point, controller and loop, median and 5-95 % range,
+divergences; the printed summary with units and explained symbols."""
 
 import numpy as np
 import pytest
 
-from ecpid.analysis.summary import SUMMARY_METRICS, SUMMARY_RANGE, format_summary, summarize
+from ecpid.analysis.summary import SUMMARY_METRICS, SUMMARY_RANGE, format_summary, summarize, summarize_points
 
 
-def _row(controller, rms, *, diverged=False, error=None, overshoot=1.0):
-    return {"seed": 0, "controller": controller, "pan.overshoot_pct": overshoot, "pan.settling_time": 0.5,
+def _row(controller, rms, *, diverged=False, error=None, overshoot=1.0, kp=2.0, settling=0.5):
+    return {"kp": kp, "seed": 0, "controller": controller, "pan.overshoot_pct": overshoot, "pan.settling_time": settling,
             "pan.rms_error": rms, "diverged": diverged, "diverged_at": None, "reason": None,
             "error": error, "hash": "0" * 16}
 
@@ -34,11 +35,33 @@ def test_summary_statistics_over_the_finite_values():
     assert only_failed["diverged_fraction"] is None and only_failed["failed"] == 1
 
 
-def test_format_summary_prints_median_and_range_then_divergences():
-    rows = [_row("pid", v) for v in (0.1, 0.2, 0.3)] + [_row("pid", None, diverged=True)]
-    text = format_summary(summarize(rows))
-    header, rule, pid, blank, status_header, _, status = text.splitlines()
-    assert "rms_error median [5%, 95%]" in header and set(rule) <= {"-", " "} and blank == ""
-    assert pid.split()[:2] == ["pid", "pan"] and "0.2 [0.11, 0.29] n=3" in pid  # 3 of 4 runs have it
-    assert status_header.split() == ["controller", "runs", "diverged", "failed"]
-    assert status.split() == ["pid", "4", "0.25", "(1)", "0"]
+def test_each_grid_point_is_summarised_on_its_own():
+    # kp = 2 gives 34 % overshoot, kp = 5 gives 12.4 %: two medians, never one of both.
+    rows = [_row("pid", 0.1, overshoot=34.0, kp=2.0), _row("pid", 0.2, overshoot=34.0, kp=2.0),
+            _row("pid", 0.3, overshoot=12.4, kp=5.0), _row("pid", 0.4, overshoot=12.4, kp=5.0)]
+    points = summarize_points(rows, ["kp"])
+    assert [(p["point"], p["controller"], p["runs"]) for p in points] == [({"kp": 2.0}, "pid", 2),
+                                                                          ({"kp": 5.0}, "pid", 2)]
+    assert [p["loops"]["pan"]["overshoot_pct"]["median"] for p in points] == [34.0, 12.4]
+    assert summarize_points(rows) == [{"point": {}, "controller": "pid", **summarize(rows)["pid"]}]
+
+
+def test_format_summary_prints_median_and_range_with_units_and_explains_its_cells():
+    gone = dict(diverged=True, overshoot=None, settling=None)  # a diverged run has no metrics
+    rows = [_row("pid", v) for v in (0.1, 0.2, 0.3)] + [_row("pid", None, **gone)]
+    rows[0]["pan.settling_time"] = None  # one of the three never settled
+    rows += [_row("ecpidunn", None, **gone)]
+    text = format_summary(summarize_points(rows, ["kp"]), units={"pan": "rad"})
+    header, rule, pid, ecpidunn, *notes = text.splitlines()
+    assert header.split()[:4] == ["kp", "controller", "loop", "diverged"]
+    assert "overshoot_pct (%) median [5%, 95%]" in header and "rms_error (rad) median [5%, 95%]" in header
+    assert "settling_time (s) median [5%, 95%]" in header and set(rule) <= {"-", " "}
+    assert pid.split()[:6] == ["2.0", "pid", "pan", "1", "of", "4"]
+    assert "0.2 [0.11, 0.29]" in pid and "0.5 [0.5, 0.5] (2 of 3)" in pid  # 3 did not diverge, 2 settled
+    assert ecpidunn.split()[3:] == ["1", "of", "1", "div", "div", "div"]
+    assert notes[0].startswith("diverged: runs that diverged of the runs that finished")
+    assert notes[1].startswith("(k of n): only k of the n runs that did not diverge have the value")
+    assert notes[2].startswith("div: the controller diverged")
+    stepless = format_summary(summarize_points(rows[:3], ["kp"]), stepped=[]).splitlines()
+    assert stepless[2].split()[6:] == ["n/a", "n/a", "0.2", "[0.11,", "0.29]"]
+    assert stepless[-1] == "n/a: no setpoint step in this loop, so step metrics do not apply"

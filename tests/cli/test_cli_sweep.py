@@ -99,12 +99,23 @@ def test_cli_sweep_prints_summary_and_writes_the_table(ecpid, scenario_file, tmp
     assert good.returncode == 0, good.stderr
     assert "4 rows (4 runs): 4 computed, 0 stored before" in good.stdout
     assert f"table: {out / 'kp' / 'results.parquet'}" in good.stdout
-    assert "overshoot_pct median [5%, 95%]" in good.stdout
+    assert "overshoot_pct (%) median [5%, 95%]" in good.stdout
     table = pq.read_table(out / "kp" / "results.parquet")
     assert table.column("loops.pan.gains.kp").to_pylist() == [2.9, 2.9, 3.1, 3.1]
     again = ecpid("sweep", str(scenario_file), "--seed-list", "0,1", "--controllers", "pid",
                   "--grid", "loops.pan.gains.kp=2.9,3.1", "--jobs", jobs, "--out", str(out), "--name", "kp")
     assert "4 rows (4 runs): 0 computed, 4 stored before" in again.stdout
+    # Another grid in the same folder is refused (nothing runs), or replaces the table with --force.
+    other = ["sweep", str(scenario_file), "--seeds", "2", "--controllers", "pid", "--grid",
+             "loops.pan.gains.kp=3.1,3.3", "--jobs", jobs, "--out", str(out), "--name", "kp"]
+    refused = ecpid(*other)
+    assert refused.returncode == 2 and refused.stderr.strip().splitlines() == [
+        f"ecpid: error: {out / 'kp'}: holds the table of another sweep (other grid: see sweep.json); give "
+        "another --name, or --force to replace its table (its stored runs are kept and reused)"]
+    assert pq.read_table(out / "kp" / "results.parquet").column("loops.pan.gains.kp").to_pylist() == [
+        2.9, 2.9, 3.1, 3.1]
+    forced = ecpid(*other, "--force")
+    assert forced.returncode == 0 and "4 rows (4 runs): 2 computed, 2 stored before" in forced.stdout
 
 
 @pytest.mark.slow

@@ -8,7 +8,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from ecpid.analysis.summary import SUMMARY_METRICS, format_summary
+from ecpid.analysis.summary import SUMMARY_METRICS
 from ecpid.errors import ConfigError
 from ecpid.sim.runner import run_scenario
 from ecpid.sim.scenario import load_scenario
@@ -130,17 +130,22 @@ def test_same_table_on_ray(scenario_file, tmp_path):
 
 
 def test_summary_matches_the_table(scenario_file, tmp_path):
-    result = sweep(scenario_file, tmp_path, grid={"controllers.pid.loops.pan.kd": [3.5, 1e308]})
+    kd = "controllers.pid.loops.pan.kd"
+    result = sweep(scenario_file, tmp_path, grid={kd: [3.5, 1e308]})
     table = read(result)
     controller = np.array(table.column("controller").to_pylist())
     diverged = np.array(table.column("diverged").to_pylist(), dtype=bool)
     # kd = 1e308 makes the textbook PID's derivative overflow: divergence rows.
-    huge = np.array(table.column("controllers.pid.loops.pan.kd").to_pylist()) > 1e300
+    values = np.array(table.column(kd).to_pylist())
+    huge = values > 1e300
     pid = controller == "pid"
     assert diverged[pid & huge].all() and not diverged[pid & ~huge].any()
-    for name, entry in result.summary.items():
-        mine = controller == name
-        assert entry["runs"] == mine.sum() and entry["diverged_fraction"] == diverged[mine].mean()
+    # One entry per grid point and controller, never pooled over points.
+    assert [(e["point"], e["controller"]) for e in result.summary] == [
+        ({kd: v}, c) for v in (3.5, 1e308) for c in CONTROLLERS]
+    for entry in result.summary:
+        mine = (controller == entry["controller"]) & (values == entry["point"][kd])
+        assert entry["runs"] == mine.sum() == 3 and entry["diverged_fraction"] == diverged[mine].mean()
         for loop in ("pan", "tilt"):
             for metric in SUMMARY_METRICS:
                 column = table.column(f"{loop}.{metric}").to_numpy(zero_copy_only=False)[mine]
@@ -151,8 +156,12 @@ def test_summary_matches_the_table(scenario_file, tmp_path):
                     p5, p50, p95 = np.nanpercentile(column, [5, 50, 95])
                     assert (stats["p5"], stats["median"], stats["p95"]) == pytest.approx((p5, p50, p95),
                                                                                         rel=1e-12)
-    text = format_summary(result.summary)
-    assert "rms_error median [5%, 95%]" in text and "0.5 (3)" in text  # pid: 3 of 6 diverged
+    text = result.format_summary()
+    assert "rms_error (rad) median [5%, 95%]" in text and "overshoot_pct (%) median" in text
+    lines = text.splitlines()
+    huge_pid = [line.split() for line in lines if line.split()[:2] == ["1e+308", "pid"]]
+    assert huge_pid == [["1e+308", "pid", loop, "3", "of", "3", "div", "div", "div"] for loop in ("pan", "tilt")]
+    assert "div: the controller diverged" in text
 
 
 # ------------------------------------------------------------------- resuming, cache
@@ -176,16 +185,21 @@ def test_changed_configuration_never_reuses_a_stored_run(scenario_file, tmp_path
     base = sweep(scenario_file, tmp_path, seeds=[0])
     assert base.computed == 3
     hashes = {r["hash"] for r in base.rows}
-    changed = sweep(scenario_file, tmp_path, seeds=[0], overrides=["loops.tilt.gains.kp=3.0"])
+    with pytest.raises(ConfigError, match="pan_test-sweep: holds the table of another sweep \\(other "
+                                          "overrides: see sweep.json\\)"):
+        sweep(scenario_file, tmp_path, seeds=[0], overrides=["loops.tilt.gains.kp=3.0"])
+    assert pq.read_table(base.table).num_rows == len(base.rows) == 4  # the first table is untouched
+    # With force the table is replaced, and the run store is shared by every sweep there.
+    changed = sweep(scenario_file, tmp_path, seeds=[0], overrides=["loops.tilt.gains.kp=3.0"], force=True)
     assert changed.computed == 3 and not hashes & {r["hash"] for r in changed.rows}
     # So is an overlay, and editing the scenario file.
     overlay = tmp_path / "tuned.toml"
     overlay.write_text("[controllers.pid.loops.pan]\nkp = 3.3\n")
-    tuned = sweep(scenario_file, tmp_path, seeds=[0], overlays=[overlay])
+    tuned = sweep(scenario_file, tmp_path, seeds=[0], overlays=[overlay], force=True)
     assert tuned.computed == 1 and tuned.cached == 2  # only the PID's configuration changed
     assert tuned.rows[0]["pan.rms_error"] != base.rows[0]["pan.rms_error"]
     scenario_file.write_text(scenario_file.read_text().replace("kp = 2.9", "kp = 2.8"))
-    edited = sweep(scenario_file, tmp_path, seeds=[0])
+    edited = sweep(scenario_file, tmp_path, seeds=[0], force=True)
     assert edited.computed == 3 and edited.rows[0]["pan.rms_error"] != base.rows[0]["pan.rms_error"]
     # A stored file whose configuration is not the run's (stale, or a hash collision),
     # or a torn one, is computed again.
@@ -220,7 +234,9 @@ def test_a_failed_run_is_a_row_and_the_sweep_goes_on(scenario_file, tmp_path, mo
     assert all(r["error"] == "RuntimeError: boom" and r["diverged"] is None
                and r["pan.rms_error"] is None for r in failed)
     assert result.failed == 3 and result.computed == 6
-    assert result.summary["pid"]["failed"] == 2 and result.summary["pid"]["diverged_fraction"] == 0.0
+    pid = [entry for entry in result.summary if entry["controller"] == "pid"]  # one per rho0 point
+    assert [(e["failed"], e["diverged_fraction"]) for e in pid] == [(1, 0.0), (1, 0.0)]
+    assert "4 rows have no result, their run failed with an error" in result.format_summary()
     monkeypatch.setattr(sweep_module, "run_scenario", real)
     retried = sweep(scenario_file, tmp_path)  # failures are not stored: tried again
     assert (retried.computed, retried.failed) == (3, 0)

@@ -77,7 +77,8 @@ def sweep_plants(settings: Settings, scenario: str, name: str, plants: Sequence[
     for plant in plants:
         result = sweep(scenario, grid=grid, seeds=seeds, controllers=controllers,
                        overrides=plant_overrides(plant), jobs=settings.jobs, backend=settings.backend,
-                       out=folder, name=f"{name}-{plant}", progress=progress)
+                       out=folder, name=f"{name}-{plant}", progress=progress,
+                       force=True)  # the report's own folder: its sweeps follow its settings
         computed, cached, failed = computed + result.computed, cached + result.cached, failed + result.failed
         for entry in result.runs:
             run = entry.run
