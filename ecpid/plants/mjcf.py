@@ -73,9 +73,10 @@ def _units(model: mujoco.MjModel) -> dict[str, str]:
     for s in range(model.nsensor):
         sensor = model.sensor(s)
         sensed = {int(mujoco.mjtSensor.mjSENS_JOINTPOS): 0, int(mujoco.mjtSensor.mjSENS_JOINTVEL): 1}
-        if (sensor.name and int(sensor.type[0]) in sensed
-                and int(model.jnt_type[sensor.objid[0]]) in kinds):
-            units[f"sensor:{sensor.name}"] = kinds[int(model.jnt_type[sensor.objid[0]])][sensed[int(sensor.type[0])]]
+        if sensor.name and int(sensor.type[0]) in sensed:
+            joint_type = int(model.jnt_type[sensor.objid[0]])
+            if joint_type in kinds:
+                units[f"sensor:{sensor.name}"] = kinds[joint_type][sensed[int(sensor.type[0])]]
     for a in range(model.nu):
         actuator = model.actuator(a)
         is_motor = (int(actuator.trntype[0]) == int(mujoco.mjtTrn.mjTRN_JOINT)

@@ -61,7 +61,8 @@ def validate(data: dict, *, source: str = "<memory>", text: str = "", overrides=
         timestep = _plants.default_timestep(scenario.model_ref)
     except ValueError as error:
         raise ConfigError(str(error), source=source, key="model") from None
-    scenario = scenario.model_copy(update={"model_timestep": timestep, "units": _plants.units(scenario.model_ref)})
+    scenario = scenario.model_copy(update={"model_timestep": timestep,
+                                           "units": _plants.units(scenario.model_ref)})
     _check_references(scenario)
     return scenario
 

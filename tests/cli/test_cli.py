@@ -164,14 +164,15 @@ def test_quiet_turns_off_the_progress_bars(write_scenario, tmp_path, monkeypatch
     assert asked and all(enabled is not quiet for enabled in asked)
 
 
-@pytest.mark.slow  # a real program, about 5 s
+@pytest.mark.slow  # a real program, about 4 s
 def test_progress_is_not_drawn_into_a_pipe(tmp_path):
-    # 40 s of pan_tilt_step for its 6 controllers takes a few seconds: longer than the
-    # bar's 2 s delay, so a bar would be drawn if stderr were taken for a terminal.
-    done = subprocess.run([*ECPID, "run", "pan_tilt_step", "--duration", "40", "--no-record", "--no-traces",
+    # 24 runs of 4 s of pan_tilt_step take about 2 s: longer than the sweep bar's 0.5 s
+    # delay, so a bar would be drawn (measured: 349 bytes of \r-redrawn bar) if stderr
+    # were taken for a terminal.
+    done = subprocess.run([*ECPID, "sweep", "pan_tilt_step", "--duration", "4", "--seeds", "4", "--jobs", "1",
                            "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
-    assert "\r" not in done.stderr and "step/s" not in done.stderr
+    assert done.stderr == ""
 
 
 @pytest.mark.parametrize("command, words", [("run", "print a table"), ("check", "diverged = true")])

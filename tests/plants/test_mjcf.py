@@ -170,3 +170,12 @@ def test_disturbances_and_randomisation_act_on_a_user_model(pendulum_xml, tmp_pa
     swing = trace.measured[int(5.15 / 0.01)] - trace.measured[k]
     assert 0.8 / mass * 0.15 > swing > 0.02
     assert (tmp_path / "out" / "pendulum_hold" / "recording.rrd").stat().st_size > 0
+
+
+def test_units_come_from_the_model_where_it_says_them():
+    arm = Path(__file__).parents[2] / "examples" / "two_link_arm" / "arm.xml"
+    assert registry.units(str(arm)) == {
+        "joint:shoulder": "rad", "joint_rate:shoulder": "rad/s", "joint:elbow": "rad", "joint_rate:elbow": "rad/s",
+        "sensor:elbow_angle": "rad",  # a <jointpos> sensor on a hinge
+        "shoulder_motor": "N m", "elbow_motor": "N m"}  # motors on hinges
+    assert registry.units("ackermann_car")["speed"] == "m/s" and registry.units("pan_tilt")["pan_torque"] == "N m"

@@ -101,9 +101,12 @@ def test_table_marks_what_does_not_apply_and_groups_loops_by_unit(short_scenario
     assert ["rms_error (rad)" in h and "control_rms (rad)" in h for h in headers] == [False, True]
 
 
-def test_diverged_at_is_on_the_control_grid(result):
-    run = result.runs["pid"]
-    steps = round(run.diverged_at / 0.01)
-    document = result.to_dict()["controllers"]["pid"]
-    assert document["diverged_at"] == round(steps * 0.01, 2) == float(f"{steps / 100:.2f}")
-    assert f"at {document['diverged_at']:g} s" in result.table()
+def test_diverged_at_is_on_the_control_grid():
+    # Paper-mode EC-PIDUNN diverges at step 57 of pan_tilt_step: 57 * 0.01 s is
+    # 0.5700000000000001 in floating point, 0.57 on the control grid.
+    result = run_scenario(load_scenario("pan_tilt_step", ["duration=1"]), ["ecpidunn"])
+    run = result.runs["ecpidunn"]
+    assert run.diverged and round(run.diverged_at / 0.01) == 57
+    assert result.to_dict()["controllers"]["ecpidunn"]["diverged_at"] == 0.57
+    assert json.dumps(result.to_dict()["controllers"]["ecpidunn"]["diverged_at"]) == "0.57"
+    assert "at 0.57 s" in result.table()

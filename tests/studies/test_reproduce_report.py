@@ -100,12 +100,24 @@ def test_quick_report_numbers_are_finite_or_marked(quick):
 @pytest.mark.slow
 def test_quick_report_table2_has_paper_and_both_plants(quick):
     _, _, text = quick
-    table2 = next(t for t in _tables(text) if t[0][0] == "source" and "rise steering (s)" in t[0])
+    table2 = next(t for t in _tables(text) if t[0][0] == "source" and "rise yaw (s)" in t[0])
     sources = {row[0] for row in table2[2:]}
     assert sources == {"paper", "ideal twin", "MuJoCo"}
     controllers = {row[1] for row in table2[2:] if row[0] == "MuJoCo"}
     assert set(UNTRAINED) | {"pid", "pid_aw"} <= controllers
     assert ["paper", "EC-PIDUNN", "9.65", "6.65", "1.9", "3.7", "0 %", "0 %"] in table2
+
+
+def test_the_car_loops_are_named_as_in_the_scenarios(quick):
+    from ecpid.sim.scenario import load_scenario
+    from ecpid.studies.reproduce.report import TABLE2_HEADER
+
+    loops = set(load_scenario("ackermann_paper").loops)
+    assert loops == {"speed", "yaw"} and {h.split()[1] for h in TABLE2_HEADER[2:]} == loops
+    _, _, text = quick
+    # "steering" and "heading" only where the report says what the paper calls the loop.
+    assert [line for line in text.splitlines() if re.search(r"steering|heading", line, re.I)] == [
+        line for line in text.splitlines() if "the paper's \"steering\" columns are the heading loop" in line]
 
 
 @pytest.mark.slow

@@ -219,7 +219,7 @@ def robustness_figure(rep: Reproduction, folder: Path) -> str:
     """RMS error against the noise level and the disturbance scale, per controller and plant."""
     rows = [(PAN_TILT_SCENARIO, None, "pan-tilt RMS, both axes (rad)"),
             (CAR_STEP_SCENARIO, "speed", "car speed RMS (m/s)"),
-            (CAR_STEP_SCENARIO, "yaw", "car heading RMS (rad)")]
+            (CAR_STEP_SCENARIO, "yaw", "car yaw RMS (rad)")]
     kinds = [("noise", "sensor noise level"), ("disturbance", "disturbance scale")]
     fig, axes = _figure(len(rows), len(kinds), 5.5, 3.2)
     colors = _colors(rep)
@@ -254,12 +254,12 @@ def make_figures(rep: Reproduction, folder: Path) -> dict[str, str]:
     figures = {
         "car_steps": response_figure(
             rep, folder, MAIN_FIGURE, TABLE_SCENARIO,
-            [("speed", "speed (m/s)", 1.0), ("yaw", "heading (deg)", deg)],
-            "Car step responses (as the paper's Figure 6a): speed 0 -> 42 m/s, six heading targets"),
+            [("speed", "speed (m/s)", 1.0), ("yaw", "yaw (deg)", deg)],
+            "Car step responses (as the paper's Figure 6a): speed 0 -> 42 m/s, six yaw targets"),
         "car_step_small": response_figure(
             rep, folder, "car_step_small.png", CAR_STEP_SCENARIO,
-            [("speed", "speed (m/s)", 1.0), ("yaw", "heading (deg)", deg)],
-            "Car steps the tyres can follow: speed 10 -> 15 m/s at 1 s, heading 0 -> 5 deg at 15 s"),
+            [("speed", "speed (m/s)", 1.0), ("yaw", "yaw (deg)", deg)],
+            "Car steps the tyres can follow: speed 10 -> 15 m/s at 1 s, yaw 0 -> 5 deg at 15 s"),
         "pan_tilt_tracking": response_figure(
             rep, folder, "pan_tilt_tracking.png", PAN_TILT_SCENARIO,
             [("pan", "pan (rad)", 1.0), ("tilt", "tilt (rad)", 1.0)],

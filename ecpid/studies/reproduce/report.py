@@ -72,8 +72,8 @@ def table2_rows(rep: Reproduction, scenario: str, with_paper: bool) -> list[list
     return rows
 
 
-TABLE2_HEADER = ["source", "controller", "rise steering (s)", "rise speed (s)",
-                 "settling steering (s)", "settling speed (s)", "overshoot steering",
+TABLE2_HEADER = ["source", "controller", "rise yaw (s)", "rise speed (s)",
+                 "settling yaw (s)", "settling speed (s)", "overshoot yaw",
                  "overshoot speed"]
 
 
@@ -112,10 +112,11 @@ def section_table2(rep: Reproduction, figures: dict[str, str]) -> list[str]:
         "time = time from the segment's start after which the response stays within 2 % of the "
         "step around the target; overshoot = peak beyond the target as % of the step. All are "
         "measured on the **first setpoint segment of each loop**: the speed step 0 -> 42 m/s at "
-        "t = 0 (the whole 100 s run) and the heading step 0 -> 30 deg over the first sixth of the "
+        "t = 0 (the whole 100 s run) and the yaw step 0 -> 30 deg over the first sixth of the "
         "run (0-16.7 s). It is the only segment every controller starts from the same state; "
         "the same segment is used for every column. Units of the paper's values are not stated "
-        "(seconds assumed). \"not settled\": still outside the 2 % band at the segment's end; "
+        "(seconds assumed); the paper's \"steering\" columns are the heading loop, `yaw` in the "
+        "scenarios and here. \"not settled\": still outside the 2 % band at the segment's end; "
         "\"not reached\": never reached 90 % of the step; \"diverged\": the run stopped "
         "(controller output or state not finite), so it has no metrics.",
         "",
@@ -130,11 +131,11 @@ def section_table2(rep: Reproduction, figures: dict[str, str]) -> list[str]:
     if "car_path" in figures:
         lines += [_image(figures["car_path"], "car paths"), "",
                   "The car's path (rear-axle centre, from the simulation state) shows whether "
-                  "the car followed the heading targets or spun.", ""]
+                  "the car followed the yaw targets or spun.", ""]
     lines += [
         "### 1b. The same metrics on ackermann_step",
         "",
-        "Speed step 10 -> 15 m/s at 1 s and heading step 0 -> 5 deg at 15 s, at a speed where "
+        "Speed step 10 -> 15 m/s at 1 s and yaw step 0 -> 5 deg at 15 s, at a speed where "
         "the MuJoCo car's tyres can follow (`scenarios/ackermann_step.toml`); same definitions, "
         "each loop's one step.",
         "",
@@ -264,11 +265,11 @@ def section_robustness(rep: Reproduction, figures: dict[str, str]) -> list[str]:
         "",
         "Sensor noise: zero-mean Gaussian noise added to the measurement the controller sees "
         "(the metrics use the true signal); level 1 is 1e-3 rad on pan and tilt "
-        "(`pan_tilt_paper`), 0.1 m/s on speed and 2e-3 rad on heading (`ackermann_step`). "
+        "(`pan_tilt_paper`), 0.1 m/s on speed and 2e-3 rad on yaw (`ackermann_step`). "
         "Disturbance: the authors' disturbances (those of `pan_tilt_disturbed` and "
         "`ackermann_paper_disturbed`) scaled by the level. Level 0 is the undisturbed scenario. "
         "Scenario seed (one noise realisation). Cells: RMS error over both axes (rad) for the "
-        "pan-tilt; speed RMS (m/s) / heading RMS (rad) for the car.",
+        "pan-tilt; speed RMS (m/s) / yaw RMS (rad) for the car.",
         "",
     ]
     for scenario in rep.robustness:

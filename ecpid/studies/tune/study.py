@@ -205,8 +205,9 @@ def tune(
     finished = len(complete)
     all_diverged = all(all(t.user_attrs.get("diverged") or [False]) for t in complete)
     overlay_path = folder / "tuned.toml"
-    header = [*([f"WARNING: every one of the {finished} finished trials diverged at every seed: these "
-                 "values are the trial that diverged latest, not a working tuning."] if all_diverged else []),
+    warning = [f"WARNING: every one of the {finished} finished trials diverged at every seed: these",
+               "values are the trial that diverged latest, not a working tuning."] if all_diverged else []
+    header = [*warning,
         f"Tuned by ecpid tune (ecpid {__version__}, optuna {optuna.__version__}, MuJoCo {mujoco_version()}):",
         f"controller '{name}' is '{controller}' of {base.name} with the best of {finished} finished",
         f"trials (#{best.number}): objective '{objective}' = {best.value!r},",
@@ -231,8 +232,8 @@ def tune(
         all_diverged=all_diverged)
     summary = {
         "study": study_name, "storage": storage_url, **settings, "trials_finished": finished,
-        "sampler_seed": sampler_seed, "all_trials_diverged": all_diverged, "best": {"number": best.number, "value": best.value,
-                                               "params": result.best_params},
+        "sampler_seed": sampler_seed, "all_trials_diverged": all_diverged,
+        "best": {"number": best.number, "value": best.value, "params": result.best_params},
         "default": evaluation_summary(default, result.loops),
         "tuned": evaluation_summary(tuned, result.loops),
     }
