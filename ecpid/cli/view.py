@@ -14,7 +14,7 @@ from ecpid.recording.viewer import (GRPC_PORT, WEB_PORT, has_display, rerun_comm
 
 
 def cmd_view(args) -> int:
-    recording = resolve_recording(args.path)
+    recording = resolve_recording(args.path)  # a file that is no recording is refused here
     if args.web:
         print(f"serving {recording} at {web_url(args.port, args.grpc_port)} (Ctrl-C to stop)", flush=True)
         return wait(start(web_command(recording, port=args.port, grpc_port=args.grpc_port)))

@@ -14,7 +14,7 @@ from ecpid.errors import ConfigError
 
 WEB_PORT = 9090   # the web viewer's HTTP port (Rerun's default)
 GRPC_PORT = 9876  # the gRPC port the web viewer streams the recording from
-RRD_MAGIC = b"RRF2"  # how every .rrd file of rerun-sdk 0.41 begins
+RRD_MAGIC = b"RRF"  # how every .rrd file begins (then a format version: RRF2 for rerun-sdk 0.41)
 
 
 def resolve_recording(path: str | Path) -> Path:
@@ -31,8 +31,8 @@ def resolve_recording(path: str | Path) -> Path:
     except OSError as error:
         raise ConfigError(f"cannot read: {error.strerror}", source=str(path)) from None
     if magic != RRD_MAGIC:
-        raise ConfigError("not a Rerun recording (.rrd files start with 'RRF2'); give a recording.rrd "
-                          "or the run folder that holds one", source=str(path))
+        raise ConfigError("not a Rerun recording (.rrd files start with 'RRF'); give a recording.rrd "
+                          "or a run folder holding one", source=str(path))
     return path
 
 
