@@ -245,6 +245,8 @@ class CarPlant(Plant):
     signals = ("speed", "heading", "yaw_rate", "x", "y", "steer_angle")
     actuators = ("steer", "drive")
     initial_state_keys = ("x", "y", "heading", "speed")
+    units = {"speed": "m/s", "heading": "rad", "yaw_rate": "rad/s", "x": "m", "y": "m",
+             "steer_angle": "rad", "steer": "rad", "drive": "N"}
 
     def __init__(self, model: mujoco.MjModel, params):
         super().__init__(model, params)

@@ -48,6 +48,7 @@ class Plant:
     signals: tuple[str, ...] = ()
     actuators: tuple[str, ...] = ()  # the ones a controller drives
     initial_state_keys: tuple[str, ...] = ()
+    units: Mapping[str, str] = {}  # SI unit of each signal and actuator control, for display
 
     def __init__(self, model: mujoco.MjModel, params: Mapping[str, float]):
         self.model = model

@@ -94,6 +94,8 @@ class PanTiltPlant(Plant):
     signals = ("pan", "tilt", "pan_rate", "tilt_rate")
     actuators = ("pan_torque", "tilt_torque")
     initial_state_keys = ("pan", "tilt", "pan_rate", "tilt_rate")
+    units = {"pan": "rad", "tilt": "rad", "pan_rate": "rad/s", "tilt_rate": "rad/s",
+             "pan_torque": "N m", "tilt_torque": "N m"}
 
     def __init__(self, model: mujoco.MjModel, params):
         super().__init__(model, params)

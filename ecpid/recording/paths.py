@@ -1,10 +1,15 @@
-"""Entity paths of a recording: one tree, read top down (loops, internals, scene).
+"""Entity paths of a recording: one tree, read top down (loops, internals, scene, text).
 
 ::
 
-    /loops/<loop>/<controller>/{setpoint,measured,error,command,applied}
+    /loops/<loop>                                   the setpoint, drawn over every controller
+    /loops/<loop>/<controller>/{setpoint,measured,error,command,applied,diverged}
     /internals/<loop>/<controller>/<signal>
+    /scene/world/...                                ground and target, shared by all controllers
+    /scene/follow                                   the followed car's position (3D view origin)
     /scene/<controller>/{bodies,cameras,...}
+    /events                                         TextLog: divergences, values left out
+    /results                                        TextDocument: the results table (markdown)
 """
 
 from __future__ import annotations
@@ -14,6 +19,17 @@ import rerun as rr
 
 SCENE_ROOT = "/scene"
 TIMELINE = "sim_time"  # simulated time, s: the recording's one timeline
+WORLD = f"{SCENE_ROOT}/world"    # what every controller's scene shares: ground, target
+FOLLOW = f"{SCENE_ROOT}/follow"  # translation-only frame on the followed car
+EVENTS = "/events"
+RESULTS = "/results"
+#: Controller names that would collide with the shared scene entities.
+RESERVED_NAMES = ("world", "follow")
+
+
+def setpoint_entity(loop: str) -> str:
+    """Entity path of the setpoint shown in a loop's tracking plot."""
+    return f"/loops/{loop}"
 
 
 def loop_entity(loop: str, controller: str, series: str) -> str:

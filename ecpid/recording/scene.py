@@ -13,7 +13,8 @@ import numpy as np
 import rerun as rr
 
 from ecpid.recording import camera as _camera
-from ecpid.recording.paths import SCENE_ROOT, TIMELINE, body_entity, camera_entity, entity_part, scene_entity
+from ecpid.recording.paths import (FOLLOW, SCENE_ROOT, TIMELINE, WORLD, body_entity, camera_entity, entity_part,
+                                   scene_entity)
 
 
 #: Controller colours (RGB), in scenario order; shared by plots and the 3D scene.
@@ -24,12 +25,24 @@ _DEFAULT_GEOM_RGBA = np.array([0.5, 0.5, 0.5, 1.0], dtype=np.float32)
 _HEADING_ARROW = 4.0    # m, length of the commanded-heading arrow
 _HEADING_LIFT = 1.5     # m, above the car's reference point, clear of the cabin
 _PLANE_MARGIN = 5.0     # m, at least, around what the run visited
-_FRUSTUM_DEPTH = 1.0    # m, where the 3D view draws a camera's image plane
+_FRUSTUM_DEPTH = 0.3    # m, where the 3D view draws a camera's image plane
+_TINT = 0.75            # share of the controller colour in a copy's geom colours
+_SHARED_COLOR = (60, 60, 60)  # the shared target's path
+_CROSSHAIR = (255, 255, 0)    # the camera's centre mark
+_LABEL_LIFT = 2.0       # m, a diverged copy's label above its last position
+_DARK = 40              # grey level of a diverged copy's camera frame
 
 
 def controller_colors(controllers: Sequence[str]) -> dict[str, tuple[int, int, int]]:
     """Colour of each controller, by position (the palette repeats past ten)."""
     return {name: PALETTE[i % len(PALETTE)] for i, name in enumerate(controllers)}
+
+
+def tint(rgba: np.ndarray, color: Sequence[int]) -> np.ndarray:
+    """``rgba`` (0-1) moved ``_TINT`` of the way to ``color`` (RGB 0-255); alpha kept."""
+    out = np.array(rgba, dtype=np.float32)
+    out[:3] = (1.0 - _TINT) * out[:3] + _TINT * np.asarray(color[:3], dtype=np.float32) / 255.0
+    return out
 
 
 def _xyzw(wxyz: np.ndarray) -> np.ndarray:
@@ -121,6 +134,8 @@ class SceneRecorder:
     ``model`` must be the model the run simulated (same parameters); ``cameras`` are
     camera names to render at ``camera_rate`` (Hz) or faster. ``render_problem`` is
     None, or why images cannot be rendered here (the Pinholes are logged anyway).
+    The world body (ground) and mocap bodies (the target) are shared by all controllers
+    and logged once, under ``paths.WORLD``; each controller's copy is tinted its colour.
     """
 
     def __init__(self, model: mujoco.MjModel, scenario, *, timestep: float, cameras: Sequence[str] = (),
@@ -136,11 +151,17 @@ class SceneRecorder:
         self.geoms = {b: [g for g in visible if m.geom_bodyid[g] == b] for b in range(m.nbody)}
         drawn = [b for b in range(1, m.nbody) if self.geoms[b]]
         fixed = (m.body_weldid == 0) & (m.body_mocapid < 0)
-        self.moving = np.array([b for b in drawn if not fixed[b]], dtype=int)
+        shared = m.body_mocapid[m.body_rootid] >= 0  # moved by the scenario, not the controller
+        self.moving = np.array([b for b in drawn if not fixed[b] and not shared[b]], dtype=int)
+        self.shared = np.array([b for b in drawn if shared[b]], dtype=int)
         self.fixed = [b for b in drawn if fixed[b]]
         free_roots = [int(m.jnt_bodyid[j]) for j in range(m.njnt)
                       if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE and m.body_parentid[m.jnt_bodyid[j]] == 0]
-        self.path_bodies = np.array(free_roots + [b for b in range(m.nbody) if m.body_mocapid[b] >= 0], dtype=int)
+        self.path_bodies = np.array(free_roots, dtype=int)
+        self.shared_paths = np.array([b for b in range(m.nbody) if m.body_mocapid[b] >= 0], dtype=int)
+        self._plane_half = 0.0     # m, of the ground logged so far
+        self._shared_until = -1.0  # s, last shared frame logged so far
+        self._shared_path = np.zeros((0, len(self.shared_paths), 3))
         loops = list(scenario.loops)
         self.heading_loops = [loops.index(n) for n, loop in scenario.loops.items() if loop.measure == "heading"]
         self.free_body = free_roots[0] if free_roots else None
@@ -169,6 +190,9 @@ class SceneRecorder:
         body_pos = np.empty((n, len(self.moving), 3))
         body_quat = np.empty((n, len(self.moving), 4))
         path_pos = np.empty((n, len(self.path_bodies), 3))
+        shared_pos = np.empty((n, len(self.shared), 3))
+        shared_quat = np.empty((n, len(self.shared), 4))
+        shared_path = np.empty((n, len(self.shared_paths), 3))
         cam_pos = np.empty((n, len(self.cameras), 3))
         cam_mat = np.empty((n, len(self.cameras), 9))
         images: list[list[bytes]] = [[] for _ in self.renderers]
@@ -180,12 +204,15 @@ class SceneRecorder:
             body_pos[i] = d.xpos[self.moving]
             body_quat[i] = d.xquat[self.moving]
             path_pos[i] = d.xpos[self.path_bodies]
+            shared_pos[i] = d.xpos[self.shared]
+            shared_quat[i] = d.xquat[self.shared]
+            shared_path[i] = d.xpos[self.shared_paths]
             cam_pos[i] = d.cam_xpos[self.cameras]
             cam_mat[i] = d.cam_xmat[self.cameras]
             if render[i]:
                 for out, renderer in zip(images, self.renderers):
                     out.append(_camera.encode_jpeg(renderer.render(d), self.jpeg_quality))
-        return body_pos, body_quat, path_pos, cam_pos, cam_mat, images
+        return body_pos, body_quat, path_pos, cam_pos, cam_mat, images, (shared_pos, shared_quat, shared_path)
 
     def _render_mask(self, frames, rows: np.ndarray) -> np.ndarray:
         """Which of ``rows`` to render: every k-th frame, k the most that keeps ``camera_rate``."""
@@ -201,33 +228,43 @@ class SceneRecorder:
         """The scene's axes convention, once per recording."""
         stream.log(SCENE_ROOT, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
 
-    def log_run(self, stream: rr.RecordingStream, run, color: Sequence[int]) -> None:
-        """Send ``run``'s scene (``run.frames`` must hold at least one frame)."""
+    def log_run(self, stream: rr.RecordingStream, run, color: Sequence[int], *, follow: bool = False) -> None:
+        """Send ``run``'s scene (``run.frames`` must hold at least one frame); with ``follow``
+        its car's position also moves ``paths.FOLLOW``, the origin of the following 3D view.
+
+        A diverged run's copy and camera image end at its divergence time (cleared there),
+        where a label says so."""
         frames, m = run.frames, self.model
         n = frames.count
         # A run that blew up may end on a non-finite state: nothing to draw there.
-        rows = np.flatnonzero(np.isfinite(frames.qpos[:n]).all(axis=1)
-                              & np.isfinite(frames.mocap_pos[:n]).all(axis=(1, 2)))
+        finite = (np.isfinite(frames.qpos[:n]).all(axis=1) & np.isfinite(frames.mocap_pos[:n]).all(axis=(1, 2)))
+        if run.diverged:
+            finite &= frames.time[:n] < run.diverged_at - 1e-9
+        rows = np.flatnonzero(finite)
+        name = run.name
         if len(rows) == 0:
+            if run.diverged:
+                self._log_divergence(stream, run, color, None)
             return
         render = self._render_mask(frames, rows)
-        body_pos, body_quat, path_pos, cam_pos, cam_mat, images = self._replay(frames, rows, render)
+        body_pos, body_quat, path_pos, cam_pos, cam_mat, images, shared = self._replay(frames, rows, render)
         time = frames.time[rows]
         index = [rr.TimeColumn(TIMELINE, duration=time)]
-        name = run.name
 
-        reach = max(float(np.max(np.abs(body_pos[..., :2]))) if body_pos.size else 0.0,
-                    float(np.max(np.abs(path_pos[..., :2]))) if path_pos.size else 0.0)
-        plane_half = reach + max(_PLANE_MARGIN, 0.2 * reach)
-        for body in [0, *self.fixed, *self.moving.tolist()]:
-            parent = scene_entity(name, "world") if body == 0 else body_entity(m, name, body)
+        reach = max([float(np.max(np.abs(a[..., :2]))) for a in (body_pos, path_pos, shared[0]) if a.size]
+                    or [0.0])
+        self._log_world(stream, reach + max(_PLANE_MARGIN, 0.2 * reach))
+        self._log_shared(stream, time, shared)
+        if run.diverged:  # shapes from the first frame on, so that a clear can end them
+            stream.set_time(TIMELINE, duration=float(time[0]))
+        for body in [*self.fixed, *self.moving.tolist()]:
             for g in self.geoms[body]:
-                shape = geom_shape(m, g, rgba=self.rgba[g], plane_half_size=plane_half)
-                if shape is None:
-                    continue
-                stream.log(f"{parent}/{entity_part(m.geom(g).name, f'geom{g}')}",
-                           rr.Transform3D(translation=m.geom_pos[g], quaternion=_xyzw(m.geom_quat[g])),
-                           shape, static=True)
+                shape = geom_shape(m, g, rgba=tint(self.rgba[g], color), plane_half_size=0.0)
+                if shape is not None:
+                    stream.log(f"{body_entity(m, name, body)}/{entity_part(m.geom(g).name, f'geom{g}')}",
+                               rr.Transform3D(translation=m.geom_pos[g], quaternion=_xyzw(m.geom_quat[g])),
+                               shape, static=not run.diverged)
+        stream.reset_time()
         mujoco.mj_resetData(m, self.data)
         mujoco.mj_kinematics(m, self.data)
         for body in self.fixed:
@@ -243,9 +280,95 @@ class SceneRecorder:
             stream.log(scene_entity(name, "paths", entity_part(m.body(body).name, f"body{body}")),
                        rr.LineStrips3D([path_pos[:, i]], colors=[color],
                                        radii=rr.components.Radius.ui_points(1.5)), static=True)
+        if follow and self.free_body is not None:
+            car = path_pos[:, list(self.path_bodies).index(self.free_body)] * [1.0, 1.0, 0.0]
+            stream.send_columns(FOLLOW, indexes=index, columns=rr.Transform3D.columns(translation=car))
         self._log_heading(stream, run, color, index, time, path_pos)
         self._log_cameras(stream, run, color, index, time, cam_pos, cam_mat, render, images,
                           frames.mocap_pos[rows])
+        if run.diverged:
+            last = path_pos[-1, 0] if path_pos.size else body_pos[-1].max(axis=0) if body_pos.size else np.zeros(3)
+            self._log_divergence(stream, run, color, last)
+
+    def _log_world(self, stream, plane_half: float) -> None:
+        """The world body's geoms (the ground), shared; again only where a run reached further."""
+        if plane_half <= self._plane_half:
+            return
+        self._plane_half = plane_half
+        m = self.model
+        for g in self.geoms[0]:
+            shape = geom_shape(m, g, rgba=self.rgba[g], plane_half_size=plane_half)
+            if shape is not None:
+                stream.log(f"{WORLD}/{entity_part(m.geom(g).name, f'geom{g}')}",
+                           rr.Transform3D(translation=m.geom_pos[g], quaternion=_xyzw(m.geom_quat[g])),
+                           shape, static=True)
+
+    def _log_shared(self, stream, time, shared) -> None:
+        """The mocap bodies (the target) and their paths, shared; only frames later than
+        those a previous run logged (they move the same in every run)."""
+        if not len(self.shared) and not len(self.shared_paths):
+            return
+        positions, quats, path = shared
+        new = time > self._shared_until + 1e-9
+        m = self.model
+        first = self._shared_until < 0
+        if first:
+            for body in self.shared:
+                for g in self.geoms[body]:
+                    shape = geom_shape(m, g, rgba=self.rgba[g], plane_half_size=0.0)
+                    if shape is not None:
+                        stream.log(f"{self._shared_entity(body)}/{entity_part(m.geom(g).name, f'geom{g}')}",
+                                   rr.Transform3D(translation=m.geom_pos[g], quaternion=_xyzw(m.geom_quat[g])),
+                                   shape, static=True)
+        if not new.any():
+            return
+        index = [rr.TimeColumn(TIMELINE, duration=time[new])]
+        for i, body in enumerate(self.shared):
+            stream.send_columns(self._shared_entity(body), indexes=index,
+                                columns=rr.Transform3D.columns(translation=positions[new, i],
+                                                               quaternion=_xyzw(quats[new, i])))
+        self._shared_path = np.concatenate([self._shared_path, path[new]])
+        for i, body in enumerate(self.shared_paths):
+            stream.log(f"{WORLD}/paths/{entity_part(m.body(body).name, f'body{body}')}",
+                       rr.LineStrips3D([self._shared_path[:, i]], colors=[_SHARED_COLOR],
+                                       radii=rr.components.Radius.ui_points(1.5)), static=True)
+        self._shared_until = float(time[new][-1])
+
+    def _shared_entity(self, body: int) -> str:
+        return f"{WORLD}/bodies/{entity_part(self.model.body(body).name, f'body{body}')}"
+
+    def _log_divergence(self, stream, run, color, position) -> None:
+        """End a diverged copy and its camera image at the divergence time (empty shapes, a
+        dark frame: a Rerun ``Clear`` does not end images in the 0.41 viewer); label the place."""
+        m, name = self.model, run.name
+        stream.set_time(TIMELINE, duration=float(run.diverged_at))
+        for body in [*self.fixed, *self.moving.tolist()]:
+            for g in self.geoms[body]:
+                shape = geom_shape(m, g, rgba=self.rgba[g], plane_half_size=0.0)
+                if shape is not None:
+                    stream.log(f"{body_entity(m, name, body)}/{entity_part(m.geom(g).name, f'geom{g}')}",
+                               type(shape).cleared())
+        stream.log(scene_entity(name, "heading_setpoint"), rr.Arrows3D.from_fields(vectors=[], origins=[]))
+        stream.log(scene_entity(name, "aim_ray"), rr.Arrows3D.from_fields(vectors=[], origins=[]))
+        stream.log(scene_entity(name, "aim_point"), rr.Points3D.from_fields(positions=[]))
+        for cam in self.cameras:
+            entity = camera_entity(m, name, cam)
+            width, height = _camera.camera_resolution(m, cam)
+            if self.renderers:
+                dark = np.full((height, width, 3), _DARK, dtype=np.uint8)
+                stream.log(f"{entity}/image", rr.EncodedImage(contents=_camera.encode_jpeg(dark, self.jpeg_quality),
+                                                              media_type="image/jpeg"))
+            stream.log(f"{entity}/diverged", rr.Points2D([[0.5 * width, 0.35 * height]], colors=[color],
+                                                         radii=[1.0], labels=[f"{name}: diverged"],
+                                                         show_labels=True))
+        if position is None:
+            mujoco.mj_resetData(m, self.data)
+            mujoco.mj_kinematics(m, self.data)
+            position = self.data.xpos[1:].max(axis=0) if m.nbody > 1 else np.zeros(3)
+        stream.log(scene_entity(name, "diverged"),
+                   rr.Points3D([np.asarray(position) + [0.0, 0.0, _LABEL_LIFT]], colors=[color], radii=[0.1],
+                               labels=[f"{name}: diverged at {run.diverged_at:.4g} s"], show_labels=True))
+        stream.reset_time()
 
     def _log_heading(self, stream, run, color, index, time, path_pos) -> None:
         if not self.heading_loops or self.free_body is None:
@@ -266,6 +389,12 @@ class SceneRecorder:
         for c, cam in enumerate(self.cameras):
             entity = camera_entity(m, name, cam)
             stream.log(entity, _camera.pinhole(m, cam, color=color, plane_distance=_FRUSTUM_DEPTH), static=True)
+            width, height = _camera.camera_resolution(m, cam)
+            arm = 0.06 * min(width, height)
+            cx, cy = 0.5 * width, 0.5 * height
+            stream.log(f"{entity}/crosshair", rr.LineStrips2D([[[cx - arm, cy], [cx + arm, cy]],
+                                                               [[cx, cy - arm], [cx, cy + arm]]],
+                                                              colors=[_CROSSHAIR], radii=[1.0]), static=True)
             stream.send_columns(entity, indexes=index,
                                 columns=rr.Transform3D.columns(translation=cam_pos[:, c],
                                                                quaternion=_quat_rows(cam_mat[:, c])))
@@ -286,9 +415,13 @@ class SceneRecorder:
         ok = ahead & (distance > 0)
         points = position[ok] + distance[ok, None] * forward[ok]
         entity = scene_entity(run.name, "aim_point")
+        index = [rr.TimeColumn(TIMELINE, duration=time[ok])]
         stream.log(entity, rr.Points3D.from_fields(colors=[color], radii=[0.05]), static=True)
-        stream.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, duration=time[ok])],
-                            columns=rr.Points3D.columns(positions=points))
+        stream.send_columns(entity, indexes=index, columns=rr.Points3D.columns(positions=points))
+        ray = scene_entity(run.name, "aim_ray")  # the optical axis, camera to aim point
+        stream.log(ray, rr.Arrows3D.from_fields(colors=[color], radii=[0.01]), static=True)
+        stream.send_columns(ray, indexes=index,
+                            columns=rr.Arrows3D.columns(origins=position[ok], vectors=points - position[ok]))
 
     def close(self) -> None:
         """Free the renderers."""

@@ -20,7 +20,7 @@ from ecpid.controllers import registry as _controllers
 from ecpid.errors import ConfigError, one_of, suggest
 from ecpid.files import output_folder
 from ecpid.plants import registry as _plants
-from ecpid.recording.recorder import Recorder
+from ecpid.recording.recorder import Recorder, check_view
 from ecpid.sim.loop import Plan, simulate
 from ecpid.sim.results import ControllerRun, Frames, LoopTrace, ScenarioResult
 from ecpid.sim.schema import Randomize, Scenario
@@ -37,6 +37,7 @@ def run_scenario(
     recording_options: Mapping[str, Any] | None = None,
     progress: Callable[[int], None] | None = None,
     frame_rate: float | None = None,
+    view: str | None = None,
 ) -> ScenarioResult:
     """Run the scenario's controllers (all, or the named ones) one after another.
 
@@ -46,7 +47,9 @@ def run_scenario(
     ``recording`` is True for ``<out>/<scenario>/recording.rrd``, or a file path, or
     None for none, with ``recording_options`` the keyword options of
     :class:`~ecpid.recording.recorder.Recorder` (``scene``, ``cameras``, ``camera_rate``,
-    ...). Each controller is recorded as soon as it finishes. ``progress`` is
+    ``follow``, ...). ``view`` streams the recording live, to a Rerun viewer spawned on
+    this machine (``"spawn"``) or at a gRPC URL (``rerun+http://HOST:PORT/proxy``), with
+    or without a file. Each controller is recorded as soon as it finishes. ``progress`` is
     called with the number of control steps just simulated; with ``frame_rate`` (Hz)
     the plant state is captured at least that often (``run.frames``) even without a
     recording. A Ctrl-C stops the run: the controller in progress keeps its partial
@@ -61,6 +64,7 @@ def run_scenario(
             raise ConfigError("recording=True writes into the output folder: give out as well",
                               argument="recording")
         recording = folder / "recording.rrd"
+    check_view(view)
     params = resolved_model_params(scenario)
     plant = _plants.make_plant(scenario.model, params, timestep=scenario.timestep,
                                backend=scenario.plant, integrator=scenario.physics.integrator)
@@ -68,12 +72,12 @@ def run_scenario(
     built = {name: _build_controllers(scenario, name) for name in names}
     result = ScenarioResult(scenario, scenario.seed, params, {})
     recorder = None
-    if recording:
-        recorder = Recorder(recording, scenario, plant, _plants.scene_plant(plant),
+    if recording or view is not None:
+        recorder = Recorder(recording or None, scenario, plant, _plants.scene_plant(plant),
                             controllers=names,
                             internals={loop: {name: built[name][i].signal_names for name in names}
                                        for i, loop in enumerate(scenario.loops)},
-                            **(recording_options or {}))
+                            view=view, **(recording_options or {}))
         if recorder.frame_rate is not None:
             frame_rate = recorder.frame_rate if frame_rate is None else max(frame_rate, recorder.frame_rate)
     try:

@@ -115,7 +115,9 @@ def test_scene_is_z_up_and_every_visible_geom_has_its_shape(car, pan_tilt):
     np.testing.assert_allclose(rec.static(shell, "Boxes3D:half_sizes"), [model.geom("body_shell").size], rtol=1e-6)
     np.testing.assert_allclose(rec.static(shell, "Transform3D:translation"), [model.geom("body_shell").pos],
                                rtol=1e-6)
-    assert rec.static(shell, "Boxes3D:colors") == [0xB21A1AFF]  # rgba 0.7 0.1 0.1 1 in ackermann_car.xml
+    # rgba 0.7 0.1 0.1 1 in ackermann_car.xml, moved three quarters of the way to pid's colour.
+    r, g, b = (round(255 * (0.25 * c + 0.75 * p / 255)) for c, p in zip((0.7, 0.1, 0.1), PALETTE[0]))
+    assert rec.static(shell, "Boxes3D:colors") == [(r << 24) | (g << 16) | (b << 8) | 0xFF]
     rim = "/scene/pid/bodies/wheel_front_left/rim_front_left"
     radius, half_width = model.geom("rim_front_left").size[:2]
     np.testing.assert_allclose(rec.static(rim, "Cylinders3D:lengths"), [2 * half_width], rtol=1e-6)
@@ -123,15 +125,19 @@ def test_scene_is_z_up_and_every_visible_geom_has_its_shape(car, pan_tilt):
     # zaxis="0 1 0": the rim's z axis is the wheel's y axis.
     np.testing.assert_allclose(_rotation(rec.static(rim, "Transform3D:quaternion")[0]) @ [0, 0, 1],
                                [0, 1, 0], atol=1e-6)
-    assert "Mesh3D:vertex_positions" in rec.chunks["/scene/pid/world/ground"][0].to_record_batch().schema.names
+    # One ground, shared by every controller.
+    assert "Mesh3D:vertex_positions" in rec.chunks["/scene/world/ground"][0].to_record_batch().schema.names
+    assert not any(p.endswith("/ground") and p != "/scene/world/ground" for p in rec.chunks)
     # Collision-only tyres (group 3) and the drag proxy (group 5) are hidden, as in MuJoCo's viewer.
     assert not any("tyre" in p or "drag_proxy" in p for p in rec.chunks)
 
     _, rec = pan_tilt
+    # The target moves the same in every run: one, shared.
+    np.testing.assert_allclose(rec.static("/scene/world/bodies/target/target_ball", "Ellipsoids3D:half_sizes"),
+                               [[0.15] * 3], rtol=1e-6)
     for controller in PAN_TILT_CONTROLLERS:
         base = f"/scene/{controller}/bodies"
-        np.testing.assert_allclose(rec.static(f"{base}/target/target_ball", "Ellipsoids3D:half_sizes"),
-                                   [[0.15] * 3], rtol=1e-6)
+        assert f"{base}/target/target_ball" not in rec.chunks
         np.testing.assert_allclose(rec.static(f"{base}/base/pedestal", "Cylinders3D:lengths"), [0.8], rtol=1e-6)
         np.testing.assert_allclose(rec.static(f"{base}/tilt_link/housing", "Boxes3D:half_sizes"),
                                    [[0.08, 0.06, 0.06]], rtol=1e-6)
@@ -271,7 +277,7 @@ def test_rendered_target_sits_where_the_pinhole_projects_it_near_the_centre(pan_
     matrix, _ = _pinhole(rec, entity)
     pose_times, quats = rec.temporal(entity, "Transform3D:quaternion")
     _, positions = rec.temporal(entity, "Transform3D:translation")
-    target_times, targets = rec.temporal("/scene/pid/bodies/target", "Transform3D:translation")
+    target_times, targets = rec.temporal("/scene/world/bodies/target", "Transform3D:translation")
     image_times, blobs = rec.temporal(f"{entity}/image", "EncodedImage:blob")
     centre = matrix[:2, 2]
     worst_fit = worst_offset = 0.0
@@ -299,7 +305,7 @@ def test_rendered_target_sits_where_the_pinhole_projects_it_near_the_centre(pan_
 def test_aim_point_lies_on_the_target_plane_near_the_target(pan_tilt):
     _, rec = pan_tilt
     times, points = rec.temporal("/scene/pid/aim_point", "Points3D:positions")
-    target_times, targets = rec.temporal("/scene/pid/bodies/target", "Transform3D:translation")
+    target_times, targets = rec.temporal("/scene/world/bodies/target", "Transform3D:translation")
     for t, point in zip(times, points):
         target = np.array(targets[_at(target_times, t)][0])
         assert point[0][0] == pytest.approx(target[0], abs=1e-4)  # plane x = 10 m
@@ -340,23 +346,61 @@ def test_series_are_named_and_coloured_per_controller(pan_tilt):
     rec.temporal(gain, "Scalars:scalars")
 
 
+def blueprint_views(path) -> dict[str, dict]:
+    """The views of a recording's final layout (the blueprint sent last: the one with the
+    plot ranges), by display name, each ``{component: last value}``."""
+    reader = rr.chunk.RrdReader(path)
+    stores = []
+    for store in reader.blueprints():
+        entities = defaultdict(dict)
+        for chunk in reader.stream(store=store).to_chunks():
+            batch = chunk.to_record_batch()
+            path_ = str(chunk.entity_path)
+            for name in batch.schema.names:
+                if ":" in name:
+                    entities[path_][name] = batch.column(name).to_pylist()[-1]
+        stores.append(entities)
+    final = [e for e in stores if any("ScalarAxis:range" in c for c in e.values())]
+    assert len(final) == 1, "one layout with plot ranges, sent when the run ended"
+    entities = final[0]
+    views = {}
+    for path_, components in entities.items():
+        if "ViewBlueprint:display_name" in components:
+            view = {k: v[0] if isinstance(v, list) and len(v) == 1 else v for k, v in components.items()}
+            for sub, more in entities.items():  # the view's properties live below it
+                if sub.startswith(path_ + "/"):
+                    view.update({k: v[0] if isinstance(v, list) and len(v) == 1 else v for k, v in more.items()})
+            views[view["ViewBlueprint:display_name"]] = view
+    return views
+
+
 def test_blueprint_lays_out_scene_camera_loops_and_gains(pan_tilt):
     _, rec = pan_tilt
-    reader = rr.chunk.RrdReader(rec.path)
-    blueprints = reader.blueprints()
-    assert len(blueprints) == 1
-    views = {}
-    for chunk in reader.stream(store=blueprints[0]).to_chunks():
-        batch = chunk.to_record_batch()
-        if "ViewBlueprint:display_name" in batch.schema.names:
-            views[batch.column("ViewBlueprint:display_name").to_pylist()[-1][0]] = (
-                batch.column("ViewBlueprint:class_identifier").to_pylist()[-1][0],
-                batch.column("ViewBlueprint:space_origin").to_pylist()[-1][0])
-    assert views["3D scene"] == ("3D", "/scene")
-    assert views["head_cam (pid)"] == ("2D", "/scene/pid/cameras/head_cam")
-    for loop in ("pan", "tilt"):
-        for name in ("tracking", "error", "control", "kp", "ki", "kd", "rho_p", "rho_i", "rho_d"):
-            assert views[f"{loop}: {name}"][0] == "TimeSeries"
+    views = blueprint_views(rec.path)
+    kind = {name: (v["ViewBlueprint:class_identifier"], v["ViewBlueprint:space_origin"]) for name, v in views.items()}
+    assert kind["3D scene"] == ("3D", "/scene")
+    for controller in PAN_TILT_CONTROLLERS:  # one small camera view per controller
+        assert kind[controller] == ("2D", f"/scene/{controller}/cameras/head_cam")
+    assert kind["results"] == ("TextDocument", "/results") and kind["events"] == ("TextLog", "/events")
+    for loop in ("pan", "tilt"):  # units in the titles (pan_tilt.xml: hinges in rad, motors in N m)
+        for name in (f"{loop}: tracking (rad)", f"{loop}: error (rad)", f"{loop}: control (N m)", "kp (N m/rad)",
+                     "ki (N m/(rad s))", "kd (N m s/rad)", "rho_p", "rho_i", "rho_d"):
+            assert kind[name][0] == "TimeSeries"
+    assert views["pan: tracking (rad)"]["PlotLegend:visible"] is True
+    assert views["kp (N m/rad)"]["PlotLegend:visible"] is False  # small multiples: no legend
+
+
+def test_car_view_follows_the_first_controllers_car(car):
+    result, rec = car
+    views = blueprint_views(rec.path)
+    scene = views["3D scene (following the car)"]
+    assert scene["ViewBlueprint:space_origin"] == "/scene/follow"
+    times, follow = rec.temporal("/scene/follow", "Transform3D:translation")
+    chassis_times, chassis = rec.temporal("/scene/pid/bodies/chassis", "Transform3D:translation")
+    np.testing.assert_allclose(times, chassis_times)
+    np.testing.assert_allclose(np.array(follow)[:, 0, :2], np.array(chassis)[:, 0, :2], atol=1e-5)
+    assert np.all(np.array(follow)[:, 0, 2] == 0.0)  # translation only, on the ground
+    assert np.ptp(np.array(follow)[:, 0, 0]) > 5.0  # it moves with the car: measured 9.8 m in 2 s from rest
 
 
 def test_properties_explain_the_recording(pan_tilt):

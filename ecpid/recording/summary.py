@@ -1,0 +1,64 @@
+"""The text a recording carries: its results table (markdown) and its event lines.
+
+The table holds the numbers of ``results.json`` in the one number format
+(``text.format_number``, four significant digits) with their units.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+from ecpid.analysis.units import metric_unit
+from ecpid.text import format_number
+
+#: Metrics in the table, with their column titles.
+TABLE_METRICS = (("rise_time", "rise"), ("settling_time", "settling"), ("overshoot_pct", "overshoot"),
+                 ("rms_error", "RMS error"), ("max_abs_error", "max abs error"),
+                 ("control_rms", "control RMS"), ("saturated_fraction", "saturated fraction"))
+
+
+def time_text(seconds: float) -> str:
+    """A time on the timeline as it is shown: ``0.16 s``."""
+    return f"{format_number(seconds)} s"
+
+
+def status(run) -> str:
+    """How a run ended: ``no`` (not diverged), ``interrupted``, or ``at T s: reason``."""
+    if run.diverged:
+        return f"diverged at {time_text(run.diverged_at)}: {run.reason}"
+    return "interrupted" if run.interrupted else "no"
+
+
+def divergence_event(run) -> str:
+    """The event line of a diverged run."""
+    return f"{run.name} diverged at {time_text(run.diverged_at)}: {run.reason}"
+
+
+def cut_event(name: str, cuts: Sequence[tuple[str, float]], factor: float) -> str:
+    """The event line naming the series of controller ``name`` that stop early in the plots,
+    each with the time (s) of its first sample left out."""
+    where = ", ".join(f"{series} from {time_text(t)}" for series, t in cuts)
+    return (f"{name}: not plotted after their first non-finite value or one beyond {factor:.0e} "
+            f"x the actuator limit: {where}")
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|")
+
+
+def results_markdown(scenario, runs: Mapping[str, object], units: Mapping[str, tuple[str, str]]) -> str:
+    """The results table of ``runs`` (``ControllerRun``\\ s with metrics) as markdown;
+    ``units[loop]`` is ``(signal unit, control unit)``."""
+    header = ["controller", "loop", *(title for _, title in TABLE_METRICS), "diverged"]
+    lines = [f"## {_cell(scenario.name)} (seed {scenario.seed}, plant {scenario.plant})", "",
+             _cell(scenario.description), "",
+             "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for name, run in runs.items():
+        for loop, metrics in run.metrics.items():
+            signal_unit, control_unit = units.get(loop, ("", ""))
+            cells = [format_number(metrics.get(m), metric_unit(m, signal_unit, control_unit))
+                     for m, _ in TABLE_METRICS]
+            lines.append("| " + " | ".join(_cell(c) for c in [name, loop, *cells, status(run)]) + " |")
+    lines += ["", "The numbers of results.json, four significant digits; `-` no value "
+              "(diverged, or no step), `NaN` never rose or never settled."]
+    return "\n".join(lines)
