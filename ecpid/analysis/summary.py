@@ -11,12 +11,12 @@ import numpy as np
 import json
 from collections.abc import Mapping
 
+from ecpid.analysis.units import metric_unit
 from ecpid.text import DIVERGED, NEVER, NOT_APPLICABLE, format_number, layout_table, legend, with_unit
 
 SUMMARY_METRICS = ("overshoot_pct", "settling_time", "rms_error")
 #: Units of the summary metrics that do not depend on the loop (``rms_error`` has the
 #: loop's measured unit); and which of them are step metrics (``n/a`` without a step).
-SUMMARY_UNITS = {"overshoot_pct": "%", "settling_time": "s"}
 STEP_SUMMARY_METRICS = ("overshoot_pct", "settling_time")
 #: The range reported around the median: percentiles (``numpy.percentile``, linear).
 SUMMARY_RANGE = (5.0, 95.0)
@@ -84,7 +84,7 @@ def format_summary(points: Sequence[dict], *, units: Mapping[str, str] | None = 
     blocks, cells, partial = [], [], False
     for unit, mine in kinds.items():
         header = [*swept, "controller", "loop", "diverged", *(
-            with_unit(m, SUMMARY_UNITS.get(m, unit)) + f" median [{low}, {high}]" for m in SUMMARY_METRICS)]
+            with_unit(m, metric_unit(m, unit, "")) + f" median [{low}, {high}]" for m in SUMMARY_METRICS)]
         rows = []
         for entry in points:
             complete = entry["runs"] - entry["failed"]

@@ -9,6 +9,22 @@ from ecpid.cli import common
 from ecpid.errors import ConfigError
 
 
+def live_view(args) -> str | None:
+    """Where ``--view`` / ``--connect`` stream the recording: ``"spawn"``, a URL, or None."""
+    from ecpid.recording.recorder import check_view
+    from ecpid.recording.viewer import has_display
+
+    if getattr(args, "connect", None) is not None:
+        return check_view(args.connect, argument="connect")
+    if not getattr(args, "view", False):
+        return None
+    if not has_display():
+        raise ConfigError("no display to open a viewer on: stream to a viewer elsewhere with "
+                          "--connect rerun+http://HOST:PORT/proxy, or look at the recording afterwards "
+                          "with `ecpid view --web`", argument="view")
+    return "spawn"
+
+
 def run_all(args, *, record: bool):
     """Load every scenario named on the command line (all checked, and every output
     folder proven writable, before anything runs), run each and print its table."""
@@ -21,17 +37,25 @@ def run_all(args, *, record: bool):
                  for name in args.scenarios]
     wanted = common.controller_names(args)
     selections = [select_controllers(s, wanted) for s in scenarios]
+    view = live_view(args)
+    follow = getattr(args, "follow", None)
+    for names in selections if follow is not None else ():
+        if follow not in names:
+            raise ConfigError(f"'{follow}' is not among the controllers that run: "
+                              f"{', '.join(map(repr, names))}", argument="follow")
     if args.out is not None:
         for s in scenarios:
             output_folder(args.out, s.name)
     options = camera_options(getattr(args, "camera", None))
+    if follow is not None:
+        options["follow"] = follow
     results = []
     for s, names in zip(scenarios, selections):
         bar = progress_bar(len(names) * s.n_control_steps, s.name, unit="step", enabled=not args.quiet)
         try:
             result = run_scenario(s, names, out=args.out, overwrite=args.force,
                                   traces=not args.no_traces, recording=record and args.out is not None or None,
-                                  recording_options=options, progress=bar.update,
+                                  recording_options=options, progress=bar.update, view=view,
                                   notify=lambda message, bar=bar: (bar.clear(), _say(message)))
         except KeyboardInterrupt:
             bar.close()
@@ -97,6 +121,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--camera", metavar="off|RATE",
                    help="camera images in the recording: off, or at RATE Hz (default 10); on software "
                         "OpenGL they are most of a recording's cost (MUJOCO_GL picks egl or osmesa)")
+    live = p.add_mutually_exclusive_group()
+    live.add_argument("--view", action="store_true",
+                      help="spawn a Rerun viewer and stream the recording to it as the run goes")
+    live.add_argument("--connect", metavar="URL",
+                      help="stream the recording as the run goes to a Rerun viewer at URL "
+                           "(rerun+http://HOST:PORT/proxy)")
+    p.add_argument("--follow", metavar="CONTROLLER",
+                   help="the controller whose car the 3D view follows (default: the first)")
     add_output_options(p)
     p.set_defaults(handler=cmd_run)
     return p

@@ -249,6 +249,7 @@ class CarPlant(Plant):
     signals = ("speed", "heading", "yaw_rate", "x", "y", "steer_angle")
     actuators = ("steer", "drive")
     initial_state_keys = ("x", "y", "heading", "speed")
+    units = UNITS
 
     def __init__(self, model: mujoco.MjModel, params):
         super().__init__(model, params)

@@ -54,7 +54,9 @@ class MjcfKind:
         return model
 
     def make(self, model: mujoco.MjModel, values: Mapping[str, float]) -> "MjcfPlant":
-        return MjcfPlant(model, values, name=self.name)
+        plant = MjcfPlant(model, values, name=self.name)
+        plant.units = self.UNITS
+        return plant
 
 
 def _units(model: mujoco.MjModel) -> dict[str, str]:

@@ -97,6 +97,7 @@ class PanTiltPlant(Plant):
     signals = ("pan", "tilt", "pan_rate", "tilt_rate")
     actuators = ("pan_torque", "tilt_torque")
     initial_state_keys = ("pan", "tilt", "pan_rate", "tilt_rate")
+    units = UNITS
 
     def __init__(self, model: mujoco.MjModel, params):
         super().__init__(model, params)

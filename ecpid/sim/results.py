@@ -19,6 +19,7 @@ from ecpid.analysis.metrics import STEP_METRICS
 from ecpid.files import json_safe, write_json
 from ecpid.resources import __version__, mujoco_version
 from ecpid.sim.schema import Scenario
+from ecpid.analysis.units import metric_unit
 from ecpid.text import DIVERGED, NEVER, NOT_APPLICABLE, format_number, layout_table, legend, with_unit
 
 @dataclass
@@ -208,9 +209,8 @@ class ScenarioResult:
         dt = self.scenario.physics.control_period
         blocks, cells = [], []
         for (measured, actuated), loops in kinds.items():
-            header = ["controller", "loop", *(with_unit(m, {"rms_error": measured, "control_rms": actuated}
-                                                        .get(m, TABLE_UNITS.get(m, ""))) for m in TABLE_METRICS),
-                      "diverged"]
+            header = ["controller", "loop", *(with_unit(m, metric_unit(m, measured, actuated))
+                                              for m in TABLE_METRICS), "diverged"]
             rows = []
             for name, run in self.runs.items():
                 for loop in loops:
@@ -252,6 +252,3 @@ def on_grid(time: float | None, period: float) -> float | None:
 TRACE_SERIES = ("setpoint", "measured", "error", "command", "applied")
 
 TABLE_METRICS = ("rise_time", "settling_time", "overshoot_pct", "rms_error", "control_rms")
-#: Units of the table's metrics that do not depend on the loop (the others are the
-#: loop's measured and actuator units).
-TABLE_UNITS = {"rise_time": "s", "settling_time": "s", "overshoot_pct": "%"}

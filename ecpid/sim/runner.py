@@ -20,7 +20,7 @@ from ecpid.controllers import registry as _controllers
 from ecpid.errors import ConfigError, one_of, suggest
 from ecpid.files import run_folder, write_parquet
 from ecpid.plants import registry as _plants
-from ecpid.recording.recorder import FRAME_RATE, Recorder
+from ecpid.recording.recorder import FRAME_RATE, Recorder, check_view
 from ecpid.resources import memory_limit
 from ecpid.sim.loop import Plan, simulate
 from ecpid.sim.results import ControllerRun, Frames, LoopTrace, ScenarioResult
@@ -42,6 +42,7 @@ def run_scenario(
     notify: Callable[[str], None] | None = None,
     frame_rate: float | None = None,
     memory_limit: float | None = None,
+    view: str | None = None,
 ) -> ScenarioResult:
     """Run the scenario's controllers (all, or the named ones) one after another.
 
@@ -53,7 +54,9 @@ def run_scenario(
     ``recording`` is True for ``<out>/<scenario>/recording.rrd``, or a file path, or
     None for none, with ``recording_options`` the keyword options of
     :class:`~ecpid.recording.recorder.Recorder` (``scene``, ``cameras``, ``camera_rate``,
-    ...). Each controller is recorded as soon as it finishes. ``progress`` is
+    ``follow``, ...). ``view`` streams the recording live, to a Rerun viewer spawned on
+    this machine (``"spawn"``) or at a gRPC URL (``rerun+http://HOST:PORT/proxy``), with
+    or without a file. Each controller is recorded as soon as it finishes. ``progress`` is
     called with the number of control steps just simulated; with ``frame_rate`` (Hz)
     the plant state is captured at least that often (``run.frames``) even without a
     recording. A Ctrl-C stops the run: the controller in progress keeps its partial
@@ -67,6 +70,7 @@ def run_scenario(
     if seed is not None:
         scenario = with_seed(scenario, seed)
     names = select_controllers(scenario, controllers)
+    check_view(view)
     folder = run_folder(out, scenario.name, overwrite=overwrite) if out is not None else None
     say = notify or (lambda message: None)
     recorder = None
@@ -81,17 +85,17 @@ def run_scenario(
                                    backend=scenario.plant, integrator=scenario.physics.integrator)
         built = {name: _build_controllers(scenario, name) for name in names}
         capture = frame_rate
-        if recording and (recording_options or {}).get("scene", True):
+        if (recording or view is not None) and (recording_options or {}).get("scene", True):
             capture = max(frame_rate or 0.0, (recording_options or {}).get("frame_rate", FRAME_RATE))
         check_memory(scenario, built, plant, frame_rate=capture, limit=memory_limit)
         plan = Plan(scenario, plant)
         result = ScenarioResult(scenario, scenario.seed, params, {}, folder=folder)
-        if recording:
-            recorder = Recorder(recording, scenario, plant, _plants.scene_plant(plant),
+        if recording or view is not None:
+            recorder = Recorder(recording or None, scenario, plant, _plants.scene_plant(plant),
                                 controllers=names,
                                 internals={loop: {name: built[name][i].signal_names for name in names}
                                            for i, loop in enumerate(scenario.loops)},
-                                **(recording_options or {}))
+                                view=view, **(recording_options or {}))
             if recorder.frame_rate is not None:
                 frame_rate = recorder.frame_rate if frame_rate is None else max(frame_rate, recorder.frame_rate)
     except BaseException:  # nothing ran: leave no empty folder behind
