@@ -1,9 +1,9 @@
 """The ``ecpid`` program (``ecpid ...`` or ``python -m ecpid ...``): its commands, in help order."""
 
-from ecpid.cli import check, reproduce, run, scenarios, sweep, tune, view
+from ecpid.cli import analyze, check, reproduce, run, scenarios, sweep, tune, view
 from ecpid.cli.parser import run_commands
 
-COMMANDS = (scenarios, run, check, sweep, view, reproduce, tune)
+COMMANDS = (scenarios, run, check, sweep, view, reproduce, tune, analyze)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -37,6 +37,9 @@ TRACKING_METRICS: tuple[str, ...] = (
     "saturated_fraction",
 )
 
+#: The tracking metrics computed from the error alone (the rest need the control).
+ERROR_METRICS: tuple[str, ...] = TRACKING_METRICS[:5]
+
 #: Every metric name this module computes.
 METRICS: tuple[str, ...] = STEP_METRICS + TRACKING_METRICS
 

@@ -2,11 +2,20 @@
 
 Takes a validated scenario and a ``sim.results.ControllerRun`` (duck-typed, so this
 floor needs neither); fills ``run.metrics`` and ``run.segments`` in place.
+
+The error metrics (``ERROR_METRICS``) read the error as ``[metrics] error_sampling``
+says: ``"control"`` (default) the error the controller reads at step k,
+``setpoint(t_k) - measured(t_k)``; ``"after_step"`` the authors' notebook's,
+``setpoint(t_k) - measured(t_{k+1})`` (after the plant step, against the setpoint it
+was aimed at), at times t_k for k = 0 .. n-2 (the last step has no sample after it).
+Step and control metrics are the same under both.
 """
 
 from __future__ import annotations
 
 import math
+
+import numpy as np
 
 from ecpid.analysis import metrics as _metrics
 
@@ -42,6 +51,9 @@ def compute_metrics(scenario, run) -> None:
         t = run.time[:n]
         values: dict[str, float | None] = dict(
             _metrics.tracking_metrics(t, trace.error, trace.applied, u_limits=trace.limits))
+        if scenario.metrics.error_sampling == "after_step":
+            after = _metrics.tracking_metrics(t[:-1], after_step_error(trace, scenario.loops[name].angle))
+            values.update({m: after[m] for m in _metrics.ERROR_METRICS})
         segments = []
         for start, stop in segment_bounds(scenario, name) or []:
             stop = min(stop, n)
@@ -64,6 +76,15 @@ def compute_metrics(scenario, run) -> None:
             else:  # peak, peak_time, steady_state_error: those of the last segment
                 values[metric] = column[-1]
         run.metrics[name] = {k: _clean(v) for k, v in values.items()}
+
+
+def after_step_error(trace, angle: bool) -> np.ndarray:
+    """``setpoint(t_k) - measured(t_{k+1})`` for k = 0 .. n-2 of a trimmed loop trace;
+    wrapped to (-pi, pi] for an angle loop."""
+    error = trace.setpoint[:-1] - trace.measured[1:]
+    if angle:
+        error = np.pi - np.mod(np.pi - error, 2.0 * np.pi)
+    return error
 
 
 def _clean(value) -> float | None:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_serializer, model_validator
 
 from ecpid.sim.profiles import Signal
 
@@ -196,6 +196,15 @@ Disturbance = Annotated[
 ]
 
 
+class Metrics(_Strict):
+    """How the metrics read the traces. ``error_sampling``: ``"control"`` takes the error
+    the controller reads, ``setpoint(t_k) - measured(t_k)``; ``"after_step"`` the
+    authors' notebook's, ``setpoint(t_k) - measured(t_{k+1})`` (see
+    ``ecpid.analysis.segments``)."""
+
+    error_sampling: Literal["control", "after_step"] = "control"
+
+
 class Bound(_Strict):
     """Expected range of one metric; ``nan = true`` expects NaN (never rose or settled)."""
 
@@ -249,6 +258,7 @@ class Scenario(_Strict):
     loops: Annotated[dict[str, Loop], Field(min_length=1)]
     controllers: Annotated[dict[str, ControllerEntry], Field(min_length=1)]
     disturbances: list[Disturbance] = Field(default_factory=list)
+    metrics: Metrics = Field(default_factory=Metrics)
     expect: dict[str, ControllerExpectation] = Field(default_factory=dict)
 
     # Where it came from, for messages, results and recordings; not keys of the file
@@ -289,6 +299,15 @@ class Scenario(_Strict):
             physics = self.physics.model_copy(update={"integrator": "semi_implicit"})
             object.__setattr__(self, "physics", physics)
         return self
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler):
+        # ``metrics`` at its default is left out of dumps, so the sweep cache and tuning
+        # fingerprints of every scenario written before the table existed stay the same.
+        dump = handler(self)
+        if isinstance(dump, dict) and self.metrics == Metrics():
+            dump.pop("metrics", None)
+        return dump
 
     @property
     def n_control_steps(self) -> int:

@@ -54,3 +54,36 @@ def test_a_diverged_run_has_no_metrics(short_scenario):
     compute_metrics(s, run)
     for loop in s.loops:
         assert all(value is None for value in run.metrics[loop].values()) and run.segments[loop] == []
+
+
+def test_after_step_sampling_reads_the_measurement_one_step_later(short_scenario):
+    s = short_scenario(duration=2.0, overrides=['metrics.error_sampling="after_step"'])
+    run = run_scenario(s, ["pid"]).runs["pid"]
+    default = run_scenario(short_scenario(duration=2.0), ["pid"]).runs["pid"]
+    t = run.time[:run.steps_done]
+    for loop in ("pan", "tilt"):
+        trace = run.trimmed(loop)
+        error = trace.setpoint[:-1] - trace.measured[1:]
+        expected = tracking_metrics(t[:-1], error)
+        for name in ("rms_error", "iae", "ise", "itae", "max_abs_error"):
+            assert run.metrics[loop][name] == pytest.approx(expected[name], rel=1e-15)
+        # The simulation, the step metrics and the control metrics are the same.
+        assert (trace.measured == default.trimmed(loop).measured).all()
+        for name in (*STEP_METRICS, "control_rms", "control_tv", "saturated_fraction"):
+            assert run.metrics[loop][name] == pytest.approx(default.metrics[loop][name], nan_ok=True, rel=0)
+    assert run.metrics["pan"]["rms_error"] != default.metrics["pan"]["rms_error"]
+
+
+@pytest.mark.slow
+def test_after_step_sampling_gives_the_authors_pan_tilt_figures():
+    from ecpid.analysis.metrics import combined_rms
+    from ecpid.sim.scenario import load_scenario
+
+    s = load_scenario("pan_tilt_disturbed", ["plant=\"ideal\"", "metrics.error_sampling=\"after_step\""])
+    m = run_scenario(s, ["pid", "ecpidunn_ref"]).metrics
+    rms = {c: combined_rms(m[c]["pan"]["rms_error"], m[c]["tilt"]["rms_error"]) for c in m}
+    # The authors report 0.0233 (PID) and 0.0022 (EC-PIDUNN), two significant digits;
+    # measured 0.023186 and 0.0021725: within 1 % of 0.0233, and 0.00217 rounds to 0.0022.
+    assert rms["pid"] == pytest.approx(0.0233, rel=0.01)
+    assert round(rms["ecpidunn_ref"], 4) == 0.0022
+    assert rms["ecpidunn_ref"] == pytest.approx(0.0022, rel=0.015)

@@ -166,3 +166,26 @@ def test_ctrl_c_leaves_readable_recording_and_interrupted_results(tmp_path):
     assert doc["interrupted"] is True
     assert any(c["interrupted"] for c in doc["controllers"].values())
     RrdReader(rrd).store().stream().to_chunks()  # readable: the footer was written
+
+
+def test_analyze_prints_the_radii_and_writes_analysis_json(tmp_path, capsys):
+    from ecpid.__main__ import main
+
+    code = main(["analyze", "pan_tilt_paper", "--plant", "both", "--controllers", "ecpidunn_ref,ecpidunn",
+                 "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert code == 0
+    doc = json.loads((tmp_path / "pan_tilt_paper" / "analysis.json").read_text())
+    loops = doc["controllers"]["ecpidunn_ref"]["plants"]
+    assert loops["ideal"]["loops"]["pan"]["spectral_radius"] == pytest.approx(0.99499, abs=1e-5)
+    assert loops["mujoco"]["loops"]["pan"]["stable"] is False
+    assert "0.995" in out and "1.021" in out and "not LTI" in out
+
+
+def test_analyze_bad_input_is_one_line(tmp_path, capsys):
+    from ecpid.__main__ import main
+
+    assert main(["analyze", "pan_tilt_paper", "--controllers", "nope", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--controllers" in err[0] and "pid_aw" in err[0]
+    assert main(["analyze", "pan_tilt_paper", "--set", "metrics.error_sampling=1", "--out", str(tmp_path)]) == 2

@@ -197,3 +197,16 @@ def test_validate_takes_a_plain_dict(tmp_path):
     for key in ("source", "text", "overrides", "overlays", "model_timestep"):
         with pytest.raises(ConfigError, match=f"unknown key '{key}'"):
             validate({**data, key: "x"})
+
+
+def test_metrics_error_sampling_is_validated_and_left_out_of_dumps_at_its_default(tmp_path):
+    path = str(_write(tmp_path, MINIMAL))
+    default = load_scenario(path)
+    assert default.metrics.error_sampling == "control"
+    assert "metrics" not in default.model_dump(mode="json")  # sweep hashes of older runs stay
+    after = load_scenario(path, ['metrics.error_sampling="after_step"'])
+    assert after.model_dump(mode="json")["metrics"] == {"error_sampling": "after_step"}
+    with pytest.raises(ConfigError, match=r"metrics\.error_sampling.*'control' or 'after_step'"):
+        load_scenario(path, ['metrics.error_sampling="later"'])
+    with pytest.raises(ConfigError, match="unknown key 'sampling'"):
+        load_scenario(path, ["metrics.sampling=1"])

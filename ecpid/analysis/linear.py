@@ -1,0 +1,169 @@
+"""Discrete linear loops: controllers as state space, closed loops, poles and margins.
+
+Pure maths on matrices (numpy; python-control for the margins); the plant's matrices
+come from ``analysis.linearize``. Sign convention: a controller maps the error
+``e = r - y`` to ``u``; about an operating point with the setpoint held, ``e = -dy``.
+
+Design notes and definitions: ``docs/design.md`` (section ``ecpid.analysis.linear``).
+"""
+
+from __future__ import annotations
+
+import cmath
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Two eigenvalues closer than this (in z) are the same pole: a plant mode that a
+#: loop does not move stays in the closed loop to rounding and finite-difference noise.
+SAME_POLE = 1e-6
+#: Frequency grid of the margins: points per decade, from this fraction of Nyquist.
+MARGIN_POINTS_PER_DECADE = 400
+MARGIN_LOWEST = 1e-5
+
+
+@dataclass(frozen=True)
+class System:
+    """``x+ = A x + B e``, ``u = C x + D e``: one controller, error in, control out."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+
+    @property
+    def order(self) -> int:
+        return self.A.shape[0]
+
+
+def pid_system(kp: float, ki: float, kd: float, dt: float, derivative_filter: float = 0.0) -> System:
+    """A PID's discretisation as ``ecpid.controllers.pid`` computes it (limits and
+    anti-windup left out: the unsaturated loop): ``i_k = i_{k-1} + ki dt e_k``,
+    ``d_k = a d_{k-1} + g (e_k - e_{k-1})`` with ``a = Tf/(Tf+dt)``, ``g = kd/(Tf+dt)``,
+    ``u_k = kp e_k + i_k + d_k``; state ``(i, d, e_prev)``, ``d`` dropped when Tf = 0."""
+    tf = float(derivative_filter)
+    a = tf / (tf + dt) if tf > 0.0 else 0.0
+    g = kd / (tf + dt)
+    if a == 0.0:  # no filter: d_k = g (e_k - e_prev); state (i, e_prev)
+        return System(np.array([[1.0, 0.0], [0.0, 0.0]]), np.array([[ki * dt], [1.0]]),
+                      np.array([[1.0, -g]]), np.array([[kp + ki * dt + g]]))
+    return System(np.array([[1.0, 0.0, 0.0], [0.0, a, -g], [0.0, 0.0, 0.0]]),
+                  np.array([[ki * dt], [g], [1.0]]),
+                  np.array([[1.0, a, -g]]), np.array([[kp + ki * dt + g]]))
+
+
+def static_gain(k: float) -> System:
+    """A memoryless controller ``u = k e``."""
+    return System(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[float(k)]]))
+
+
+def _stack(controllers: Sequence[System | None], m: int):
+    """Block-diagonal controller over ``m`` loops; None is a loop left open (u held)."""
+    n = sum(c.order for c in controllers if c is not None)
+    Ac, Bc, Cc, Dc = np.zeros((n, n)), np.zeros((n, m)), np.zeros((m, n)), np.zeros((m, m))
+    k = 0
+    for i, c in enumerate(controllers):
+        if c is None:
+            continue
+        r = slice(k, k + c.order)
+        Ac[r, r], Bc[r, i], Cc[i, r], Dc[i, i] = c.A, c.B[:, 0], c.C[0], c.D[0, 0]
+        k += c.order
+    return Ac, Bc, Cc, Dc
+
+
+def closed_loop(A: np.ndarray, B: np.ndarray, C: np.ndarray, controllers: Sequence[System | None],
+                broken: int | None = None):
+    """The plant ``(A, B, C)`` (loop i: input i, output i) with each loop's controller.
+
+    Without ``broken``: the closed-loop matrix (plant states, then controller states).
+    With ``broken = i``: loop i opened at its actuator, as ``(A, B, C)`` of the loop
+    transfer ``L_i(z)`` from the actuator's input to minus the controller's output, the
+    other loops closed; the closed loop is ``1 + L_i = 0``.
+    """
+    m = B.shape[1]
+    Ac, Bc, Cc, Dc = _stack(controllers, m)
+    closed = np.ones(m)
+    if broken is not None:
+        closed[broken] = 0.0
+    S = np.diag(closed)  # loops whose actuators the controllers drive
+    top = np.hstack([A - B @ S @ Dc @ C, B @ S @ Cc])
+    bottom = np.hstack([-Bc @ C, Ac])
+    Acl = np.vstack([top, bottom])
+    if broken is None:
+        return Acl
+    n = A.shape[0]
+    B_L = np.concatenate([B[:, broken], np.zeros(Ac.shape[0])])[:, None]
+    C_L = np.concatenate([Dc[broken] @ C, -Cc[broken]])[None, :]
+    return Acl, B_L, C_L
+
+
+def moved_poles(closed: np.ndarray, reference: np.ndarray, tol: float = SAME_POLE):
+    """Split closed-loop poles into those the feedback moved and those it left where
+    ``reference`` (open-loop plant and controller poles) has them: ``(moved, unmoved)``."""
+    free = list(reference)
+    moved, unmoved = [], []
+    for z in sorted(closed, key=lambda p: (-abs(p), p.imag)):
+        best = min(range(len(free)), key=lambda j: abs(free[j] - z), default=None)
+        if best is not None and abs(free[best] - z) <= tol:
+            unmoved.append(z)
+            free.pop(best)
+        else:
+            moved.append(z)
+    return np.array(moved, dtype=complex), np.array(unmoved, dtype=complex)
+
+
+def spectral_radius(poles) -> float:
+    """Largest pole magnitude; 0 for no poles."""
+    return float(max((abs(p) for p in poles), default=0.0))
+
+
+def dominant(poles, dt: float) -> tuple[float | None, float | None]:
+    """Natural frequency (rad/s) and damping ratio of the largest pole (its pair when
+    complex), through ``s = ln(z) / dt``; ``(None, None)`` without a non-zero pole."""
+    candidates = [p for p in poles if abs(p) > 1e-12]
+    if not candidates:
+        return None, None
+    z = max(candidates, key=lambda p: (abs(p), p.imag))
+    s = cmath.log(complex(z)) / dt
+    wn = abs(s)
+    return float(wn), float(-s.real / wn) if wn > 0.0 else None
+
+
+def margins(A: np.ndarray, B: np.ndarray, C: np.ndarray, dt: float) -> dict[str, float | None]:
+    """Gain margin (dB) and phase margin (deg) of the loop transfer ``C (zI - A)^-1 B``
+    with their frequencies (rad/s), from python-control's ``stability_margins`` on its
+    frequency response up to Nyquist; None where the margin is infinite (no crossing)."""
+    import control  # heavy (about 1.5 s): imported only when margins are computed
+
+    system = control.ss(A, B, C, np.zeros((1, 1)), dt)
+    nyquist = math.pi / dt
+    decades = -math.log10(MARGIN_LOWEST)
+    omega = nyquist * np.logspace(-decades, 0.0, int(decades * MARGIN_POINTS_PER_DECADE) + 1)
+    omega[-1] = nyquist * (1.0 - 1e-9)
+    response = control.frd(system, omega)
+    gm, pm, _, wpc, wgc, _ = control.stability_margins(response)
+    return {"gain_margin_db": _finite(20.0 * math.log10(gm)) if gm and math.isfinite(gm) and gm > 0 else None,
+            "phase_margin_deg": _finite(pm),
+            "phase_crossover_rad_s": _finite(wpc),
+            "gain_crossover_rad_s": _finite(wgc)}
+
+
+def _finite(value) -> float | None:
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+def summarize(poles, dt: float, unmoved=()) -> dict:
+    """Spectral radius and stable (radius < 1) of ``poles``, the poles as ``[re, im]``
+    pairs (largest first), the dominant pole's wn and zeta, and the radius of the
+    ``unmoved`` poles (plant modes the loop leaves where they are), if any."""
+    poles = sorted(poles, key=lambda p: (-abs(p), -p.imag))
+    radius = spectral_radius(poles)
+    wn, zeta = dominant(poles, dt)
+    out = {"spectral_radius": radius, "stable": bool(radius < 1.0),
+           "poles": [[float(p.real), float(p.imag)] for p in poles], "wn": wn, "zeta": zeta}
+    if len(unmoved):
+        out["unmoved_radius"] = spectral_radius(unmoved)
+    return out

@@ -1,0 +1,274 @@
+"""The linear analysis of a scenario's loops: every controller on the scenario's plant,
+at its initial operating point and at each setpoint segment's target.
+
+:func:`analyze` returns plain data (the ``analysis.json`` document's per-plant part);
+no printing here. Design notes and definitions: ``docs/design.md`` (section
+``ecpid.analysis.loops``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ecpid.analysis import linear
+from ecpid.analysis.linearize import Linearization, operating_point
+from ecpid.analysis.segments import segment_bounds
+from ecpid.angles import wrap_angle
+from ecpid.controllers import registry as _controllers
+from ecpid.controllers.ecpidunn import ECPIDUNN
+from ecpid.controllers.pid import PID
+from ecpid.plants import registry as _plants
+from ecpid.sim.loop import Plan
+from ecpid.sim.profiles import Constant
+from ecpid.sim.runner import controller_spec, resolved_model_params, run_scenario, select_controllers
+
+#: Seconds a MuJoCo plant runs under its trim controls before it is linearised, so
+#: contacts and suspension settle (the twins have no such transients).
+SETTLE_S = {"mujoco": 1.0, "ideal": 0.0}
+
+
+@dataclass
+class OperatingPoint:
+    """Where a plant is linearised: a label, the control step it stands for, the
+    initial-state values set, and the linearisation."""
+
+    label: str
+    step: int
+    state: dict[str, float]
+    lin: Linearization
+
+
+def operating_points(scenario, plant) -> list[OperatingPoint]:
+    """The initial state, then each setpoint segment's target (loops that step set their
+    measured state to the target; the others keep the initial value); duplicates once."""
+    dt = scenario.physics.control_period
+    loops = list(scenario.loops.values())
+    plan = Plan(scenario, plant)
+    plant.reset(**scenario.initial)
+    initial = {k: float(plant.reader(k)()) for k in plant.initial_state_keys}
+    points: list[tuple[str, int, dict[str, float]]] = [("initial", 0, initial)]
+    starts = sorted({start for name in scenario.loops for start, _ in (segment_bounds(scenario, name) or [])})
+    for k in starts:
+        state = dict(initial)
+        for i, (name, loop) in enumerate(scenario.loops.items()):
+            if segment_bounds(scenario, name) is not None and loop.measure in state:
+                state[loop.measure] = float(plan.setpoint[i, k])
+        points.append((f"segment at {k * dt:g} s", k, state))
+    out, seen = [], []
+    actuators = [loop.actuator for loop in loops]
+    signals = [loop.measure for loop in loops]
+    for label, k, state in points:
+        if state in seen:
+            continue
+        seen.append(state)
+        lin = operating_point(plant, state, actuators, signals, scenario.control_substeps, dt,
+                              settle=SETTLE_S[scenario.plant])
+        out.append(OperatingPoint(label, k, state, lin))
+    return out
+
+
+def controller_law(controller, dt: float, amplitude: float) -> tuple[linear.System | None, dict]:
+    """The controller as a discrete linear system (None when it is not LTI) and what
+    the analysis says about it: its law, and for EC-PIDUNN reference mode the static
+    slope and the size of the quadratic term at the error ``amplitude``."""
+    if isinstance(controller, PID):
+        note = {"law": f"PID ({controller.preset}): kp {controller.kp:g}, ki {controller.ki:g}, "
+                       f"kd {controller.kd:g}, derivative filter Tf {controller.derivative_filter:g} s",
+                "exact": True}
+        if controller.anti_windup != "none" or controller.derivative_on != "error":
+            note["note"] = ("linear part: anti-windup inactive below the limits; derivative on "
+                            "the measurement equals derivative on the error with the setpoint held")
+        return linear.pid_system(controller.kp, controller.ki, controller.kd, dt,
+                                 controller.derivative_filter), note
+    if isinstance(controller, ECPIDUNN) and controller.mode == "reference":
+        k = controller.kp + controller.ki * dt / controller.tau + controller.kd * controller.tau / dt
+        controller.reset()
+        controller.update(0.0, 0.0)
+        h = controller.signals[6:9]  # rho_p, rho_i, rho_d: the network's h at e = 0
+        q = float(h[0] + h[1] * dt / controller.tau + h[2] * controller.tau / dt)
+        controller.reset()
+        note = {"law": f"EC-PIDUNN reference: static slope Kp0 + Ki0 dt/tau + Kd0 tau/dt = {k:.6g}",
+                "exact": False, "slope": k, "quadratic": q, "error_amplitude": amplitude,
+                "quadratic_ratio": abs(q) * amplitude / abs(k) if k else None}
+        return linear.static_gain(k), note
+    return None, {"law": f"{type(controller).__name__} ({getattr(controller, 'mode', '')}): "
+                         "time-varying gains, not LTI", "exact": False}
+
+
+def _amplitudes(scenario, plant) -> list[float]:
+    """Per loop, the largest distance of the setpoint from the initial measurement."""
+    plan = Plan(scenario, plant)
+    plant.reset(**scenario.initial)
+    out = []
+    for i, loop in enumerate(scenario.loops.values()):
+        y0 = plant.reader(loop.measure)()
+        d = plan.setpoint[i] - y0
+        if loop.angle:
+            d = np.array([wrap_angle(x) for x in d])
+        out.append(float(np.max(np.abs(d))) if d.size else 0.0)
+    return out
+
+
+def loop_analysis(point: OperatingPoint, systems: list[linear.System], names: list[str]) -> dict:
+    """Poles, radius, wn, zeta of all loops closed and of each loop alone, and each
+    loop's margins broken at its actuator (alone, and with the others closed)."""
+    A, B, C, dt = point.lin.A, point.lin.B, point.lin.C, point.lin.dt
+    all_poles = np.linalg.eigvals(linear.closed_loop(A, B, C, systems))
+    out = {"operating_point": {"label": point.label, "time": point.step * dt, "state": point.state,
+                               "measured": dict(zip(names, map(float, point.lin.y0))),
+                               "trim": dict(zip(names, map(float, point.lin.u0))),
+                               "states": len(point.lin.states), "removed_states": point.lin.removed},
+           "all_loops": linear.summarize(all_poles, dt), "loops": {}}
+    open_poles = np.linalg.eigvals(A) if A.size else np.zeros(0)
+    for i, name in enumerate(names):
+        alone = [s if j == i else None for j, s in enumerate(systems)]
+        closed = np.linalg.eigvals(linear.closed_loop(A, B, C, alone))
+        reference = np.concatenate([open_poles, np.linalg.eigvals(systems[i].A) if systems[i].order else []])
+        moved, unmoved = linear.moved_poles(closed, reference)
+        if len(moved):
+            entry = linear.summarize(moved, dt, unmoved)
+        else:  # closing the loop changes nothing: report the loop's closed loop as it is
+            entry = linear.summarize(closed, dt)
+            entry["note"] = "the loop moves no pole here: no authority at this operating point"
+        entry.update(linear.margins(*linear.closed_loop(A, B, C, alone, broken=i), dt))
+        if len(names) > 1:
+            entry["with_others_closed"] = linear.margins(*linear.closed_loop(A, B, C, systems, broken=i), dt)
+        out["loops"][name] = entry
+    return out
+
+
+def gains_along_run(scenario, name: str) -> dict:
+    """A time-varying controller's effective gains along its simulated run: first
+    value, range, and where the run stopped."""
+    result = run_scenario(scenario, [name])
+    run = result.runs[name]
+    n = run.steps_done
+    loops = {}
+    for loop, trace in run.loops.items():
+        entry = {}
+        for g in ("kp", "ki", "kd"):
+            if g not in trace.internal_names:
+                continue
+            values = trace.internals[:n, trace.internal_names.index(g)]
+            good = values[np.isfinite(values)]
+            entry[g] = {"first": float(values[0]) if n else None,
+                        "min": float(good.min()) if good.size else None,
+                        "max": float(good.max()) if good.size else None}
+        loops[loop] = entry
+    return {"diverged": bool(run.diverged), "diverged_at": run.diverged_at, "reason": run.reason,
+            "loops": loops}
+
+
+def analyze(scenario, controllers=None) -> dict:
+    """The linear analysis of ``controllers`` (default: all) on the scenario's plant:
+    ``{controller: {"lti", "laws", "loops", "all_loops", "operating_point", "segments"}}``
+    for LTI controllers (the top-level loops at the initial operating point, one entry
+    per further segment target in ``segments``), ``{"lti": False, "laws", "gains"}``
+    otherwise."""
+    names = select_controllers(scenario, controllers)
+    params = resolved_model_params(scenario)
+    plant = _plants.make_plant(scenario.model, params, timestep=scenario.timestep,
+                               backend=scenario.plant, integrator=scenario.physics.integrator)
+    dt = scenario.physics.control_period
+    loop_names = list(scenario.loops)
+    amplitudes = _amplitudes(scenario, plant)
+    points = operating_points(scenario, plant)
+    out = {}
+    for name in names:
+        built = [_controllers.make_controller(controller_spec(scenario, name, loop), dt=dt) for loop in loop_names]
+        laws = [controller_law(c, dt, a) for c, a in zip(built, amplitudes)]
+        entry = {"laws": {loop: note for loop, (_, note) in zip(loop_names, laws)}}
+        systems = [s for s, _ in laws]
+        if any(s is None for s in systems):
+            entry["lti"] = False
+            entry["note"] = ("not LTI: the gains change every step with the network's output, so no "
+                             "poles or margins; the gains along the scenario's run instead")
+            entry["gains"] = gains_along_run(scenario, name)
+        else:
+            entry["lti"] = True
+            analysed = [loop_analysis(p, systems, loop_names) for p in points]
+            entry.update(analysed[0])
+            entry["segments"] = analysed[1:]
+        out[name] = entry
+    return out
+
+
+#: Small-amplitude check: the initial offset of each loop's measurement (rad, or
+#: relative to max(1, |y0|) in the loop's units) and the run's length in time constants
+#: of the predicted radius, within [SMALL_MIN_S, SMALL_MAX_S] seconds.
+SMALL_OFFSET = 1e-3
+SMALL_TIME_CONSTANTS = 5.0
+SMALL_MIN_S, SMALL_MAX_S = 3.0, 120.0
+#: The "early" motion: over this many first steps (a fast unstable mode has saturated
+#: within ten).
+SMALL_FIRST_STEPS = 3
+
+
+def small_amplitude(scenario, controller: str, point: dict, radius: float | None = None) -> dict:
+    """Simulate ``controller`` from operating point ``point`` (an analysis entry's
+    ``operating_point``; ``radius``, its predicted spectral radius, sets the length)
+    with each loop's measurement offset by a small amount, the setpoints held there and
+    no disturbances. The error's motion ``|e_{k+1} - e_k|`` (relative to the offset;
+    a loop without integral action settles at an offset, which is not growth) over the
+    run's last tenth, divided by that over its first steps, is ``growth``: above 1 the
+    motion grew, as that of an unstable linear loop does (up to the limits)."""
+    dt = scenario.physics.control_period
+    if radius is not None and radius > 0.0 and radius != 1.0:
+        duration = SMALL_TIME_CONSTANTS * dt / abs(math.log(radius))
+    else:
+        duration = SMALL_MAX_S
+    duration = min(max(duration, SMALL_MIN_S, scenario.duration), SMALL_MAX_S)
+    initial = dict(point["state"])
+    loops, offsets = {}, []
+    for name, loop in scenario.loops.items():
+        y0 = point["measured"][name]
+        offset = SMALL_OFFSET * (1.0 if loop.angle else max(1.0, abs(y0)))
+        offsets.append(offset)
+        if loop.measure in initial:
+            initial[loop.measure] = initial[loop.measure] + offset
+        loops[name] = loop.model_copy(update={"setpoint": Constant(type="constant", value=y0)})
+    variant = scenario.model_copy(update={"loops": loops, "initial": initial, "disturbances": [],
+                                          "duration": duration, "expect": {}})
+    run = run_scenario(variant, [controller]).runs[controller]
+    n = run.steps_done
+    motion = np.max([np.abs(np.diff(run.loops[name].error[:n])) / off
+                     for name, off in zip(scenario.loops, offsets)], axis=0)
+    first = SMALL_FIRST_STEPS
+    early = float(np.max(motion[:first])) if motion.size else 0.0
+    late = float(np.max(motion[-max(1, n // 10):])) if motion.size else 0.0
+    growth = math.inf if run.diverged else late / early if early > 0.0 else None
+    return {"duration": duration, "diverged": bool(run.diverged), "early": early, "late": late,
+            "growth": growth}
+
+
+def worst_radius(entry: dict) -> float | None:
+    """The largest all-loops spectral radius over an LTI entry's operating points."""
+    if not entry.get("lti"):
+        return None
+    radii = [entry["all_loops"]["spectral_radius"]] + [s["all_loops"]["spectral_radius"]
+                                                        for s in entry.get("segments", [])]
+    return max(radii)
+
+
+__all__ = ["OperatingPoint", "analyze", "controller_law", "gains_along_run", "loop_analysis",
+           "analysis_document", "operating_points", "small_amplitude", "worst_radius", "SETTLE_S"]
+
+
+def analysis_document(scenarios: dict, controllers=None) -> dict:
+    """The ``analysis.json`` document of one scenario loaded for each plant
+    (``{plant: Scenario}``): ``controllers.<name>.plants.<plant>`` is :func:`analyze`'s
+    entry for that controller."""
+    first = next(iter(scenarios.values()))
+    doc = {"scenario": first.name, "control_period": first.physics.control_period,
+           "seed": first.seed, "overrides": list(first.overrides),
+           "plants": {p: {"integrator": s.physics.integrator, "timestep": s.timestep}
+                      for p, s in scenarios.items()},
+           "controllers": {}}
+    for plant, scenario in scenarios.items():
+        for name, entry in analyze(scenario, controllers).items():
+            doc["controllers"].setdefault(name, {"kind": scenario.controllers[name].kind, "plants": {}})
+            doc["controllers"][name]["plants"][plant] = entry
+    return doc

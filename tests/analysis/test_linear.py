@@ -1,0 +1,112 @@
+"""ecpid.analysis.linear: controllers as state space, closed loops, poles and margins,
+checked against the real controllers and against python-control."""
+
+import math
+
+import control
+import numpy as np
+import pytest
+
+from ecpid.analysis import linear
+from ecpid.controllers.ecpidunn import ECPIDUNN
+from ecpid.controllers.pid import PID
+
+
+def _simulate(system, errors):
+    x = np.zeros(system.order)
+    out = []
+    for e in errors:
+        out.append(float((system.C @ x)[0] + system.D[0, 0] * e)) if system.order else out.append(system.D[0, 0] * e)
+        x = system.A @ x + system.B[:, 0] * e
+    return np.array(out)
+
+
+@pytest.mark.parametrize("preset", ["textbook", "fair"])
+def test_pid_system_is_the_controller_below_its_limits(preset):
+    # The fair preset's derivative is on the measurement: with the setpoint held at 0
+    # the error is -measurement, so both see the same sequence.
+    rng = np.random.default_rng(4)
+    errors = 0.01 * rng.standard_normal(300)
+    pid = PID(2.9, 1.5, 3.5, dt=0.01, preset=preset)
+    pid.reset()
+    if preset == "fair":
+        pid.update(0.0, 0.0)  # bumpless start: the first derivative sample is the state's 0
+        pid.reset()
+        pid._started = True  # state-space starts with e_prev = 0, like this
+    expected = np.array([pid.update(0.0, -e) for e in errors])
+    system = linear.pid_system(pid.kp, pid.ki, pid.kd, pid.dt, pid.derivative_filter)
+    np.testing.assert_allclose(_simulate(system, errors), expected, rtol=1e-12, atol=1e-13)
+
+
+def test_reference_law_slope_is_the_finite_difference_of_the_controller():
+    c = ECPIDUNN(2.9, 1.5, 3.5, dt=0.01, mode="reference", seed=7)
+    k = 2.9 + 1.5 * 0.01 + 3.5 / 0.01
+    h = 1e-7
+    slope = (c.update(h, 0.0) - c.update(-h, 0.0)) / (2 * h)
+    assert slope == pytest.approx(k, rel=1e-7)  # central difference: O(h^2) of a smooth law
+    assert k == pytest.approx(352.915)  # the README's "about 353"
+
+
+def _pan_axis(I, b, dt, order):
+    """One pan-tilt axis I w' + b w = u, state (angle, rate), one step of ``order``."""
+    if order == "zoh":
+        sys = control.c2d(control.ss([[0, 1], [0, -b / I]], [[0], [1 / I]], [[1, 0]], [[0]]), dt, "zoh")
+        return np.asarray(sys.A), np.asarray(sys.B), np.asarray(sys.C)
+    a = 1 - dt * b / I
+    if order == "semi_implicit":
+        return np.array([[1, dt * a], [0, a]]), np.array([[dt * dt / I], [dt / I]]), np.array([[1.0, 0.0]])
+    return np.array([[1, dt], [0, a]]), np.array([[0.0], [dt / I]]), np.array([[1.0, 0.0]])
+
+
+@pytest.mark.parametrize("order, radius", [("semi_implicit", math.sqrt(1 - 0.01)), ("euler", None), ("zoh", None)])
+def test_reference_law_on_the_pan_axis_matches_the_closed_form(order, radius):
+    dt, I, b = 0.01, 0.3, 0.3
+    k = 2.9 + 1.5 * dt + 3.5 / dt
+    A, B, C = _pan_axis(I, b, dt, order)
+    poles = np.linalg.eigvals(linear.closed_loop(A, B, C, [linear.static_gain(k)]))
+    if order == "euler":  # |z|^2 = 1 - dt b/I + dt^2 K/I (the characteristic polynomial's constant)
+        radius = math.sqrt(1 - dt * b / I + dt * dt * k / I)
+    if order == "zoh":  # python-control's own closed loop of the same discretisation
+        radius = max(abs(control.feedback(control.ss(A, B, C, 0, dt), k).poles()))
+    assert linear.spectral_radius(poles) == pytest.approx(radius, rel=1e-12)
+    # The values the issue quotes: 0.995 semi-implicit, about 1.02 ZOH, about 1.05 Euler.
+    assert round(linear.spectral_radius(poles), 2) == {"semi_implicit": 0.99, "zoh": 1.02, "euler": 1.05}[order] \
+        or order == "semi_implicit" and round(linear.spectral_radius(poles), 3) == 0.995
+
+
+def test_margins_agree_with_python_control_on_a_pid_loop():
+    dt = 0.01
+    A, B, C = _pan_axis(0.3, 0.3, dt, "zoh")
+    pid = linear.pid_system(2.9, 1.5, 3.5, dt)
+    ours = linear.margins(*linear.closed_loop(A, B, C, [pid], broken=0), dt)
+    loop = control.ss(pid.A, pid.B, pid.C, pid.D, dt) * control.ss(A, B, C, 0, dt)
+    gm, pm, _, wpc, wgc, _ = control.stability_margins(loop, method="poly")
+    assert ours["phase_margin_deg"] == pytest.approx(pm, abs=0.05)  # grid of 400 points/decade
+    assert ours["gain_margin_db"] == pytest.approx(20 * math.log10(gm), abs=0.05)
+    assert ours["gain_crossover_rad_s"] == pytest.approx(wgc, rel=1e-2)
+
+
+def test_moved_poles_leave_a_decoupled_axis_out():
+    dt = 0.01
+    A1, B1, C1 = _pan_axis(0.3, 0.3, dt, "semi_implicit")
+    A2, B2, C2 = _pan_axis(0.7, 0.7, dt, "semi_implicit")
+    A = np.block([[A1, np.zeros((2, 2))], [np.zeros((2, 2)), A2]])
+    B = np.block([[B1, np.zeros((2, 1))], [np.zeros((2, 1)), B2]])
+    C = np.block([[C1, np.zeros((1, 2))], [np.zeros((1, 2)), C2]])
+    pan = linear.pid_system(2.9, 1.5, 3.5, dt)
+    closed = np.linalg.eigvals(linear.closed_loop(A, B, C, [pan, None]))
+    moved, unmoved = linear.moved_poles(closed, np.concatenate([np.linalg.eigvals(A), np.linalg.eigvals(pan.A)]))
+    alone = np.linalg.eigvals(linear.closed_loop(A1, B1, C1, [pan]))
+    # The textbook PID's e_prev state keeps a pole at 0 in the closed loop too: it counts
+    # as unmoved, which changes no radius.
+    alone = alone[np.abs(alone) > 1e-12]
+    np.testing.assert_allclose(np.sort_complex(moved), np.sort_complex(alone), atol=1e-9)
+    np.testing.assert_allclose(np.sort(np.abs(unmoved)), np.sort([0.0, *np.abs(np.linalg.eigvals(A2))]), atol=1e-9)
+
+
+def test_dominant_pole_gives_the_continuous_pair():
+    wn, zeta, dt = 3.0, 0.2, 0.01
+    s = complex(-zeta * wn, wn * math.sqrt(1 - zeta ** 2))
+    z = np.exp(s * dt)
+    got = linear.dominant([z, z.conjugate(), 0.5], dt)
+    assert got == pytest.approx((wn, zeta), rel=1e-12)

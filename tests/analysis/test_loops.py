@@ -1,0 +1,64 @@
+"""ecpid.analysis.loops: the analysis of the shipped scenarios, and its prediction checked
+against simulation at small amplitude (one test per shipped scenario)."""
+
+import math
+
+import pytest
+
+from ecpid.analysis.loops import analysis_document, analyze, small_amplitude
+from ecpid.resources import scenarios_dir
+from ecpid.sim.scenario import load_scenario
+
+SHIPPED = sorted(p.stem for p in scenarios_dir().glob("*.toml") if not p.stem.startswith("_"))
+
+
+def test_pan_tilt_paper_reference_law_radii_on_each_plant_and_integrator():
+    doc = analysis_document({p: load_scenario("pan_tilt_paper", {"plant": p}) for p in ("mujoco", "ideal")},
+                            ["ecpidunn_ref", "pid", "ecpidunn"])
+    ref = doc["controllers"]["ecpidunn_ref"]["plants"]
+    # Semi-implicit Euler with a static gain: |z|^2 = 1 - dt b/I whatever the gain.
+    assert ref["ideal"]["loops"]["pan"]["spectral_radius"] == pytest.approx(math.sqrt(1 - 0.01), abs=1e-9)
+    assert ref["ideal"]["all_loops"]["stable"]
+    # MuJoCo (1 ms substeps, near ZOH): measured 1.0208 (pan), 1.0063 (tilt).
+    assert ref["mujoco"]["loops"]["pan"]["spectral_radius"] == pytest.approx(1.0208, abs=5e-4)
+    assert ref["mujoco"]["loops"]["tilt"]["spectral_radius"] == pytest.approx(1.0063, abs=5e-4)
+    assert not ref["mujoco"]["all_loops"]["stable"]
+    for key in ("spectral_radius", "stable", "poles", "wn", "zeta", "gain_margin_db", "phase_margin_deg"):
+        assert key in ref["mujoco"]["loops"]["pan"]
+    assert ref["mujoco"]["loops"]["pan"]["gain_margin_db"] < 0  # unstable: below 0 dB
+    assert ref["mujoco"]["loops"]["pan"]["zeta"] < 0
+    law = ref["mujoco"]["laws"]["pan"]
+    assert law["slope"] == pytest.approx(352.915)
+    assert law["quadratic_ratio"] < 0.01  # the quadratic term is small at the setpoint's amplitude
+    paper = doc["controllers"]["ecpidunn"]["plants"]["mujoco"]
+    assert paper["lti"] is False and paper["gains"]["diverged"]
+    euler = analyze(load_scenario("pan_tilt_paper", {"plant": "ideal", "physics.integrator": "euler"}),
+                    ["ecpidunn_ref"])["ecpidunn_ref"]
+    assert euler["loops"]["pan"]["spectral_radius"] == pytest.approx(
+        math.sqrt(1 - 0.01 * 0.3 / 0.3 + 0.01 ** 2 * 352.915 / 0.3), rel=1e-9)
+
+
+#: Operating points where the linear prediction is marginal (radius 1 to this tolerance):
+#: ackermann_paper starts at speed 0, where the steering moves nothing and the drive
+#: sits on its lower limit; the simulation then shows windup, not a linear mode.
+MARGINAL = 1e-6
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", SHIPPED)
+def test_prediction_agrees_with_simulation_at_small_amplitude(name):
+    checked = 0
+    for plant in ("ideal", "mujoco"):
+        scenario = load_scenario(name, {"plant": plant})
+        for controller, entry in analyze(scenario).items():
+            if not entry["lti"]:
+                continue
+            for point in [entry, *entry["segments"][-1:]]:
+                radius = point["all_loops"]["spectral_radius"]
+                if abs(radius - 1.0) < MARGINAL:
+                    continue
+                sim = small_amplitude(scenario, controller, point["operating_point"], radius)
+                grew = sim["growth"] is not None and sim["growth"] > 1.0
+                assert grew == (radius >= 1.0), (plant, controller, point["operating_point"]["label"], radius, sim)
+                checked += 1
+    assert checked >= 4
