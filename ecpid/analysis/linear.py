@@ -17,8 +17,11 @@ from dataclasses import dataclass
 import numpy as np
 
 #: Two eigenvalues closer than this (in z) are the same pole: a plant mode that a
-#: loop does not move stays in the closed loop to rounding and finite-difference noise.
-SAME_POLE = 1e-6
+#: loop does not move stays in the closed loop to rounding and finite-difference noise
+#: (MuJoCo's car at 42 m/s: its cluster of heading and drift modes near 1 moves by up to
+#: 2.4e-6 when the speed loop closes; the slowest loop pole analysed, pid_tuned's
+#: integrator, sits 1.1e-4 from 1).
+SAME_POLE = 1e-5
 #: Frequency grid of the margins: points per decade, from this fraction of Nyquist.
 MARGIN_POINTS_PER_DECADE = 400
 MARGIN_LOWEST = 1e-5
@@ -137,17 +140,27 @@ def margins(A: np.ndarray, B: np.ndarray, C: np.ndarray, dt: float) -> dict[str,
     frequency response up to Nyquist; None where the margin is infinite (no crossing)."""
     import control  # heavy (about 1.5 s): imported only when margins are computed
 
-    system = control.ss(A, B, C, np.zeros((1, 1)), dt)
     nyquist = math.pi / dt
     decades = -math.log10(MARGIN_LOWEST)
     omega = nyquist * np.logspace(-decades, 0.0, int(decades * MARGIN_POINTS_PER_DECADE) + 1)
     omega[-1] = nyquist * (1.0 - 1e-9)
-    response = control.frd(system, omega)
+    response = control.frd(frequency_response(A, B, C, omega, dt), omega, dt)
     gm, pm, _, wpc, wgc, _ = control.stability_margins(response)
     return {"gain_margin_db": _finite(20.0 * math.log10(gm)) if gm and math.isfinite(gm) and gm > 0 else None,
             "phase_margin_deg": _finite(pm),
             "phase_crossover_rad_s": _finite(wpc),
             "gain_crossover_rad_s": _finite(wgc)}
+
+
+def frequency_response(A: np.ndarray, B: np.ndarray, C: np.ndarray, omega: np.ndarray, dt: float) -> np.ndarray:
+    """``C (zI - A)^-1 B`` at ``z = exp(j omega dt)`` (one input, one output), all at once."""
+    z = np.exp(1j * omega * dt)
+    n = A.shape[0]
+    if n == 0:
+        return np.zeros(len(omega), dtype=complex)
+    lhs = z[:, None, None] * np.eye(n) - A[None]
+    x = np.linalg.solve(lhs, np.broadcast_to(B.astype(complex), (len(z), n, 1)))
+    return (C @ x)[:, 0, 0]
 
 
 def _finite(value) -> float | None:

@@ -74,10 +74,10 @@ class PeriodMap:
 
     def perturb(self, snapshot, dx: np.ndarray) -> None:
         """Set the plant to ``snapshot`` moved by ``dx`` (tangent coordinates)."""
-        self.restore(snapshot)
         if not self.mujoco:
-            self.plant.reset(**dict(zip(self.names, map(float, np.asarray(snapshot) + dx))))
+            self.restore(np.asarray(snapshot) + dx)
             return
+        self.restore(snapshot)
         m, d = self.plant.model, self.plant.data
         mujoco.mj_integratePos(m, d.qpos, dx[: self.nv], 1.0)
         d.qvel[:] += dx[self.nv: 2 * self.nv]

@@ -112,7 +112,8 @@ def _amplitudes(scenario, plant) -> list[float]:
     return out
 
 
-def loop_analysis(point: OperatingPoint, systems: list[linear.System], names: list[str]) -> dict:
+def loop_analysis(point: OperatingPoint, systems: list[linear.System], names: list[str], *,
+                  margins: bool = True) -> dict:
     """Poles, radius, wn, zeta of all loops closed and of each loop alone, and each
     loop's margins broken at its actuator (alone, and with the others closed)."""
     A, B, C, dt = point.lin.A, point.lin.B, point.lin.C, point.lin.dt
@@ -133,6 +134,9 @@ def loop_analysis(point: OperatingPoint, systems: list[linear.System], names: li
         else:  # closing the loop changes nothing: report the loop's closed loop as it is
             entry = linear.summarize(closed, dt)
             entry["note"] = "the loop moves no pole here: no authority at this operating point"
+        if not margins:
+            out["loops"][name] = entry
+            continue
         entry.update(linear.margins(*linear.closed_loop(A, B, C, alone, broken=i), dt))
         if len(names) > 1:
             entry["with_others_closed"] = linear.margins(*linear.closed_loop(A, B, C, systems, broken=i), dt)
@@ -162,12 +166,12 @@ def gains_along_run(scenario, name: str) -> dict:
             "loops": loops}
 
 
-def analyze(scenario, controllers=None) -> dict:
+def analyze(scenario, controllers=None, *, margins: bool = True) -> dict:
     """The linear analysis of ``controllers`` (default: all) on the scenario's plant:
     ``{controller: {"lti", "laws", "loops", "all_loops", "operating_point", "segments"}}``
     for LTI controllers (the top-level loops at the initial operating point, one entry
     per further segment target in ``segments``), ``{"lti": False, "laws", "gains"}``
-    otherwise."""
+    otherwise. ``margins=False`` leaves the gain and phase margins out (faster)."""
     names = select_controllers(scenario, controllers)
     params = resolved_model_params(scenario)
     plant = _plants.make_plant(scenario.model, params, timestep=scenario.timestep,
@@ -189,7 +193,7 @@ def analyze(scenario, controllers=None) -> dict:
             entry["gains"] = gains_along_run(scenario, name)
         else:
             entry["lti"] = True
-            analysed = [loop_analysis(p, systems, loop_names) for p in points]
+            analysed = [loop_analysis(p, systems, loop_names, margins=margins) for p in points]
             entry.update(analysed[0])
             entry["segments"] = analysed[1:]
         out[name] = entry

@@ -15,13 +15,14 @@ from ecpid.studies.reproduce.settings import UNTRAINED, make_settings
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 SECTIONS = ("## Summary", "## 1. Table 2", "### 1b.", "## 2. Pan-tilt RMS", "## 3. Seed robustness",
-            "## 4. Sensitivity", "## 5. Sensor noise", "## 6. Verdicts", "## Regenerate")
+            "## 4. Sensitivity", "## 5. Sensor noise", "## 6. Verdicts", "## 7. Why",
+            "## 8. Control-period study", "## Regenerate")
 VERDICTS = {"holds", "holds only on the ideal twin", "holds only under MuJoCo", "does not hold"}
 # A table cell is a number (with unit, or a median [p5, p95] (n=k) spread, or two numbers
 # "a / b"), or says why there is none.
 _NUMBER = r"-?\d+(\.\d+)?(e[-+]?\d+)?( %| s| rad)?"
 _SPREAD = rf"{_NUMBER} \[{_NUMBER}, {_NUMBER}\] \(n=\d+\)"
-_MARKER = r"diverged|not settled|not reached|n/a|none|not run|failed|\d+/\d+"
+_MARKER = r"diverged|not settled|not reached|n/a|none|not run|failed|not LTI|\d+/\d+"
 _VALUE = rf"({_SPREAD}|{_NUMBER}|{_MARKER})"
 CELL = re.compile(rf"^({_VALUE}( / {_VALUE})?)?$")
 
@@ -91,7 +92,8 @@ def test_quick_report_numbers_are_finite_or_marked(quick):
         header, _, *rows = table_rows
         data_columns = [i for i, name in enumerate(header)
                         if name not in ("source", "controller", "plant", "loop", "scenario", "tau",
-                                        "claim", "verdict", "ideal twin", "MuJoCo", "figure")]
+                                        "claim", "verdict", "ideal twin", "MuJoCo", "figure",
+                                        "mechanism")]
         for row in rows:
             for i in data_columns:
                 assert CELL.match(row[i]), (header[i], row[i])
@@ -142,7 +144,31 @@ def test_quick_verdicts_cover_every_claim(quick):
 def test_quick_report_reuses_the_stored_sweeps(quick):
     rep, _, _ = quick
     again = reproduce(rep.settings, progress=False)
-    sweeps = [*again.seeds.values(), *again.sensitivity.values(), *again.robustness.values()]
+    sweeps = [*again.seeds.values(), *again.sensitivity.values(), *again.robustness.values(),
+              *again.periods.values()]
     assert sum(s.computed for s in sweeps) == 0 and sum(s.cached for s in sweeps) > 0
     assert [(v.claim, v.controller, v.verdict, v.evidence) for v in again.verdicts] == [
         (v.claim, v.controller, v.verdict, v.evidence) for v in rep.verdicts]
+
+
+@pytest.mark.slow
+def test_quick_report_explains_the_verdicts_with_the_analysis(quick):
+    rep, _, text = quick
+    # The pan-tilt table shows the authors' error sampling on the twin, and says it is a definition.
+    assert "after-step error (the authors' sampling)" in text and "is a definition" in text
+    after = rep.after_step["pan_tilt_disturbed", "pid"]
+    assert after.get("pan", "rms_error") != rep.record("pan_tilt_disturbed", "ideal", "pid").get("pan", "rms_error")
+    # The Why section quotes the analysis: the reference law's pan radii on the three plants.
+    ref = {v: rep.analysis["pan_tilt_paper", v]["ecpidunn_ref"]["loops"]["pan"]["spectral_radius"]
+           for v in ("ideal", "mujoco", "ideal_euler")}
+    assert ref["ideal"] < 1.0 < ref["mujoco"] < ref["ideal_euler"]
+    why = text.split("## 7. Why")[1].split("## 8.")[0]
+    for value in ref.values():
+        assert f"{value:.4g}" in why
+    assert all(v.claim in why for v in rep.verdicts)
+    # The control-period study has a radius for every LTI controller, period and plant variant.
+    for scenario, periods in rep.settings.periods.items():
+        for variant in ("ideal", "ideal_euler", "mujoco"):
+            for period in periods:
+                assert rep.period_radius[scenario, variant, period, "pid"] is not None
+    assert "periods.png" in text

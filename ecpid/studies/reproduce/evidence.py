@@ -180,6 +180,14 @@ class Reproduction:
     robustness: dict[str, Sweep] = field(default_factory=dict)  # by scenario
     verdicts: list[Verdict] = field(default_factory=list)
     wall_time_s: float = 0.0
+    # The authors' error sampling on the twin: (scenario, controller) -> record.
+    after_step: dict[tuple[str, str], Record] = field(default_factory=dict)
+    # ``ecpid analyze`` entries: (scenario, variant) -> {controller: entry} (analysis.loops).
+    analysis: dict[tuple[str, str], dict] = field(default_factory=dict)
+    # Control-period study: scenario -> sweep over physics.control_period (records' plant is
+    # the variant); (scenario, variant, period, controller) -> worst spectral radius.
+    periods: dict[str, Sweep] = field(default_factory=dict)
+    period_radius: dict[tuple[str, str, float, str], float | None] = field(default_factory=dict)
 
     @property
     def available(self) -> list[str]:

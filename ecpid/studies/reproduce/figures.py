@@ -15,13 +15,13 @@ from ecpid.sim.results import ControllerRun
 from ecpid.studies.reproduce.evidence import (MISSING, Reproduction, finite, grid_cell, headline,
                                               robustness_values, sensitivity_values)
 from ecpid.studies.reproduce.settings import (CAR_STEP_SCENARIO, PAN_TILT_DISTURBED, PAN_TILT_SCENARIO,
-                                              PAN_TILT_STEP, PLANT_LABELS, SENSITIVITY_SCENARIO,
-                                              TABLE_SCENARIO, UNTRAINED)
+                                              PAN_TILT_STEP, PERIOD_SCENARIOS, PLANT_LABELS,
+                                              SENSITIVITY_SCENARIO, TABLE_SCENARIO, UNTRAINED, VARIANT_LABELS)
 
 FIGURE_DPI = 110
 #: The figure the README shows: step responses as in the paper's Figure 6(a).
 MAIN_FIGURE = "car_steps.png"
-_PLANT_STYLE = {"ideal": "-", "mujoco": "--"}
+_PLANT_STYLE = {"ideal": "-", "mujoco": "--", "ideal_euler": ":"}
 
 
 def _figure(rows: int, cols: int, width: float = 6.0, height: float = 3.2):
@@ -248,6 +248,45 @@ def robustness_figure(rep: Reproduction, folder: Path) -> str:
     return _save(fig, folder, "robustness.png")
 
 
+def period_figure(rep: Reproduction, folder: Path) -> str:
+    """Per step scenario: spectral radius and simulated overshoot (worse loop) against the
+    control period, per controller and plant variant."""
+    scenarios = [s for s in PERIOD_SCENARIOS if s in rep.periods]
+    fig, axes = _figure(len(scenarios), 2, 5.8, 3.4)
+    colors = _colors(rep)
+    for row, scenario in enumerate(scenarios):
+        periods = list(rep.settings.periods[scenario])
+        records = rep.periods[scenario].records
+        for controller in dict.fromkeys(r.controller for r in records):
+            for variant in dict.fromkeys(r.plant for r in records):
+                radii = [rep.period_radius.get((scenario, variant, p, controller)) for p in periods]
+                over = []
+                for p in periods:
+                    r = next((r for r in records if r.plant == variant and r.controller == controller
+                              and abs(float(r.values["physics.control_period"]) - p) < 1e-12), None)
+                    values = [] if r is None or r.error or r.diverged else \
+                        [r.get(loop, "overshoot_pct") for loop in r.metrics]
+                    over.append(max(values) if values and all(finite(v) for v in values) else np.nan)
+                style = dict(color=colors.get(controller, "k"), ls=_PLANT_STYLE[variant], marker="o", ms=3)
+                label = f"{controller}, {VARIANT_LABELS[variant]}"
+                if any(r is not None for r in radii):
+                    axes[row, 0].plot(periods, [np.nan if r is None else r for r in radii], label=label, **style)
+                axes[row, 1].plot(periods, over, label=label, **style)
+        ax = axes[row, 0]
+        ax.axhline(1.0, color="k", lw=0.8)
+        ax.set_ylabel("spectral radius (all loops)")
+        axes[row, 1].set_ylabel("overshoot, worse loop (%)")
+        for ax in axes[row]:
+            ax.set_xscale("log")
+            ax.set_xlabel("control period (s)")
+            ax.grid(alpha=0.3)
+            ax.set_title(scenario, fontsize=9)
+    axes[0, 0].legend(fontsize=5, ncol=2)
+    fig.suptitle("Control-period study: linear stability and simulated overshoot "
+                 "(solid: twin semi-implicit, dotted: twin explicit Euler, dashed: MuJoCo)")
+    return _save(fig, folder, "periods.png")
+
+
 def make_figures(rep: Reproduction, folder: Path) -> dict[str, str]:
     """Draw every figure into ``folder``; returns key -> file name."""
     deg = 180.0 / math.pi
@@ -282,4 +321,6 @@ def make_figures(rep: Reproduction, folder: Path) -> dict[str, str]:
         figures[f"sensitivity_{controller}"] = sensitivity_figure(rep, folder, controller)
     if rep.robustness:
         figures["robustness"] = robustness_figure(rep, folder)
+    if rep.periods:
+        figures["periods"] = period_figure(rep, folder)
     return figures

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from ecpid.analysis.loops import analyze, worst_radius
 from ecpid.errors import ConfigError
 from ecpid.plants import registry as _plants
 from ecpid.sim.results import ScenarioResult
@@ -21,10 +22,11 @@ from ecpid.sim.runner import run_scenario
 from ecpid.sim.scenario import load_scenario
 from ecpid.studies.reproduce.claims import evaluate_claims
 from ecpid.studies.reproduce.evidence import Record, Reproduction, Sweep
-from ecpid.studies.reproduce.settings import (DIRECT_SCENARIOS, PLANT_LABELS, PLANTS, ROBUSTNESS,
-                                              SEED_SCENARIOS, SENSITIVITY_SCENARIO, TABLE_SCENARIO,
-                                              UNTRAINED, Settings, make_settings, plant_overrides,
-                                              prepare_output)
+from ecpid.studies.reproduce.settings import (ANALYSIS_SCENARIOS, DIRECT_SCENARIOS, PAN_TILT_DISTURBED,
+                                              PAN_TILT_SCENARIO, PERIOD_SCENARIOS, PLANT_LABELS, PLANTS,
+                                              ROBUSTNESS, SEED_SCENARIOS, SENSITIVITY_SCENARIO,
+                                              TABLE_SCENARIO, UNTRAINED, VARIANTS, Settings, make_settings,
+                                              plant_overrides, prepare_output)
 from ecpid.studies.sweep import sweep
 from ecpid.text import progress_bar
 
@@ -47,6 +49,27 @@ def run_direct(name: str, plant: str) -> ScenarioResult:
     scenario = load_scenario(name, plant_overrides(plant))
     frame_rate = 10.0 if scenario.model == "ackermann_car" else None  # Hz: path figure
     return run_scenario(scenario, frame_rate=frame_rate)
+
+
+def variants(available: Sequence[str]) -> list[str]:
+    """The plant variants (:data:`VARIANTS`) whose plant is available."""
+    return [v for v, o in VARIANTS.items() if o["plant"] in available]
+
+
+def lti_controllers(scenario) -> list[str]:
+    """The scenario's controllers the linear analysis can take (all but Algorithm 1)."""
+    return [n for n, c in scenario.controllers.items()
+            if not (c.kind == "ecpidunn" and c.options.get("mode", "paper") == "paper")]
+
+
+def period_radii(scenario_name: str, variant: str, periods: Sequence[float]) -> dict:
+    """``(period, controller) -> worst spectral radius`` over the scenario's operating points."""
+    out = {}
+    for period in periods:
+        scenario = load_scenario(scenario_name, {**VARIANTS[variant], "physics.control_period": period})
+        for controller, entry in analyze(scenario, lti_controllers(scenario), margins=False).items():
+            out[period, controller] = worst_radius(entry)
+    return out
 
 
 def car_paths(result: ScenarioResult) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -140,7 +163,8 @@ def reproduce(settings: Settings | None = None, *, out: str | Path | None = None
     if not available:
         raise ConfigError("no plant can run the paper's scenarios: "
                           + "; ".join(f"{p}: {why}" for p, why in plants.items()))
-    stages = len(DIRECT_SCENARIOS) * len(available) + len(SEED_SCENARIOS) + len(UNTRAINED) + len(ROBUSTNESS)
+    stages = (len(DIRECT_SCENARIOS) * len(available) + len(SEED_SCENARIOS) + len(UNTRAINED) + len(ROBUSTNESS)
+              + 1 + len(PERIOD_SCENARIOS))
     bar = progress_bar(stages, "reproduce", unit="stage", delay=0.0, leave=True, enabled=progress)
     try:
         runs, records, paths = {}, {}, {}
@@ -158,6 +182,18 @@ def reproduce(settings: Settings | None = None, *, out: str | Path | None = None
                     paths.update({(plant, c): xy for c, xy in car_paths(result).items()})
                 bar.update(1)
         rep = Reproduction(settings, plants, controllers, runs, records, paths)
+        if "ideal" in available:  # the authors' error sampling, on their equations
+            for name in (PAN_TILT_SCENARIO, PAN_TILT_DISTURBED):
+                result = run_scenario(load_scenario(name, {**plant_overrides("ideal"),
+                                                           "metrics.error_sampling": "after_step"}))
+                for controller, run in result.runs.items():
+                    rep.after_step[name, controller] = Record.of(name, "ideal", run, seed=result.seed)
+
+        bar.set_postfix_str("linear analysis")
+        for name in ANALYSIS_SCENARIOS:
+            for variant in variants(available):
+                rep.analysis[name, variant] = analyze(load_scenario(name, plant_overrides(variant)))
+        bar.update(1)
 
         seeds = list(range(settings.seeds))
         for name in SEED_SCENARIOS:
@@ -182,6 +218,15 @@ def reproduce(settings: Settings | None = None, *, out: str | Path | None = None
                                  grid={"disturbances": points}, progress=progress)
             swept.levels = tuple(levels)
             rep.robustness[name] = swept
+            bar.update(1)
+        for name in PERIOD_SCENARIOS:
+            bar.set_postfix_str(f"control periods: {name}")
+            periods = list(settings.periods[name])
+            rep.periods[name] = sweep_plants(settings, name, f"periods-{name}", variants(available),
+                                             grid={"physics.control_period": periods}, progress=progress)
+            for variant in variants(available):
+                for (period, controller), radius in period_radii(name, variant, periods).items():
+                    rep.period_radius[name, variant, period, controller] = radius
             bar.update(1)
     finally:
         bar.close()

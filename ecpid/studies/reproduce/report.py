@@ -20,8 +20,9 @@ from ecpid.studies.reproduce.evidence import (MISSING, STEP_KEYS, TABLE_SEGMENT,
                                               robustness_values, sensitivity_values)
 from ecpid.studies.reproduce.figures import MAIN_FIGURE, make_figures
 from ecpid.studies.reproduce.settings import (CAR_STEP_SCENARIO, PAN_TILT_DISTURBED, PAN_TILT_SCENARIO,
-                                              PLANT_LABELS, PLANT_PHRASES, SENSITIVITY_SCENARIO,
-                                              TABLE_SCENARIO)
+                                              PERIOD_SCENARIOS, PLANT_LABELS, PLANT_PHRASES,
+                                              SENSITIVITY_SCENARIO, TABLE_SCENARIO, VARIANT_LABELS)
+from ecpid.studies.reproduce.why import CLAIM_SCENARIOS, loop_radius, mechanism, radius_phrase, summary_sentences
 
 
 def metric_cell(record: Record | None, loop: str, metric: str) -> str:
@@ -146,6 +147,20 @@ def section_table2(rep: Reproduction, figures: dict[str, str]) -> list[str]:
     return lines
 
 
+def _pan_tilt_cells(records: list[Record | None]) -> list[str]:
+    """pan, tilt and both-axes RMS of each record, or why there is none."""
+    cells = []
+    for record in records:
+        if record is None:
+            cells += ["not run"] * 3
+        elif record.diverged:
+            cells += ["diverged"] * 3
+        else:
+            cells += [cell(record.get("pan", "rms_error")), cell(record.get("tilt", "rms_error")),
+                      cell(pan_tilt_rms(record))]
+    return cells
+
+
 def section_pan_tilt(rep: Reproduction, figures: dict[str, str]) -> list[str]:
     header = ["source", "controller", "pan", "tilt", "both axes", "pan (disturbed)",
               "tilt (disturbed)", "both axes (disturbed)"]
@@ -153,18 +168,13 @@ def section_pan_tilt(rep: Reproduction, figures: dict[str, str]) -> list[str]:
             ["paper (reported)", "EC-PIDUNN", "", "", "", "", "", f"{PAPER_PAN_TILT_RMS['EC-PIDUNN']:g}"]]
     for plant in rep.available:
         for controller in rep.controllers:
-            cells = []
-            for scenario in (PAN_TILT_SCENARIO, PAN_TILT_DISTURBED):
-                record = rep.record(scenario, plant, controller)
-                if record is None:
-                    cells += ["not run"] * 3
-                elif record.diverged:
-                    cells += ["diverged"] * 3
-                else:
-                    cells += [cell(record.get("pan", "rms_error")), cell(record.get("tilt", "rms_error")),
-                              cell(pan_tilt_rms(record))]
+            cells = _pan_tilt_cells([rep.record(s, plant, controller) for s in (PAN_TILT_SCENARIO, PAN_TILT_DISTURBED)])
             if any(c != "not run" for c in cells):
                 rows.append([PLANT_LABELS[plant], controller, *cells])
+    for controller in rep.controllers:
+        cells = _pan_tilt_cells([rep.after_step.get((s, controller)) for s in (PAN_TILT_SCENARIO, PAN_TILT_DISTURBED)])
+        if any(c != "not run" for c in cells):
+            rows.append(["ideal twin, after-step error (the authors' sampling)", controller, *cells])
     lines = [
         "## 2. Pan-tilt RMS tracking error (rad)",
         "",
@@ -174,6 +184,14 @@ def section_pan_tilt(rep: Reproduction, figures: dict[str, str]) -> list[str]:
         "whether it is one axis or both; \"both axes\" is the RMS of the pointing error "
         "vector, `sqrt(pan^2 + tilt^2)` (`ecpid.analysis.metrics.combined_rms`), the combination that "
         "comes near the authors' PID figure.",
+        "",
+        "The error is sampled two ways. ecpid's default (`[metrics] error_sampling = \"control\"`) "
+        "is the error the controller reads, `setpoint(t_k) - angle(t_k)`. The authors' notebook "
+        "stores `setpoint(t_k) - angle(t_{k+1})`, the error after the plant step against the "
+        "previous setpoint (`error_sampling = \"after_step\"`, rows \"after-step error\"). "
+        "The same run gives both; on the twin the after-step rows are the authors' figures, "
+        "so the gap between the twin's default rows and the paper is a definition, not a "
+        "difference of equations.",
         "",
         table(header, rows),
         "",
@@ -300,6 +318,99 @@ def section_robustness(rep: Reproduction, figures: dict[str, str]) -> list[str]:
     return lines
 
 
+def _analysis_radius(rep: Reproduction, scenario: str, variant: str, controller: str, loop: str) -> str:
+    radius = loop_radius(rep, scenario, variant, controller, loop)
+    return "n/a" if radius is None else f"{radius:.4g}"
+
+
+def section_why(rep: Reproduction) -> list[str]:
+    """For each verdict, the mechanism with the linear analysis's numbers."""
+    variants = [v for v in VARIANT_LABELS if any(k[1] == v for k in rep.analysis)]
+    header = ["scenario", "controller", *(VARIANT_LABELS[v] for v in variants)]
+    rows = []
+    for scenario, loop in ((PAN_TILT_SCENARIO, "pan"), (PAN_TILT_SCENARIO, "tilt"), (TABLE_SCENARIO, "yaw"),
+                           (TABLE_SCENARIO, "speed"), (CAR_STEP_SCENARIO, "yaw"), (CAR_STEP_SCENARIO, "speed")):
+        for controller in rep.controllers:
+            cells = [_analysis_radius(rep, scenario, v, controller, loop) for v in variants]
+            if any(c != "n/a" for c in cells):
+                rows.append([f"{scenario} {loop}", controller, *cells])
+    lines = [
+        "## 7. Why the verdicts come out as they do",
+        "",
+        "The linear analysis of every loop (`ecpid analyze`, `ecpid/analysis/`): each plant over "
+        "one control period linearised by finite differences of the simulation's own map at a "
+        "trimmed operating point (the scenario's initial state and each setpoint segment's "
+        "target), each controller as a discrete linear system (the PIDs exactly, without their "
+        "limits; the reference law by its slope at zero error; Algorithm 1 is not LTI and is "
+        "described by its gains along the run), closed. A spectral radius (largest closed-loop "
+        "pole magnitude per control period) below 1 is a stable loop. Validated against the "
+        "twin's Euler maps written out, MuJoCo's substep map, python-control's ZOH "
+        "discretisation, and simulation at small amplitude for every shipped scenario "
+        "(`tests/analysis/`).",
+        "",
+        "Spectral radius of each loop alone (the car's at the worst setpoint segment target, "
+        "where the loops work; the pan-tilt's at the initial state):",
+        "",
+        table(header, rows),
+        "",
+        *(sentence + "\n" for sentence in summary_sentences(rep)),
+        table(["claim", "controller", "verdict", "mechanism"],
+              [[v.claim, v.controller, f"**{v.verdict}**", mechanism(rep, v)] for v in rep.verdicts]),
+        "",
+        "The classical PID on the same scenarios, for comparison: "
+        + "; ".join(f"`{s}`: {radius_phrase(rep, s, 'pid') or 'not analysed'}"
+                    for s in dict.fromkeys(x for xs in CLAIM_SCENARIOS.values() for x in xs)) + ".",
+        "",
+    ]
+    return lines
+
+
+def period_cell(rep: Reproduction, scenario: str, variant: str, period: float, controller: str) -> str:
+    """``radius / worse loop's overshoot`` of one controller at one control period."""
+    radius = rep.period_radius.get((scenario, variant, period, controller))
+    record = next((r for r in rep.periods[scenario].records if r.plant == variant and r.controller == controller
+                   and abs(float(r.values["physics.control_period"]) - period) < 1e-12), None)
+    if record is None:
+        sim = "not run"
+    elif record.error:
+        sim = "failed"
+    elif record.diverged:
+        sim = "diverged"
+    else:
+        values = [record.get(loop, "overshoot_pct") for loop in record.metrics]
+        ok = values and all(v is not None and v == v for v in values)
+        sim = cell(max(max(values), 0.0) if max(values) > 1e-9 else 0.0, "%") if ok else "n/a"
+    return (f"{radius:.4g}" if radius is not None else "not LTI") + f" / {sim}"
+
+
+def section_periods(rep: Reproduction, figures: dict[str, str]) -> list[str]:
+    lines = [
+        "## 8. Control-period study",
+        "",
+        "Each step scenario over control periods (`--set physics.control_period=...`, gains "
+        "unchanged), on the twin in both Euler orders and under MuJoCo. The car's periods start "
+        "at its MuJoCo timestep, 2 ms (a period must be a multiple of it). Cells: spectral radius "
+        "of all loops closed (the worst operating point; above 1: unstable) / simulated overshoot "
+        "of the worse loop. The reference law's slope `Kp0 + Ki0 dt/tau + Kd0 tau/dt` changes "
+        "with the period, so its stability does too.",
+        "",
+    ]
+    for scenario in PERIOD_SCENARIOS:
+        if scenario not in rep.periods:
+            continue
+        periods = list(rep.settings.periods[scenario])
+        variants = list(dict.fromkeys(r.plant for r in rep.periods[scenario].records))
+        rows = []
+        for controller in dict.fromkeys(r.controller for r in rep.periods[scenario].records):
+            for variant in variants:
+                rows.append([controller, VARIANT_LABELS[variant],
+                             *(period_cell(rep, scenario, variant, p, controller) for p in periods)])
+        lines += [f"### {scenario}", "", table(["controller", "plant", *(f"dt {p:g} s" for p in periods)], rows), ""]
+    if "periods" in figures:
+        lines += [_image(figures["periods"], "control-period study"), ""]
+    return lines
+
+
 def section_verdicts(rep: Reproduction) -> list[str]:
     lines = [
         "## 6. Verdicts",
@@ -386,7 +497,8 @@ def render(rep: Reproduction, figures: dict[str, str]) -> str:
         "",
         *findings(rep),
         "",
-        f"Main figure: `{MAIN_FIGURE}` (section 1). Verdict rules and evidence: section 6.",
+        f"Main figure: `{MAIN_FIGURE}` (section 1). Verdict rules and evidence: section 6; why they "
+        "come out so (the linear analysis): section 7; control periods: section 8.",
         "",
         *section_table2(rep, figures),
         *section_pan_tilt(rep, figures),
@@ -394,6 +506,8 @@ def render(rep: Reproduction, figures: dict[str, str]) -> str:
         *section_sensitivity(rep, figures),
         *section_robustness(rep, figures),
         *section_verdicts(rep),
+        *section_why(rep),
+        *section_periods(rep, figures),
         "## Regenerate",
         "",
         f"    {s.command()}",

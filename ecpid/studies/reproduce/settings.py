@@ -44,6 +44,23 @@ ROBUSTNESS = {
     CAR_STEP_SCENARIO: ({"speed": 0.1, "yaw": 2e-3}, "ackermann_paper_disturbed"),  # m/s, rad
 }
 
+#: The linear analysis (``ecpid analyze``) behind the report's "Why" section: these
+#: scenarios on these plant variants (the twin in both Euler orders, and MuJoCo).
+ANALYSIS_SCENARIOS = (PAN_TILT_SCENARIO, PAN_TILT_STEP, TABLE_SCENARIO, CAR_STEP_SCENARIO)
+VARIANTS: dict[str, dict[str, Any]] = {
+    "ideal": {"plant": "ideal"},
+    "ideal_euler": {"plant": "ideal", "physics.integrator": "euler"},
+    "mujoco": {"plant": "mujoco"},
+}
+VARIANT_LABELS = {"ideal": "ideal twin (semi-implicit)", "ideal_euler": "ideal twin (explicit Euler)",
+                  "mujoco": "MuJoCo"}
+#: Control-period study: control periods (s) per step scenario. The car's start at its
+#: MuJoCo timestep, 2 ms (a period must be a multiple of it), and include the authors' 0.1 s.
+PERIOD_SCENARIOS = (PAN_TILT_STEP, CAR_STEP_SCENARIO)
+PERIODS = {PAN_TILT_STEP: (0.001, 0.002, 0.005, 0.01, 0.02, 0.05),
+           CAR_STEP_SCENARIO: (0.002, 0.004, 0.01, 0.02, 0.05, 0.1)}
+QUICK_PERIODS = {PAN_TILT_STEP: (0.002, 0.01, 0.05), CAR_STEP_SCENARIO: (0.01, 0.05, 0.1)}
+
 DEFAULT_SEEDS = 100
 QUICK_SEEDS = 3
 DEFAULT_OUT = "runs/reproduce"
@@ -61,6 +78,7 @@ class Settings:
     tau_values: tuple[float, ...]
     rho0_scales: tuple[float, ...]  # multiples of the scenario's rho0
     levels: tuple[float, ...]  # noise and disturbance levels (multiples of level 1)
+    periods: dict[str, tuple[float, ...]] | None = None  # control-period study, per scenario (s)
 
     def command(self) -> str:
         """The command line that reproduces this report."""
@@ -90,9 +108,10 @@ def make_settings(*, out: str | Path = DEFAULT_OUT, seeds: int | None = None, jo
     if backend == "ray":
         import_ray()  # a missing extra is reported before any work
     if quick:
-        return Settings(Path(out), seeds, jobs, backend, True, (0.5, 2.0), (0.3, 3.0), (0.0, 3.0))
+        return Settings(Path(out), seeds, jobs, backend, True, (0.5, 2.0), (0.3, 3.0), (0.0, 3.0),
+                        dict(QUICK_PERIODS))
     return Settings(Path(out), seeds, jobs, backend, False, (0.25, 0.5, 1.0, 2.0, 4.0),
-                    (0.1, 0.3, 1.0, 3.0, 10.0), (0.0, 1.0, 3.0, 10.0))
+                    (0.1, 0.3, 1.0, 3.0, 10.0), (0.0, 1.0, 3.0, 10.0), dict(PERIODS))
 
 
 def _checked(name: str, check, *args):
@@ -104,11 +123,12 @@ def _checked(name: str, check, *args):
 
 
 def plant_overrides(plant: str) -> dict[str, Any]:
-    """The overrides that select ``plant`` (``ideal`` or ``mujoco``).
+    """The overrides that select ``plant`` (``ideal`` or ``mujoco``, or a key of
+    :data:`VARIANTS` such as ``ideal_euler``).
 
     The ideal twin's integrator needs no pinning: the validated scenario carries the
     resolved order, so a stored sweep run (hashed on it) never stands for another one."""
-    return {"plant": plant}
+    return dict(VARIANTS[plant])
 
 
 def prepare_output(settings: Settings) -> Path:
