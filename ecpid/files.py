@@ -40,6 +40,34 @@ def write_json(path: str | Path, document, *, indent: int = 2) -> None:
     write_atomic(path, json.dumps(json_safe(document), indent=indent) + "\n")
 
 
+def write_parquet(path: str | Path, table=None, *, schema=None, batches=()) -> None:
+    """Write a pyarrow ``table``, or record ``batches`` of ``schema`` one at a time (so a
+    long table is never held whole), as Parquet, atomically (never half a file)."""
+    import pyarrow.parquet as pq  # Parquet only where a table is written
+
+    path = Path(path)
+    tmp = temporary_path(path)
+    if table is not None:
+        pq.write_table(table, tmp)
+    else:
+        with pq.ParquetWriter(tmp, schema) as writer:
+            for batch in batches:
+                writer.write_batch(batch)
+    os.replace(tmp, path)
+
+
+def run_folder(out_dir: str | Path, name: str, *, overwrite: bool = False) -> Path:
+    """The folder a run of ``name`` writes into: ``out_dir/name``, or, when that already
+    holds a run (``results.json``) and not ``overwrite``, the first free ``name-2``,
+    ``name-3``, ...; created and proven writable (``output_folder``)."""
+    folder = output_folder(out_dir, name)
+    number = 2
+    while not overwrite and (folder / "results.json").exists():
+        folder = output_folder(out_dir, f"{name}-{number}")
+        number += 1
+    return folder
+
+
 def output_folder(out_dir: str | Path, name: str) -> Path:
     """Create ``out_dir/name`` and prove it writable, before any work; ConfigError if not."""
     if not name or name in (".", "..") or any(c in name for c in "/\\"):

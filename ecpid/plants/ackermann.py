@@ -60,6 +60,10 @@ PARAMETERS: dict[str, Parameter] = {
 }
 
 TIMESTEP = 0.002  # s
+#: SI units of the signals and actuators (tables and headers): ``steer`` is a position
+#: servo commanded in rad, ``drive`` a force on the rear differential.
+UNITS = {"speed": "m/s", "heading": "rad", "yaw_rate": "rad/s", "x": "m", "y": "m", "steer_angle": "rad",
+         "steer": "rad", "drive": "N"}
 
 # Fixed design constants (documented in the module docstring).
 WHEEL_MASS = 20.0  # kg, each
@@ -335,6 +339,7 @@ class CarPlant(Plant):
     signals = ("speed", "heading", "yaw_rate", "x", "y", "steer_angle")
     actuators = ("steer", "drive")
     initial_state_keys = ("x", "y", "heading", "speed")
+    units = UNITS
 
     def __init__(self, model: mujoco.MjModel, params):
         super().__init__(model, params)
@@ -357,6 +362,14 @@ class CarPlant(Plant):
         self._tyres = self.params["tyre_model"] == "magic_formula"
         if self._tyres:
             self._bind_tyres()
+            # What ``step`` reads besides MjData's state, so a snapshot of the plant holds it
+            # too: each patch's forward speed a physics step earlier (a state coordinate:
+            # the spin damping's speed change is its difference from the speed now), and
+            # each patch's load, a touch sensor from the last step's acceleration stage
+            # (restored as it was; its finite differences would be the contact solver's
+            # rounding, N per 1e-6 m, while the state it stems from is perturbed anyway).
+            self.hidden_state_names = tuple(f"patch_speed_{c}" for c in CORNERS)
+            self._loads = self._tyre_inputs[TYRE_SENSOR_BLOCK - 1 :: TYRE_SENSOR_BLOCK]  # a view
         self._settle()
         self.reset()
 
@@ -417,6 +430,21 @@ class CarPlant(Plant):
                 previous[w] = along
             ctrl[:] = out
             step2(m, d)
+
+    def hidden_state(self) -> np.ndarray:
+        """The Magic Formula tyres' memory (none with contact tyres): each patch's forward
+        speed a physics step earlier (m/s, :attr:`hidden_state_names`), then its load (N)
+        as the next step reads it."""
+        if not self._tyres:
+            return np.zeros(0)
+        return np.concatenate([self._previous_along, self._loads])
+
+    def set_hidden_state(self, values) -> None:
+        """Set the tyres' memory (after any ``mj_forward``, which recomputes the loads)."""
+        if self._tyres:
+            values = np.asarray(values, dtype=float)
+            self._previous_along = values[:4].tolist()
+            self._loads[:] = values[4:]
 
     def _settle(self) -> None:
         """Find the resting height, attitude and wheel-centre height on flat ground."""

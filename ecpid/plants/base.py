@@ -50,6 +50,7 @@ class Plant:
     signals: tuple[str, ...] = ()
     actuators: tuple[str, ...] = ()  # the ones a controller drives
     initial_state_keys: tuple[str, ...] = ()
+    units: Mapping[str, str] = {}  # SI unit of each signal and actuator control, for display
 
     def __init__(self, model: mujoco.MjModel, params: Mapping[str, float]):
         self.model = model
@@ -140,6 +141,19 @@ class Plant:
     def step(self, nstep: int) -> None:
         """Advance ``nstep`` physics steps with the current controls and loads."""
         mujoco.mj_step(self.model, self.data, nstep=nstep)
+
+    #: State that ``step`` reads and keeps outside ``MjData`` (none here), as coordinates
+    #: of the plant's state (the linear analysis perturbs and differentiates them).
+    hidden_state_names: tuple[str, ...] = ()
+
+    def hidden_state(self) -> np.ndarray:
+        """A copy of everything ``step`` reads besides ``MjData``'s state: the values of
+        :attr:`hidden_state_names`, then any memory that is restored as it was but is no
+        coordinate. A snapshot of the plant is ``MjData``'s state and these values."""
+        return np.zeros(0)
+
+    def set_hidden_state(self, values) -> None:
+        """Set what :meth:`hidden_state` returned (after any ``mj_forward``)."""
 
     def unstable(self) -> str | None:
         """Why MuJoCo found the simulation unstable since the last reset, else ``None``.

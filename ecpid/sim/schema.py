@@ -7,14 +7,15 @@ cross-references against the model and error messages live in ``sim.scenario``.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, StrictStr, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictStr, model_serializer, model_validator
 
 from ecpid.sim.profiles import Signal
 
 #: Keys of a Scenario that say where it came from; never keys of a file.
-PROVENANCE = ("source", "text", "overrides", "overlays", "model_timestep")
+PROVENANCE = ("source", "text", "overrides", "overlays", "model_timestep", "folder", "units")
 
 PositiveFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
@@ -196,12 +197,29 @@ Disturbance = Annotated[
 ]
 
 
+class Metrics(_Strict):
+    """How the metrics read the traces. ``error_sampling``: ``"control"`` takes the error
+    the controller reads, ``setpoint(t_k) - measured(t_k)``; ``"after_step"`` the
+    authors' notebook's, ``setpoint(t_k) - measured(t_{k+1})`` (see
+    ``ecpid.analysis.segments``)."""
+
+    error_sampling: Literal["control", "after_step"] = "control"
+
+
 class Bound(_Strict):
     """Expected range of one metric; ``nan = true`` expects NaN (never rose or settled)."""
 
     min: FiniteFloat | None = None
     max: FiniteFloat | None = None
     nan: bool = False
+
+    @model_validator(mode="after")
+    def _possible(self) -> "Bound":
+        if self.min is not None and self.max is not None and self.min > self.max:
+            raise ValueError(f"impossible bound: min {self.min:g} is above max {self.max:g}")
+        if self.nan and (self.min is not None or self.max is not None):
+            raise ValueError("impossible bound: nan = true expects no value, so it takes no min or max")
+        return self
 
     def check(self, value: float | None) -> bool:
         if value is None or math.isnan(value):
@@ -249,6 +267,7 @@ class Scenario(_Strict):
     loops: Annotated[dict[str, Loop], Field(min_length=1)]
     controllers: Annotated[dict[str, ControllerEntry], Field(min_length=1)]
     disturbances: list[Disturbance] = Field(default_factory=list)
+    metrics: Metrics = Field(default_factory=Metrics)
     expect: dict[str, ControllerExpectation] = Field(default_factory=dict)
 
     # Where it came from, for messages, results and recordings; not keys of the file
@@ -260,6 +279,20 @@ class Scenario(_Strict):
     # The model's default physics timestep (s), filled in by validation from the plant
     # registry, so the schema needs no model.
     model_timestep: float | None = Field(default=None, exclude=True)
+    # The scenario file's folder (absolute), where a user model and a ``module:Class``
+    # controller are found; filled in by validation.
+    folder: str | None = Field(default=None, exclude=True)
+    # SI units of the model's signals and actuators (``rad``, ``N m``; none for what the
+    # model does not say), for table headers; filled in by validation.
+    units: dict[str, str] = Field(default_factory=dict, exclude=True, repr=False)
+
+    @property
+    def model_ref(self) -> str:
+        """What the plant registry builds: a shipped model's name, or a user's MJCF file
+        (``model`` ending in ``.xml``) resolved against the scenario's folder."""
+        if self.model.endswith(".xml") and self.folder is not None:
+            return str(Path(self.folder) / self.model)
+        return self.model
 
     @property
     def control_substeps(self) -> int:
@@ -289,6 +322,15 @@ class Scenario(_Strict):
             physics = self.physics.model_copy(update={"integrator": "semi_implicit"})
             object.__setattr__(self, "physics", physics)
         return self
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler):
+        # ``metrics`` at its default is left out of dumps, so the sweep cache and tuning
+        # fingerprints of every scenario written before the table existed stay the same.
+        dump = handler(self)
+        if isinstance(dump, dict) and self.metrics == Metrics():
+            dump.pop("metrics", None)
+        return dump
 
     @property
     def n_control_steps(self) -> int:

@@ -20,10 +20,11 @@ from pathlib import Path
 from typing import Any
 
 from ecpid.analysis.metrics import METRICS
-from ecpid.analysis.summary import summarize
+from ecpid.analysis.summary import format_summary, summarize_points
 from ecpid.checks import check_positive_int
+from ecpid.controllers.registry import kind_source
 from ecpid.errors import ConfigError, argument_error, one_of
-from ecpid.files import output_folder, temporary_path, write_json
+from ecpid.files import output_folder, write_json, write_parquet
 from ecpid.resources import __version__, mujoco_version
 from ecpid.sim.loading import override_texts, toml_value
 from ecpid.sim.results import ControllerRun, ScenarioResult
@@ -33,6 +34,9 @@ from ecpid.studies.backends import BACKENDS, Lost, import_ray, open_backend
 from ecpid.text import progress_bar
 
 TABLE_NAME = "results.parquet"
+#: What a sweep folder's table is of: the scenario, grid, seeds, controllers, overrides
+#: and overlays of the sweep that wrote it (another sweep is refused there without force).
+DEFINITION_NAME = "sweep.json"
 _HASH_DIGITS = 16
 
 
@@ -60,8 +64,19 @@ def run_config(scenario, controller: str) -> dict:
     # A run of one controller reads no other controller's entry: leaving the others out
     # lets a sweep over one controller's options compute the other controllers once.
     dump["controllers"] = {controller: dump["controllers"][controller]}
-    return {"scenario": dump, "controllers": [controller],
-            "ecpid_version": __version__, "mujoco_version": mujoco_version()}
+    config = {"scenario": dump, "controllers": [controller],
+              "ecpid_version": __version__, "mujoco_version": mujoco_version()}
+    # A user's model or controller file can change under the same scenario: its content
+    # is part of the configuration, so an edited file is never served a stale result.
+    files = {}
+    if scenario.model_ref != scenario.model:
+        files["model"] = Path(scenario.model_ref)
+    source = kind_source(scenario.controllers[controller].kind, scenario.folder)
+    if source is not None:
+        files["controller"] = source
+    if files:
+        config["files"] = {k: hashlib.sha256(p.read_bytes()).hexdigest() for k, p in files.items()}
+    return config
 
 
 def run_hash(config: dict) -> str:
@@ -149,7 +164,7 @@ def run_task(task: Task) -> dict:
     the run becomes the document's ``error`` and the sweep goes on."""
     document = _document(task, None)
     try:
-        result = run_scenario(task.scenario, [task.controller], out=task.record_dir,
+        result = run_scenario(task.scenario, [task.controller], out=task.record_dir, overwrite=True,
                               recording=task.record_dir is not None or None)
     except Exception as error:  # a failed run is a result of the sweep, not its end
         document["error"] = f"{type(error).__name__}: {error}"
@@ -231,7 +246,6 @@ def table_rows(runs: Sequence[SweepRun], loops: Sequence[str]) -> list[dict]:
 def write_table(rows: list[dict], path: Path, swept: Sequence[str]) -> None:
     """Write the rows as Parquet, atomically, with fixed column types."""
     import pyarrow as pa  # Parquet only when a table is written
-    import pyarrow.parquet as pq
 
     columns = list(rows[0]) if rows else []
     arrays = {}
@@ -250,9 +264,7 @@ def write_table(rows: list[dict], path: Path, swept: Sequence[str]) -> None:
             arrays[name] = pa.array(values, pa.string())
         else:
             arrays[name] = pa.array(values, pa.float64())
-    tmp = temporary_path(path)
-    pq.write_table(pa.table(arrays), tmp)
-    os.replace(tmp, path)
+    write_parquet(path, pa.table(arrays))
 
 
 @dataclass
@@ -274,11 +286,33 @@ class SweepResult:
     table: Path
     runs: list[SweepRun]
     rows: list[dict]
-    summary: dict[str, dict]
+    summary: list[dict]  # analysis.summary.summarize_points: per grid point and controller
     computed: int  # runs simulated and stored by this call
     cached: int  # runs found stored
     failed: int  # runs that raised (not stored)
     lost: int  # runs whose worker was lost (not stored)
+    units: dict[str, str] = field(default_factory=dict)  # loop -> unit of its measured signal
+    stepped: list[str] = field(default_factory=list)  # loops with a setpoint step in some run
+
+    def format_summary(self) -> str:
+        """The printed summary (``analysis.summary.format_summary``) with the loops' units."""
+        return format_summary(self.summary, units=self.units, stepped=self.stepped)
+
+
+def claim_folder(folder: Path, definition: dict, *, force: bool) -> None:
+    """Write ``definition`` as the folder's ``sweep.json``; ConfigError, before any run,
+    if the folder holds the table of a sweep of another definition and not ``force``."""
+    path = folder / DEFINITION_NAME
+    try:
+        before = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        before = None
+    if before is not None and before != json.loads(json.dumps(definition)) and not force:
+        changed = [k for k in definition if before.get(k) != json.loads(json.dumps(definition[k]))]
+        raise ConfigError(f"holds the table of another sweep (other {' and '.join(changed)}: see "
+                          f"{DEFINITION_NAME}); give another --name, or --force to replace its table "
+                          "(its stored runs are kept and reused)", source=str(folder))
+    write_json(path, definition)
 
 
 def default_jobs() -> int:
@@ -304,6 +338,7 @@ def sweep(
     record: bool = False,
     progress: bool = False,
     limit: int | None = None,
+    force: bool = False,
 ) -> SweepResult:
     """Validate every point, run what is not stored yet, write the table.
 
@@ -313,7 +348,10 @@ def sweep(
     ``ray``); results go to ``<out>/<name>`` (default name ``<scenario>-sweep``), with a
     recording per run if ``record``. ``limit`` computes at most that many missing runs
     (the others' rows say ``error = "not run"``). A Ctrl-C stops the sweep
-    (KeyboardInterrupt); the finished runs stay stored.
+    (KeyboardInterrupt); the finished runs stay stored. A folder holding the table of
+    another sweep (other grid, seeds, controllers, overrides or overlays: its
+    ``sweep.json``) is refused (ConfigError) unless ``force``, which replaces the table
+    and reuses the stored runs; the same sweep again resumes.
     """
     try:
         jobs = default_jobs() if jobs is None else check_positive_int("jobs", jobs)
@@ -332,6 +370,12 @@ def sweep(
         tasks = plan_sweep(scenario, grid=grid, seeds=seeds, controllers=controllers, overrides=overrides,
                            overlays=overlays, progress=progress, mapper=pool.map)
         folder = output_folder(out, name if name is not None else f"{tasks[0].scenario.name}-sweep")
+        definition = {"scenario": tasks[0].scenario.name, "source": tasks[0].scenario.source,
+                      "grid": {k: list(v) for k, v in (grid or {}).items()},
+                      "seeds": None if seeds is None else [int(s) for s in seeds],
+                      "controllers": None if controllers is None else list(controllers),
+                      "overrides": override_texts(overrides), "overlays": [str(o) for o in overlays or []]}
+        claim_folder(folder, definition, force=force)
         runs_dir = folder / "runs"
         runs_dir.mkdir(exist_ok=True)
         if record:
@@ -388,5 +432,12 @@ def sweep(
         loops += [loop for loop in task.scenario.loops if loop not in loops]
     rows = table_rows(runs, loops)
     table = folder / TABLE_NAME
-    write_table(rows, table, [k for k in (grid or {}) if k != "seed"])
-    return SweepResult(folder, table, runs, rows, summarize(rows), computed, cached, failed, lost)
+    swept = [k for k in (grid or {}) if k != "seed"]
+    write_table(rows, table, swept)
+    units = {}
+    for task in tasks:
+        for loop, spec in task.scenario.loops.items():
+            units.setdefault(loop, task.scenario.units.get(spec.measure, ""))
+    stepped = [loop for loop in loops if any(r.run is not None and r.run.segments.get(loop) for r in runs)]
+    return SweepResult(folder, table, runs, rows, summarize_points(rows, swept), computed, cached, failed, lost,
+                       units, stepped)

@@ -15,13 +15,14 @@ from ecpid.studies.reproduce.settings import UNTRAINED, make_settings
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 SECTIONS = ("## Summary", "## 1. Table 2", "### 1b.", "## 2. Pan-tilt RMS", "## 3. Seed robustness",
-            "## 4. Sensitivity", "## 5. Sensor noise", "## 6. Verdicts", "## Regenerate")
+            "## 4. Sensitivity", "## 5. Sensor noise", "## 6. Verdicts", "## 7. Why",
+            "## 8. Control-period study", "## Regenerate")
 VERDICTS = {"holds", "holds only on the ideal twin", "holds only under MuJoCo", "does not hold"}
 # A table cell is a number (with unit, or a median [p5, p95] (n=k) spread, or two numbers
 # "a / b"), or says why there is none.
 _NUMBER = r"-?\d+(\.\d+)?(e[-+]?\d+)?( %| s| rad)?"
 _SPREAD = rf"{_NUMBER} \[{_NUMBER}, {_NUMBER}\] \(n=\d+\)"
-_MARKER = r"diverged|not settled|not reached|n/a|none|not run|failed|\d+/\d+"
+_MARKER = r"diverged|not settled|not reached|n/a|none|not run|failed|not LTI|\d+/\d+"
 _VALUE = rf"({_SPREAD}|{_NUMBER}|{_MARKER})"
 CELL = re.compile(rf"^({_VALUE}( / {_VALUE})?)?$")
 
@@ -92,7 +93,7 @@ def test_quick_report_numbers_are_finite_or_marked(quick):
         data_columns = [i for i, name in enumerate(header)
                         if name not in ("source", "controller", "plant", "loop", "scenario", "tau",
                                         "claim", "verdict", "ideal twin", "MuJoCo", "figure",
-                                        "depends on the car's tyre model", "verdict (Magic Formula)",
+                                        "mechanism", "depends on the car's tyre model", "verdict (Magic Formula)",
                                         "depends on the tyre model", "MuJoCo, contact tyres")]
         for row in rows:
             for i in data_columns:
@@ -102,12 +103,24 @@ def test_quick_report_numbers_are_finite_or_marked(quick):
 @pytest.mark.slow
 def test_quick_report_table2_has_paper_and_both_plants(quick):
     _, _, text = quick
-    table2 = next(t for t in _tables(text) if t[0][0] == "source" and "rise steering (s)" in t[0])
+    table2 = next(t for t in _tables(text) if t[0][0] == "source" and "rise yaw (s)" in t[0])
     sources = {row[0] for row in table2[2:]}
     assert sources == {"paper", "ideal twin", "MuJoCo", "MuJoCo, contact tyres"}
     controllers = {row[1] for row in table2[2:] if row[0] == "MuJoCo"}
     assert set(UNTRAINED) | {"pid", "pid_aw"} <= controllers
     assert ["paper", "EC-PIDUNN", "9.65", "6.65", "1.9", "3.7", "0 %", "0 %"] in table2
+
+
+def test_the_car_loops_are_named_as_in_the_scenarios(quick):
+    from ecpid.sim.scenario import load_scenario
+    from ecpid.studies.reproduce.report import TABLE2_HEADER
+
+    loops = set(load_scenario("ackermann_paper").loops)
+    assert loops == {"speed", "yaw"} and {h.split()[1] for h in TABLE2_HEADER[2:]} == loops
+    _, _, text = quick
+    # "steering" and "heading" only where the report says what the paper calls the loop.
+    assert [line for line in text.splitlines() if re.search(r"steering|heading", line, re.I)] == [
+        line for line in text.splitlines() if "the paper's \"steering\" columns are the heading loop" in line]
 
 
 @pytest.mark.slow
@@ -144,7 +157,8 @@ def test_quick_verdicts_cover_every_claim(quick):
 def test_quick_report_reuses_the_stored_sweeps(quick):
     rep, _, _ = quick
     again = reproduce(rep.settings, progress=False)
-    sweeps = [*again.seeds.values(), *again.sensitivity.values(), *again.robustness.values()]
+    sweeps = [*again.seeds.values(), *again.sensitivity.values(), *again.robustness.values(),
+              *again.periods.values()]
     assert sum(s.computed for s in sweeps) == 0 and sum(s.cached for s in sweeps) > 0
     assert [(v.claim, v.controller, v.verdict, v.evidence) for v in again.verdicts] == [
         (v.claim, v.controller, v.verdict, v.evidence) for v in rep.verdicts]
@@ -160,3 +174,26 @@ def test_quick_report_says_whether_each_car_verdict_depends_on_the_tyre_model(qu
     for v in car:
         assert v.tyre_dependence in ("no", f"yes: with contact tyres it {v.tyre_variant}")
         assert f"| {v.claim} | {v.controller} | **{v.verdict}** | {v.tyre_dependence} |" in text
+
+
+@pytest.mark.slow
+def test_quick_report_explains_the_verdicts_with_the_analysis(quick):
+    rep, _, text = quick
+    # The pan-tilt table shows the authors' error sampling on the twin, and says it is a definition.
+    assert "after-step error (the authors' sampling)" in text and "is a definition" in text
+    after = rep.after_step["pan_tilt_disturbed", "pid"]
+    assert after.get("pan", "rms_error") != rep.record("pan_tilt_disturbed", "ideal", "pid").get("pan", "rms_error")
+    # The Why section quotes the analysis: the reference law's pan radii on the three plants.
+    ref = {v: rep.analysis["pan_tilt_paper", v]["ecpidunn_ref"]["loops"]["pan"]["spectral_radius"]
+           for v in ("ideal", "mujoco", "ideal_euler")}
+    assert ref["ideal"] < 1.0 < ref["mujoco"] < ref["ideal_euler"]
+    why = text.split("## 7. Why")[1].split("## 8.")[0]
+    for value in ref.values():
+        assert f"{value:.4g}" in why
+    assert all(v.claim in why for v in rep.verdicts)
+    # The control-period study has a radius for every LTI controller, period and plant variant.
+    for scenario, periods in rep.settings.periods.items():
+        for variant in ("ideal", "ideal_euler", "mujoco"):
+            for period in periods:
+                assert rep.period_radius[scenario, variant, period, "pid"] is not None
+    assert "periods.png" in text

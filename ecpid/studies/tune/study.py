@@ -63,6 +63,7 @@ class TuneResult:
     summary_path: Path
     default: Evaluation
     tuned: Evaluation
+    all_diverged: bool = False  # every finished trial diverged at every seed: nothing was tuned
 
     def table(self) -> str:
         """Default-versus-tuned table: objective, diverged seeds and median metrics per loop."""
@@ -144,6 +145,7 @@ def tune(
     sampler_seed: int = 0,
     overrides: Mapping[str, Any] | Sequence[str] = (),
     overlays: Sequence[str | Path] = (),
+    params: Sequence[str] | None = None,
     command: str | None = None,
     progress: bool = False,
 ) -> TuneResult:
@@ -157,7 +159,9 @@ def tune(
     SQLAlchemy URL, default ``sqlite:///<out>/<study>/study.db``); the tuned controller is
     ``name`` (default ``<controller>_tuned``). The overlay's header records ``command``, by
     default the ``ecpid tune`` command line of these arguments (:func:`tune_command`).
-    ``progress`` shows a bar on stderr. Bad arguments are ConfigErrors naming them;
+    ``params`` names the values searched (``<loop>.kp``, ``tau``, a user class's option;
+    default: every loop gain the class takes, EC-PIDUNN's ``tau`` and ``rho0``, and every
+    float option of a user's class). ``progress`` shows a bar on stderr. Bad arguments are ConfigErrors naming them;
     Ctrl-C fails the trials in flight, writes ``trials.csv`` and raises KeyboardInterrupt.
     """
     import optuna  # slow to import: only a study loads it
@@ -172,7 +176,7 @@ def tune(
     texts = override_texts(overrides)
     base = load_scenario(scenario, texts, overlays=list(overlays))
     check_objective(base, objective)
-    space = SearchSpace(base, controller)
+    space = SearchSpace(base, controller, params)
     name = name or f"{controller}_tuned"
     if name == controller:
         raise ConfigError(f"the tuned controller needs a name other than '{controller}'", argument="name")
@@ -197,17 +201,21 @@ def tune(
 
     best = optuna_study.best_trial
     entry = space.entry(best.params)
-    finished = len(optuna_study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)))
+    complete = optuna_study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+    finished = len(complete)
+    all_diverged = all(all(t.user_attrs.get("diverged") or [False]) for t in complete)
     overlay_path = folder / "tuned.toml"
-    header = [
+    warning = [f"WARNING: every one of the {finished} finished trials diverged at every seed: these",
+               "values are the trial that diverged latest, not a working tuning."] if all_diverged else []
+    header = [*warning,
         f"Tuned by ecpid tune (ecpid {__version__}, optuna {optuna.__version__}, MuJoCo {mujoco_version()}):",
         f"controller '{name}' is '{controller}' of {base.name} with the best of {finished} finished",
         f"trials (#{best.number}): objective '{objective}' = {best.value!r},",
         f"the median over seeds {seed_list[0]}..{seed_list[-1]}. Command:",
         "  " + (command or tune_command(scenario, controller, name=name, objective=objective, trials=trials,
                                         seeds=seeds, jobs=jobs, sampler_seed=sampler_seed,
-                                        overrides=texts, overlays=overlays)),
-        f"Run it: ecpid run {base.name} --overlay THIS_FILE --controllers {name}"
+                                        overrides=texts, overlays=overlays, params=params)),
+        f"Run it: ecpid run {scenario} --overlay THIS_FILE --controllers {name}"
         + (" (with the same --set/--overlay options)" if texts or overlays else ""),
     ]
     write_atomic(overlay_path, overlay_text(name, entry, header))
@@ -220,11 +228,12 @@ def tune(
         controller=controller, name=name, objective=objective, seeds=seed_list, loops=list(base.loops),
         trials_finished=finished, best_number=best.number, best_value=float(best.value),
         best_params=space.values(best.params), entry=entry, overlay_path=overlay_path,
-        history_path=history_path, summary_path=folder / "summary.json", default=default, tuned=tuned)
+        history_path=history_path, summary_path=folder / "summary.json", default=default, tuned=tuned,
+        all_diverged=all_diverged)
     summary = {
         "study": study_name, "storage": storage_url, **settings, "trials_finished": finished,
-        "sampler_seed": sampler_seed, "best": {"number": best.number, "value": best.value,
-                                               "params": result.best_params},
+        "sampler_seed": sampler_seed, "all_trials_diverged": all_diverged,
+        "best": {"number": best.number, "value": best.value, "params": result.best_params},
         "default": evaluation_summary(default, result.loops),
         "tuned": evaluation_summary(tuned, result.loops),
     }
@@ -234,7 +243,7 @@ def tune(
 
 def tune_command(scenario: str | Path, controller: str, *, name: str, objective: str, trials: int, seeds: int,
                  jobs: int = 1, sampler_seed: int = 0, overrides: Sequence[str] = (),
-                 overlays: Sequence[str | Path] = ()) -> str:
+                 overlays: Sequence[str | Path] = (), params: Sequence[str] | None = None) -> str:
     """The ``ecpid tune`` command line that reproduces a study (where it is stored aside)."""
     parts = ["ecpid", "tune", str(scenario), "--controller", controller, "--name", name,
              "--objective", objective, "--trials", str(trials), "--seeds", str(seeds)]
@@ -246,6 +255,8 @@ def tune_command(scenario: str | Path, controller: str, *, name: str, objective:
         parts += ["--set", o]
     for o in overlays:
         parts += ["--overlay", str(o)]
+    for p in params or ():
+        parts += ["--param", p]
     return shlex.join(parts)
 
 
