@@ -174,7 +174,7 @@ def analyze(scenario, controllers=None, *, margins: bool = True) -> dict:
     otherwise. ``margins=False`` leaves the gain and phase margins out (faster)."""
     names = select_controllers(scenario, controllers)
     params = resolved_model_params(scenario)
-    plant = _plants.make_plant(scenario.model, params, timestep=scenario.timestep,
+    plant = _plants.make_plant(scenario.model_ref, params, timestep=scenario.timestep,
                                backend=scenario.plant, integrator=scenario.physics.integrator)
     dt = scenario.physics.control_period
     loop_names = list(scenario.loops)
