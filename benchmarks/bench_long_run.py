@@ -5,7 +5,7 @@
 Runs ``ecpid run pan_tilt_step --duration D`` in a child process whose address space is
 capped at ``--limit-gb`` (``ulimit -v``: RLIMIT_AS) and prints its peak resident memory,
 wall time, the sizes of what it wrote, and ecpid's own estimate of what grows with the
-duration (``sim.runner.estimate_memory``). Targets: under 1 GB resident; the run survives
+duration (``experiment.runner.estimate_memory``). Targets: under 1 GB resident; the run survives
 a 4 GB address-space limit. The camera is off by default: on software OpenGL an hour of
 10 Hz images for six controllers is about half an hour of rendering.
 """
@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 from ecpid.plants.registry import make_plant
-from ecpid.sim.runner import _build_controllers, estimate_memory
+from ecpid.experiment.runner import _build_controllers, estimate_memory
 from ecpid.sim.scenario import load_scenario
 
 

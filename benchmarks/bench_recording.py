@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 from ecpid.recording import camera
-from ecpid.sim.runner import run_scenario
+from ecpid.experiment.runner import run_scenario
 from ecpid.sim.scenario import load_scenario
 
 TARGET_RATIO = 2.5

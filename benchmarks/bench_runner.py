@@ -20,7 +20,7 @@ from pathlib import Path
 import mujoco
 
 from ecpid.plants import registry as models
-from ecpid.sim.runner import resolved_model_params, run_scenario
+from ecpid.experiment.runner import resolved_model_params, run_scenario
 from ecpid.sim.scenario import load_scenario
 
 

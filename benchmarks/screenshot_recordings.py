@@ -206,7 +206,7 @@ def main() -> None:
     recordings = list(args.recordings)
     with tempfile.TemporaryDirectory() as folder:
         if not recordings:
-            from ecpid.sim.runner import run_scenario
+            from ecpid.experiment.runner import run_scenario
             from ecpid.sim.scenario import load_scenario
 
             for name in SHIPPED:

@@ -13,7 +13,7 @@ The Python API is what the ``ecpid`` command runs::
 from ecpid.errors import ConfigError
 from ecpid.resources import __version__
 from ecpid.sim.results import ControllerRun, LoopTrace, ScenarioResult
-from ecpid.sim.runner import run_scenario as run
+from ecpid.experiment.runner import run_scenario as run
 from ecpid.sim.scenario import load_scenario
 from ecpid.sim.schema import Scenario
 from ecpid.studies.reproduce.plan import reproduce

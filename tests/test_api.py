@@ -73,7 +73,7 @@ def test_two_runs_with_the_same_seed_give_bit_identical_traces(example):
 
 
 def test_the_package_exports(example):
-    assert ecpid.run is ecpid.sim.runner.run_scenario
+    assert ecpid.run is ecpid.experiment.runner.run_scenario
     assert callable(ecpid.sweep) and callable(ecpid.load_scenario)
     assert isinstance(ecpid.__version__, str) and ecpid.__version__
     with pytest.raises(ecpid.ConfigError, match="controllers: unknown controller 'pdi'"):

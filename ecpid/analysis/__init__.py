@@ -1,2 +1,2 @@
-"""Analysis of traces (pure numpy): metrics of one signal, a run's per-segment metrics,
-summaries over many runs."""
+"""Functions of arrays: metrics of one signal, step metrics per segment, summaries over
+many runs, linear systems and a plant's linearisation. Nothing here reads a scenario."""

@@ -41,9 +41,9 @@ HEADER = ["controller", "plant", "operating point", "loop", "radius", "stable", 
 
 
 def cmd_analyze(args) -> int:
-    from ecpid.analysis.loops import analysis_document
+    from ecpid.experiment.linear import analysis_document
     from ecpid.files import output_folder, write_json
-    from ecpid.sim.runner import select_controllers
+    from ecpid.experiment.runner import select_controllers
     from ecpid.sim.scenario import load_scenario
     from ecpid.text import layout_table
 

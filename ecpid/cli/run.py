@@ -29,7 +29,7 @@ def run_all(args, *, record: bool):
     """Load every scenario named on the command line (all checked, and every output
     folder proven writable, before anything runs), run each and print its table."""
     from ecpid.files import output_folder
-    from ecpid.sim.runner import run_scenario, select_controllers
+    from ecpid.experiment.runner import run_scenario, select_controllers
     from ecpid.sim.scenario import load_scenario
     from ecpid.text import progress_bar
 

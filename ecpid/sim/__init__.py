@@ -1,2 +1,2 @@
 """Simulation: scenario files to validated scenarios (``schema``, ``loading``, ``scenario``),
-the closed loop (``loop``, ``runner``), and the one result type (``results``)."""
+the closed loop (``loop``) and the one result type (``results``)."""

@@ -201,7 +201,7 @@ class Metrics(_Strict):
     """How the metrics read the traces. ``error_sampling``: ``"control"`` takes the error
     the controller reads, ``setpoint(t_k) - measured(t_k)``; ``"after_step"`` the
     authors' notebook's, ``setpoint(t_k) - measured(t_{k+1})`` (see
-    ``ecpid.analysis.segments``)."""
+    ``ecpid.experiment.metrics``)."""
 
     error_sampling: Literal["control", "after_step"] = "control"
 
@@ -338,7 +338,7 @@ class Scenario(_Strict):
 
     def controller_spec(self, controller: str, loop: str) -> dict[str, Any]:
         """Plain dict for :func:`ecpid.controllers.registry.make_controller` (network seed
-        not resolved: ``sim.runner.controller_spec``)."""
+        not resolved: ``experiment.runner.controller_spec``)."""
         entry = self.controllers[controller]
         gains = self.loops[loop].gains
         spec = {"kind": entry.kind, "kp": gains.kp, "ki": gains.ki, "kd": gains.kd}

@@ -28,7 +28,7 @@ from ecpid.files import output_folder, write_json, write_parquet
 from ecpid.resources import __version__, mujoco_version
 from ecpid.sim.loading import override_texts, toml_value
 from ecpid.sim.results import ControllerRun, ScenarioResult
-from ecpid.sim.runner import run_scenario, select_controllers
+from ecpid.experiment.runner import run_scenario, select_controllers
 from ecpid.sim.scenario import load_scenario
 from ecpid.studies.backends import BACKENDS, Lost, import_ray, open_backend
 from ecpid.text import progress_bar

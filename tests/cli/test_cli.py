@@ -77,7 +77,7 @@ def test_unknown_controller_exits_2(ecpid, write_scenario):
 
 
 def test_unwritable_output_folder_is_reported_before_simulating(ecpid, write_scenario, tmp_path, monkeypatch):
-    from ecpid.sim import runner
+    from ecpid.experiment import runner
 
     def must_not_run(*args, **kwargs):
         raise AssertionError("simulated before checking the output folder")

@@ -56,7 +56,7 @@ def test_ctrl_c_saves_results_first_and_a_second_ctrl_c_skips_only_the_recording
 
 
 def test_ctrl_c_during_setup_says_nothing_was_run_and_leaves_no_folder(tmp_path, monkeypatch, capsys):
-    from ecpid.sim import runner
+    from ecpid.experiment import runner
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt

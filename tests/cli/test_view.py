@@ -13,7 +13,7 @@ import urllib.request
 import pytest
 
 from ecpid.__main__ import main
-from ecpid.sim.runner import run_scenario
+from ecpid.experiment.runner import run_scenario
 from ecpid.sim.scenario import load_scenario
 
 

@@ -22,7 +22,7 @@ from ecpid.plants import ackermann, ideal
 from ecpid.plants.base import Plant
 from ecpid.plants.registry import make_plant, model_parameters, scene_plant
 from ecpid.sim.loading import shipped_scenarios
-from ecpid.sim.runner import run_scenario
+from ecpid.experiment.runner import run_scenario
 from ecpid.sim.scenario import load_scenario
 
 MODELS = ("ackermann_car", "pan_tilt")

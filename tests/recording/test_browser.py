@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from ecpid.sim.runner import run_scenario
+from ecpid.experiment.runner import run_scenario
 from ecpid.sim.scenario import load_scenario
 
 SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "screenshot_recordings.py"

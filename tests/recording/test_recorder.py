@@ -24,7 +24,7 @@ from ecpid.recording import camera
 from ecpid.recording.paths import internal_entity, loop_entity
 from ecpid.recording.recorder import Recorder
 from ecpid.recording.scene import PALETTE
-from ecpid.sim.runner import resolved_model_params, run_scenario
+from ecpid.experiment.runner import resolved_model_params, run_scenario
 from ecpid.sim.scenario import load_scenario
 
 PAN_TILT_CONTROLLERS = ["pid", "ecpidunn_ref"]

@@ -18,7 +18,7 @@ import pytest
 from ecpid.analysis.units import metric_unit
 from ecpid.recording.series import ABSURD_FACTOR
 from ecpid.recording.summary import TABLE_METRICS
-from ecpid.sim.runner import run_scenario
+from ecpid.experiment.runner import run_scenario
 from ecpid.sim.scenario import load_scenario
 from ecpid.text import format_number
 from tests.recording.test_recorder import Recording, blueprint_views

@@ -10,7 +10,7 @@ import pytest
 from ecpid.errors import ConfigError
 from ecpid.sim.expectations import Failure, check_expectations, checks_made, expectation_bounds, format_failures
 from ecpid.sim.loading import shipped_scenarios
-from ecpid.sim.runner import run_scenario
+from ecpid.experiment.runner import run_scenario
 from ecpid.sim.scenario import load_scenario
 
 

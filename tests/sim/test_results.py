@@ -8,7 +8,7 @@ import pytest
 
 from ecpid.resources import __version__, mujoco_version
 from ecpid.sim.results import ScenarioResult
-from ecpid.sim.runner import run_scenario
+from ecpid.experiment.runner import run_scenario
 from ecpid.sim.scenario import load_scenario
 
 

@@ -9,7 +9,7 @@ import pytest
 
 from ecpid.analysis.summary import summarize
 from ecpid.sim.results import ControllerRun, ScenarioResult
-from ecpid.sim.runner import run_scenario
+from ecpid.experiment.runner import run_scenario
 from ecpid.studies.reproduce.evidence import Record, Sweep, cell, combined_rms, grid_cell
 
 

@@ -10,7 +10,7 @@ import pytest
 
 from ecpid.analysis.summary import SUMMARY_METRICS
 from ecpid.errors import ConfigError
-from ecpid.sim.runner import run_scenario
+from ecpid.experiment.runner import run_scenario
 from ecpid.sim.scenario import load_scenario
 from ecpid.studies.sweep import SweepResult, SweepRun, load_point, plan_sweep, run_config, run_hash, table_rows
 from ecpid.studies.sweep import sweep as run_sweep

@@ -5,7 +5,7 @@ import math
 import pytest
 
 from ecpid.errors import ConfigError
-from ecpid.sim.runner import run_scenario
+from ecpid.experiment.runner import run_scenario
 from ecpid.sim.scenario import load_scenario
 from ecpid.studies.tune.objectives import DIVERGED_SCORE, check_objective, score
 

@@ -14,7 +14,7 @@ import pytest
 import ecpid.cli.tune
 from ecpid.cli.parser import run_commands
 from ecpid.errors import ConfigError
-from ecpid.sim.runner import run_scenario
+from ecpid.experiment.runner import run_scenario
 from ecpid.sim.scenario import load_scenario
 from ecpid.studies.tune import study as tuning
 from ecpid.studies.tune.objectives import DIVERGED_SCORE, ERROR_SCORE, score

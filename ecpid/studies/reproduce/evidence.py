@@ -194,7 +194,7 @@ class Reproduction:
     variants: list[str] = field(default_factory=list)  # the car's other tyre model, if run
     # The authors' error sampling on the twin: (scenario, controller) -> record.
     after_step: dict[tuple[str, str], Record] = field(default_factory=dict)
-    # ``ecpid analyze`` entries: (scenario, variant) -> {controller: entry} (analysis.loops).
+    # ``ecpid analyze`` entries: (scenario, variant) -> {controller: entry} (experiment.linear).
     analysis: dict[tuple[str, str], dict] = field(default_factory=dict)
     # Control-period study: scenario -> sweep over physics.control_period (records' plant is
     # the variant); (scenario, variant, period, controller) -> worst spectral radius.

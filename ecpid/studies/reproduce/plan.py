@@ -14,11 +14,11 @@ from typing import Any
 
 import numpy as np
 
-from ecpid.analysis.loops import analyze, worst_radius
+from ecpid.experiment.linear import analyze, worst_radius
 from ecpid.errors import ConfigError
 from ecpid.plants import registry as _plants
 from ecpid.sim.results import ScenarioResult
-from ecpid.sim.runner import run_scenario
+from ecpid.experiment.runner import run_scenario
 from ecpid.sim.scenario import load_scenario
 from ecpid.studies.reproduce.claims import evaluate_claims
 from ecpid.studies.reproduce.evidence import Record, Reproduction, Sweep

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ecpid.analysis.segments import segment_bounds
+from ecpid.experiment.metrics import segment_bounds
 from ecpid.files import write_atomic
 from ecpid.resources import __version__, mujoco_version
 from ecpid.studies.reproduce.claims import CLAIMS, PAPER_PAN_TILT_RMS, PAPER_TABLE2

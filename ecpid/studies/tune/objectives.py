@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from ecpid.analysis.segments import segment_bounds
+from ecpid.experiment.metrics import segment_bounds
 from ecpid.angles import wrap_angle
 from ecpid.errors import ConfigError, one_of, suggest
 from ecpid.sim.results import ControllerRun

@@ -27,7 +27,7 @@ from ecpid.errors import ConfigError, argument_error
 from ecpid.files import output_folder, write_atomic, write_json
 from ecpid.resources import __version__, mujoco_version
 from ecpid.sim.loading import override_texts
-from ecpid.sim.runner import run_scenario
+from ecpid.experiment.runner import run_scenario
 from ecpid.sim.scenario import load_scenario
 from ecpid.sim.schema import ControllerEntry, Scenario
 from ecpid.studies.tune.defaults import DEFAULT_OBJECTIVE, DEFAULT_OUT, DEFAULT_SEEDS, DEFAULT_TRIALS

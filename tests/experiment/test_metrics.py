@@ -1,10 +1,10 @@
-"""ecpid.analysis.segments: a run's metrics per setpoint segment, summarised per loop."""
+"""ecpid.experiment.metrics: a run's metrics per setpoint segment, summarised per loop."""
 
 import pytest
 
 from ecpid.analysis.metrics import STEP_METRICS, TRACKING_METRICS, step_info, tracking_metrics
-from ecpid.analysis.segments import compute_metrics, segment_bounds
-from ecpid.sim.runner import run_scenario
+from ecpid.experiment.metrics import compute_metrics, segment_bounds
+from ecpid.experiment.runner import run_scenario
 
 
 def test_segment_bounds_follow_the_setpoints_steps(short_scenario):

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ecpid.analysis.segments import compute_metrics
+from ecpid.experiment.metrics import compute_metrics
 from ecpid.controllers import registry as _controllers
 from ecpid.errors import ConfigError, one_of, suggest
 from ecpid.files import run_folder, write_parquet

@@ -3,7 +3,7 @@ at its initial operating point and at each setpoint segment's target.
 
 :func:`analyze` returns plain data (the ``analysis.json`` document's per-plant part);
 no printing here. Design notes and definitions: ``docs/design.md`` (section
-``ecpid.analysis.loops``).
+``ecpid.experiment.linear``).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import numpy as np
 
 from ecpid.analysis import linear
 from ecpid.analysis.linearize import Linearization, operating_point
-from ecpid.analysis.segments import segment_bounds
+from ecpid.experiment.metrics import segment_bounds
 from ecpid.angles import wrap_angle
 from ecpid.controllers import registry as _controllers
 from ecpid.controllers.ecpidunn import ECPIDUNN
@@ -23,7 +23,7 @@ from ecpid.controllers.pid import PID
 from ecpid.plants import registry as _plants
 from ecpid.sim.loop import Plan
 from ecpid.sim.profiles import Constant
-from ecpid.sim.runner import controller_spec, resolved_model_params, run_scenario, select_controllers
+from ecpid.experiment.runner import controller_spec, resolved_model_params, run_scenario, select_controllers
 
 #: Seconds a MuJoCo plant runs under its trim controls before it is linearised, so
 #: contacts and suspension settle (the twins have no such transients).

@@ -1,4 +1,4 @@
-"""ecpid.sim.runner (and the loop it drives): determinism, disturbances, divergence, heading
+"""ecpid.experiment.runner (and the loop it drives): determinism, disturbances, divergence, heading
 wrap, outputs, controller selection, seeds and frames."""
 
 import math
@@ -8,7 +8,7 @@ import pytest
 
 from ecpid.errors import ConfigError
 from ecpid.recording.paths import loop_entity
-from ecpid.sim.runner import (controller_spec, frame_every, frame_substeps, resolved_model_params, run_scenario,
+from ecpid.experiment.runner import (controller_spec, frame_every, frame_substeps, resolved_model_params, run_scenario,
                               select_controllers, with_seed)
 from ecpid.sim.scenario import load_scenario
 
@@ -217,12 +217,12 @@ def test_out_writes_results_json_and_recording_where_asked(short_scenario, tmp_p
 
 
 def test_an_unwritable_output_folder_is_found_before_simulating(short_scenario, tmp_path, monkeypatch):
-    import ecpid.sim.runner
+    import ecpid.experiment.runner
 
     def must_not_run(*args, **kwargs):
         raise AssertionError("simulated before checking the output folder")
 
-    monkeypatch.setattr(ecpid.sim.runner, "simulate", must_not_run)
+    monkeypatch.setattr(ecpid.experiment.runner, "simulate", must_not_run)
     blocker = tmp_path / "not_a_folder"
     blocker.write_text("")
     with pytest.raises(ConfigError, match="not writable"):

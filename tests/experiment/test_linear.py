@@ -1,11 +1,11 @@
-"""ecpid.analysis.loops: the analysis of the shipped scenarios, and its prediction checked
+"""ecpid.experiment.linear: the analysis of the shipped scenarios, and its prediction checked
 against simulation at small amplitude (one test per shipped scenario)."""
 
 import math
 
 import pytest
 
-from ecpid.analysis.loops import analysis_document, analyze, small_amplitude
+from ecpid.experiment.linear import analysis_document, analyze, small_amplitude
 from ecpid.resources import scenarios_dir
 from ecpid.sim.scenario import load_scenario
 
