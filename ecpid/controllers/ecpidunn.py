@@ -11,7 +11,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ecpid.checks import check_finite, check_limits, check_positive
-from ecpid.controllers.base import Controller
+from ecpid.controllers.base import Bank, Controller
 from ecpid.controllers.networks import (ACTIVATIONS, DenseStack, ZeroStateLSTMStack, check_weights,
                                         init_dense, init_lstm)
 
@@ -108,30 +108,19 @@ class ECPIDUNN(Controller):
         #: The network's weights (Keras layout, read-only): untrained, they never change.
         self.weights = tuple(weights)
 
-        self._reference = mode == "reference"
-        # Per-step constants, read in one go.
-        self._constants = (self.kp, self.ki, self.kd, self.dt, 1.0 / self.dt, 1.0 / self.tau,
-                           self.tau / self.dt, self.dt / self.tau)
-        self._build_network()
+        self._setpoint, self._measurement = np.zeros(1), np.zeros(1)
         self._update_limits()
-        self.reset()
 
-    def _build_network(self) -> None:
-        if self.mode == "reference":
-            # The input [e, 0, 0, rho0] is affine in e: fold rho0 into the first bias.
-            kernel, recurrent, bias = self.weights[0]
-            folded = (kernel[:1], recurrent, bias + np.asarray(self.rho0) @ kernel[3:6])
-            self._x = np.array([0.0, 1.0])  # [e, 1]
-            self._net = ZeroStateLSTMStack([folded, *self.weights[1:]], inputs=self._x)
-        else:
-            self._x = np.zeros(7)  # [e, u_prev, d_eps, rho_p, rho_i, rho_d, 1]
-            self._x[6] = 1.0
-            if self.network == "mlp":
-                self._net = DenseStack(self.weights, activation=self.output_activation,
-                                       inputs=self._x)
-            else:
-                self._net = ZeroStateLSTMStack(self.weights, inputs=self._x)
-        self._forward = self._net.forward
+    @property
+    def bank_group(self) -> tuple:
+        """Controllers of one group form one bank: the same law and network shape."""
+        return (self.mode, self.network, self.hidden, self.output_activation)
+
+    @classmethod
+    def bank(cls, controllers) -> "ECPIDUNNBank":
+        """The controllers (one ``bank_group``) as one bank, lane j computing exactly
+        what ``controllers[j]`` would."""
+        return ECPIDUNNBank(controllers)
 
     def set_actuator_limits(self, low: float, high: float) -> None:
         super().set_actuator_limits(low, high)
@@ -145,107 +134,20 @@ class ECPIDUNN(Controller):
             if not low < high:
                 raise ValueError(f"output_limits {self.output_limits} do not overlap the "
                                  f"actuator limits {self.actuator_limits}")
-        self._low, self._high = low, high
+        #: Limits u is clipped to (actuator units; infinite without ``output_limits``).
+        self.limits = (low, high)
+        # This controller's own update is a bank of one (``controllers.base``).
+        self._bank = ECPIDUNNBank([self])
+        self.signals = self._bank.signals[0]
 
     def reset(self) -> None:
-        self._u_prev = 0.0
-        self._e_prev = 0.0
-        self._integral = 0.0
-        self._diverged = False
-        self._large = False
-        if self.mode == "paper":
-            self._x[:3] = 0.0
-            self._x[3:6] = self.rho0
-        self.signals[:] = 0.0
+        self._bank.reset()
 
     def update(self, setpoint: float, measurement: float) -> float:
         """Advance one control period and return the control signal u."""
-        e = float(setpoint - measurement)
-        x = self._x
-        kp0, ki0, kd0, dt, inv_dt, inv_tau, tau_over_dt, dt_over_tau = self._constants
-        if self._reference:
-            x[0] = e
-            if -_LARGE < e < _LARGE:
-                rho_p, rho_i, rho_d = self._forward()
-            else:
-                rho_p, rho_i, rho_d = self._quiet_forward()
-            kp = kp0 + rho_p * e
-            ki = ki0 + rho_i * e
-            kd = kd0 + rho_d * e
-            if self._clamp_gains:
-                kp, ki, kd = self._clamp(kp, ki, kd)
-            p = kp * e
-            i = ki * e * dt_over_tau
-            d = kd * tau_over_dt * e
-            u = p + i + d
-            if u > self._high or u < self._low:
-                u = min(max(u, self._low), self._high)
-        else:
-            u_prev = self._u_prev
-            d_eps = e - u_prev
-            x[0] = e
-            x[1] = u_prev
-            x[2] = d_eps
-            if -_LARGE < e < _LARGE and not self._large:
-                rho_p, rho_i, rho_d = self._forward()
-            elif self._diverged:
-                self.signals.fill(_NAN)
-                return _NAN
-            else:
-                rho_p, rho_i, rho_d = self._quiet_forward()
-            x[3] = rho_p  # fed back as the next step's input
-            x[4] = rho_i
-            x[5] = rho_d
-
-            rate = d_eps * inv_dt
-            kp = kp0 + rho_p * rate
-            ki = ki0 + rho_i * rate
-            kd = kd0 + rho_d * rate
-            if self._clamp_gains:
-                kp, ki, kd = self._clamp(kp, ki, kd)
-            ki_tau = ki * inv_tau
-            integral = self._integral + e * dt
-            p = kp * e
-            i = ki_tau * integral
-            d = kd * tau_over_dt * (e - self._e_prev)
-            u = p + i + d
-            high, low = self._high, self._low
-            if u > high or u < low:
-                # Anti-windup: if this step's integration pushes u beyond a limit, take only
-                # the fraction of it that brings u to the limit (none if u was beyond already).
-                held = p + ki_tau * self._integral + d
-                if (u > high and u > held) or (u < low and u < held):
-                    limit = high if u > high else low
-                    integral = self._integral + max(0.0, (limit - held) / (u - held)) * e * dt
-                    i = ki_tau * integral
-                u = min(max(p + i + d, low), high)
-            self._integral = integral
-            self._u_prev = u
-            self._e_prev = e
-            if not (-_LARGE < u < _LARGE and -_LARGE < rho_p < _LARGE
-                    and -_LARGE < rho_i < _LARGE and -_LARGE < rho_d < _LARGE):
-                self._large = True
-                self._diverged = not all(map(math.isfinite, (u, rho_p, rho_i, rho_d)))
-
-        signals = self.signals
-        signals[0] = p
-        signals[1] = i
-        signals[2] = d
-        signals[3] = kp
-        signals[4] = ki
-        signals[5] = kd
-        signals[6] = rho_p
-        signals[7] = rho_i
-        signals[8] = rho_d
-        return u
-
-    def _quiet_forward(self) -> tuple[float, float, float]:
-        with np.errstate(over="ignore", invalid="ignore"):
-            return self._forward()
-
-    def _clamp(self, kp: float, ki: float, kd: float) -> tuple[float, float, float]:
-        lo_p, hi_p, lo_i, hi_i, lo_d, hi_d = self._gain_bounds
-        return (min(max(kp, lo_p), hi_p), min(max(ki, lo_i), hi_i), min(max(kd, lo_d), hi_d))
+        self._setpoint[0] = setpoint
+        self._measurement[0] = measurement
+        return self._bank.update(self._setpoint, self._measurement).item(0)
 
     def __repr__(self) -> str:
         return (f"ECPIDUNN(kp={self.kp}, ki={self.ki}, kd={self.kd}, dt={self.dt}, "
@@ -290,3 +192,173 @@ def _check_gain_limits(gain_limits):
     if len(items) != 3:
         raise ValueError(f"gain_limits must be a (low, high) pair or three pairs, got {gain_limits!r}")
     return tuple(check_limits(f"gain_limits[{k}]", pair) for k, pair in enumerate(items))
+
+
+class ECPIDUNNBank(Bank):
+    """The EC-PIDUNN law for many controllers of one ``bank_group`` at once, each lane
+    with its own gains, tau, rho0, weights and limits (``ECPIDUNN.update`` is a bank of
+    one, so a lane's numbers are those of its controller alone); the networks' forward
+    pass is one stacked matrix product per layer.
+
+    Paper mode (Algorithm 1), per lane: ``d_eps = e - u_prev``; rho = network([e,
+    u_prev, d_eps, rho_prev]); ``K = K0 + rho d_eps/dt``; ``u = Kp e + Ki/tau I + Kd
+    tau/dt (e - e_prev)``, ``I += e dt`` with the optional limits' anti-windup; a lane
+    whose rho or u left (-1e100, 1e100) non-finite stays diverged (nan). Reference mode:
+    rho = LSTM([e, 0, 0, rho0]); ``K = K0 + rho e``; ``u = Kp e + Ki e dt/tau + Kd tau/dt e``.
+    """
+
+    signal_names = ECPIDUNN.signal_names
+
+    def __init__(self, controllers):
+        super().__init__(len(controllers))
+        first = controllers[0]
+        if any(c.bank_group != first.bank_group for c in controllers):
+            raise ValueError("an ECPIDUNN bank takes controllers of one bank_group (mode, network, hidden)")
+        n = self.n
+
+        def column(get):
+            return np.array([get(c) for c in controllers], dtype=float)
+
+        self._kp0, self._ki0, self._kd0 = (column(lambda c, g=g: getattr(c, g)) for g in ("kp", "ki", "kd"))
+        self._dt = column(lambda c: c.dt)
+        self._inv_dt = column(lambda c: 1.0 / c.dt)
+        self._inv_tau = column(lambda c: 1.0 / c.tau)
+        self._tau_over_dt = column(lambda c: c.tau / c.dt)
+        self._dt_over_tau = column(lambda c: c.dt / c.tau)
+        self._low = column(lambda c: c.limits[0])
+        self._high = column(lambda c: c.limits[1])
+        self._clamped_gains = np.array([c.gain_limits is not None for c in controllers])
+        self._any_gain_limits = bool(self._clamped_gains.any())
+        bounds = [c.gain_limits or ((-_INF, _INF),) * 3 for c in controllers]
+        self._gain_low = np.array([[pair[0] for pair in b] for b in bounds])
+        self._gain_high = np.array([[pair[1] for pair in b] for b in bounds])
+        self._rho0 = np.array([c.rho0 for c in controllers])
+        self._reference = first.mode == "reference"
+        if self._reference:
+            # The input [e, 0, 0, rho0] is affine in e: fold rho0 into the first bias.
+            folded = []
+            for c in controllers:
+                kernel, recurrent, bias = c.weights[0]
+                folded.append([(kernel[:1], recurrent, bias + np.asarray(c.rho0) @ kernel[3:6]), *c.weights[1:]])
+            self._x = np.zeros((n, 1, 2))  # [e, 1]
+            self._x[:, 0, 1] = 1.0
+            self._net = ZeroStateLSTMStack(folded, inputs=self._x)
+        else:
+            self._x = np.zeros((n, 1, 7))  # [e, u_prev, d_eps, rho_p, rho_i, rho_d, 1]
+            self._x[:, 0, 6] = 1.0
+            weights = [c.weights for c in controllers]
+            if first.network == "mlp":
+                self._net = DenseStack(weights, activation=first.output_activation, inputs=self._x)
+            else:
+                self._net = ZeroStateLSTMStack(weights, inputs=self._x)
+        self._u_prev, self._e_prev, self._integral = np.zeros(n), np.zeros(n), np.zeros(n)
+        self._large = np.zeros(n, dtype=bool)
+        self._diverged = np.zeros(n, dtype=bool)
+        self._u = np.zeros(n)
+        self._gains = np.zeros((n, 3))
+        self.reset()
+
+    def reset(self) -> None:
+        self._u_prev[:] = 0.0
+        self._e_prev[:] = 0.0
+        self._integral[:] = 0.0
+        self._large[:] = False
+        self._diverged[:] = False
+        if not self._reference:
+            self._x[:, 0, :3] = 0.0
+            self._x[:, 0, 3:6] = self._rho0
+        self.signals[:] = 0.0
+
+    def update(self, setpoints, measurements, observed=None):
+        e = setpoints - measurements
+        x = self._x[:, 0, :]
+        with np.errstate(over="ignore", invalid="ignore"):  # huge inputs: nan is the outcome
+            if self._reference:
+                return self._reference_law(e, x)
+            return self._paper_law(e, x)
+
+    def _gains_of(self, rho: np.ndarray, factor: np.ndarray) -> np.ndarray:
+        """``K = K0 + rho * factor`` per lane, clamped to a lane's gain limits if it has any."""
+        gains = self._gains
+        np.multiply(rho, factor[:, None], gains)
+        gains[:, 0] += self._kp0
+        gains[:, 1] += self._ki0
+        gains[:, 2] += self._kd0
+        if self._any_gain_limits:
+            clamped = np.minimum(np.maximum(gains, self._gain_low), self._gain_high)
+            np.copyto(gains, clamped, where=self._clamped_gains[:, None])
+        return gains
+
+    def _reference_law(self, e: np.ndarray, x: np.ndarray) -> np.ndarray:
+        x[:, 0] = e
+        rho = self._net.forward()
+        gains = self._gains_of(rho, e)
+        kp, ki, kd = gains[:, 0], gains[:, 1], gains[:, 2]
+        p = kp * e
+        i = ki * e * self._dt_over_tau
+        d = kd * self._tau_over_dt * e
+        u = self._u
+        np.add(p, i, u)
+        u += d
+        beyond = (u > self._high) | (u < self._low)
+        if beyond.any():
+            np.copyto(u, np.minimum(np.maximum(u, self._low), self._high), where=beyond)
+        self._record(p, i, d, gains, rho)
+        return u
+
+    def _paper_law(self, e: np.ndarray, x: np.ndarray) -> np.ndarray:
+        u_prev = self._u_prev
+        d_eps = e - u_prev
+        x[:, 0] = e
+        x[:, 1] = u_prev
+        x[:, 2] = d_eps
+        rho = self._net.forward()
+        live = ~self._diverged
+        np.copyto(x[:, 3:6], rho, where=live[:, None])  # fed back as the next step's input
+        gains = self._gains_of(rho, d_eps * self._inv_dt)
+        kp, ki, kd = gains[:, 0], gains[:, 1], gains[:, 2]
+        ki_tau = ki * self._inv_tau
+        integral = self._integral + e * self._dt
+        p = kp * e
+        i = ki_tau * integral
+        d = kd * self._tau_over_dt * (e - self._e_prev)
+        u = self._u
+        np.add(p, i, u)
+        u += d
+        high, low = self._high, self._low
+        above, below = u > high, u < low
+        beyond = above | below
+        if beyond.any():
+            # Anti-windup: if this step's integration pushes u beyond a limit, take only
+            # the fraction of it that brings u to the limit (none if u was beyond already).
+            held = p + ki_tau * self._integral + d
+            pushed = beyond & ((above & (u > held)) | (below & (u < held)))
+            if pushed.any():
+                limit = np.where(above, high, low)
+                fraction = (limit - held) / (u - held)
+                fraction = np.where(fraction > 0.0, fraction, 0.0)  # max(0, f), nan -> 0
+                np.copyto(integral, self._integral + fraction * e * self._dt, where=pushed)
+                np.copyto(i, ki_tau * integral, where=pushed)
+            np.copyto(u, np.minimum(np.maximum(p + i + d, low), high), where=beyond)
+        np.copyto(self._integral, integral, where=live)
+        np.copyto(self._u_prev, u, where=live)
+        np.copyto(self._e_prev, e, where=live)
+        large = ~((-_LARGE < u) & (u < _LARGE) & np.all((-_LARGE < rho) & (rho < _LARGE), axis=1))
+        newly = live & large
+        if newly.any():
+            self._large |= newly
+            self._diverged |= newly & ~(np.isfinite(u) & np.all(np.isfinite(rho), axis=1))
+        self._record(p, i, d, gains, rho)
+        if not live.all():  # a diverged lane gives nan and keeps its state
+            dead = ~live
+            u[dead] = _NAN
+            self.signals[dead] = _NAN
+        return u
+
+    def _record(self, p, i, d, gains, rho) -> None:
+        signals = self.signals
+        signals[:, 0] = p
+        signals[:, 1] = i
+        signals[:, 2] = d
+        signals[:, 3:6] = gains
+        signals[:, 6:9] = rho

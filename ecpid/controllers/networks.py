@@ -88,126 +88,150 @@ def check_weights(weights, network: str, n_in: int, sizes: Sequence[int]) -> lis
     return checked
 
 
-def _augmented(n: int) -> np.ndarray:
-    """A zero vector of n entries followed by the constant 1 that multiplies the bias row."""
-    x = np.zeros(n + 1)
-    x[n] = 1.0
+def _augmented(lanes: int, n: int) -> np.ndarray:
+    """A zero ``(lanes, 1, n + 1)`` buffer whose last entry is the constant 1 that
+    multiplies the bias row."""
+    x = np.zeros((lanes, 1, n + 1))
+    x[:, :, n] = 1.0
     return x
 
 
+#: ``math.tanh`` (the C library's) on each element: the output layers' activations are
+#: the scalar functions the networks were first written with (numpy's own tanh differs
+#: from it in the last bit for about one input in five).
+_libm_tanh = np.frompyfunc(math.tanh, 1, 1)
+
+
 class _Network:
-    """Hidden layers as numpy calls on preallocated buffers, then the 3-unit output layer
-    in Python floats (cheaper than numpy calls on 3 values)."""
+    """Hidden layers as stacked matrix products on preallocated buffers, one network per
+    lane (``lanes`` networks of one shape, each with its own weights)."""
 
     def __init__(self, inputs: np.ndarray):
-        if inputs.dtype != np.float64 or inputs.ndim != 1 or inputs[-1] != 1.0:
-            raise ValueError("inputs must be a 1-D float64 buffer ending with the constant 1")
+        if inputs.dtype != np.float64 or inputs.ndim != 3 or inputs.shape[1] != 1 \
+                or not np.all(inputs[:, 0, -1] == 1.0):
+            raise ValueError("inputs must be a (lanes, 1, n + 1) float64 buffer ending with the constant 1")
         self.inputs = inputs
+        self.lanes = inputs.shape[0]
 
     def _output_layer(self, source: np.ndarray, matrix: np.ndarray, units: int) -> None:
         if units != 3:
             raise ValueError(f"the last layer must have 3 units, got {units}")
-        self._last = (source, matrix, np.zeros(matrix.shape[1]))
+        self._last = (source, matrix, np.zeros((self.lanes, 1, matrix.shape[2])))
+        self.outputs = np.zeros((self.lanes, 3))
 
 
-# Python-float ReLU written so that nan propagates (`x if x > 0 else 0` would give 0), as
-# np.maximum does; np.maximum rather than np.fmax in the hidden layers for the same reason.
+def _stacked(rows: list[np.ndarray]) -> np.ndarray:
+    """Per-lane matrices (each ``(n_in + 1, units)``: kernel over bias) as one array."""
+    return np.ascontiguousarray(np.stack(rows))
+
+
+# ReLU as ``0 if x <= 0 else x``, so that nan propagates and -0.0 becomes 0.0 (the
+# scalar form the networks were first written with); np.maximum in the hidden layers,
+# which also propagates nan.
 
 class DenseStack(_Network):
-    """Dense layers with ReLU hidden activations and a chosen output activation.
+    """Dense layers with ReLU hidden activations and a chosen output activation, one
+    network per lane. ``weights[j]`` is lane j's, as from :func:`init_dense`; ``inputs``
+    is ``(lanes, 1, n_in + 1)``, its last entry 1. ``forward()`` fills and returns
+    ``outputs`` (``(lanes, 3)``)."""
 
-    ``weights`` as from :func:`init_dense`; ``inputs`` has n_in + 1 entries, the last 1.
-    ``forward()`` returns the 3 outputs as Python floats.
-    """
-
-    def __init__(self, weights, *, activation: str, inputs: np.ndarray):
+    def __init__(self, weights: Sequence, *, activation: str, inputs: np.ndarray):
         super().__init__(inputs)
         if activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {ACTIVATIONS}, got {activation!r}")
         self.activation = activation
         self._hidden = []
         source = inputs
-        for kernel, bias in weights[:-1]:
-            buffer = _augmented(kernel.shape[1])
-            hidden = buffer[:-1]
-            self._hidden.append((source, np.vstack([kernel, bias]), hidden, np.zeros_like(hidden)))
+        layers = len(weights[0])
+        for k in range(layers - 1):
+            matrix = _stacked([np.vstack(lane[k]) for lane in weights])
+            buffer = _augmented(self.lanes, matrix.shape[2])
+            hidden = buffer[:, :, :-1]
+            self._hidden.append((source, matrix, hidden))
             source = buffer
-        kernel, bias = weights[-1]
-        self._output_layer(source, np.vstack([kernel, bias]), kernel.shape[1])
+        matrix = _stacked([np.vstack(lane[-1]) for lane in weights])
+        self._output_layer(source, matrix, matrix.shape[2])
 
-    def forward(self) -> tuple[float, float, float]:
-        """Evaluate the network on ``inputs``; return its 3 outputs."""
-        dot = np.dot
-        maximum = np.maximum
-        for source, matrix, hidden, zeros in self._hidden:
-            dot(source, matrix, hidden)
-            maximum(hidden, zeros, out=hidden)
+    def forward(self) -> np.ndarray:
+        """Evaluate every lane's network on ``inputs``; return ``outputs``."""
+        matmul, maximum = np.matmul, np.maximum
+        for source, matrix, hidden in self._hidden:
+            matmul(source, matrix, hidden)
+            maximum(hidden, 0.0, out=hidden)
         source, matrix, z = self._last
-        dot(source, matrix, z)
-        a, b, c = z.tolist()
+        matmul(source, matrix, z)
+        out = self.outputs
+        np.copyto(out, z[:, 0, :])
         activation = self.activation
         if activation == "relu":
-            return (0.0 if a <= 0.0 else a, 0.0 if b <= 0.0 else b, 0.0 if c <= 0.0 else c)
-        if activation == "linear":
-            return (a, b, c)
-        if activation == "tanh":
-            return (math.tanh(a), math.tanh(b), math.tanh(c))
-        return (0.5 + 0.5 * math.tanh(0.5 * a), 0.5 + 0.5 * math.tanh(0.5 * b),
-                0.5 + 0.5 * math.tanh(0.5 * c))
+            np.copyto(out, 0.0, where=out <= 0.0)
+        elif activation == "tanh":
+            out[...] = _libm_tanh(out)
+        elif activation == "sigmoid":
+            out[...] = 0.5 + 0.5 * _libm_tanh(0.5 * out).astype(float)
+        return out
 
 
 class ZeroStateLSTMStack(_Network):
     """Keras LSTM layers (activation ReLU, recurrent activation sigmoid) fed one time step
-    from zero initial state, so each call is a fixed function of its input.
+    from zero initial state, so each call is a fixed function of its input; one network
+    per lane.
 
     With h0 = c0 = 0 the recurrent kernel and forget gate drop out and, as c >= 0,
     ``h = sigmoid(z_i) * sigmoid(z_o) * relu(z_c)``, z = x @ kernel + bias. Each sigmoid is
     computed as (1 + tanh(z/2)) / 2, so one tanh call serves both gates; the halvings and
     the factor 1/4 are folded into the weights (powers of two: exact). ``forward()``
-    returns the last layer's 3 outputs as Python floats.
+    fills and returns ``outputs`` (``(lanes, 3)``, the last layer's h).
     """
 
-    def __init__(self, weights, *, inputs: np.ndarray):
+    def __init__(self, weights: Sequence, *, inputs: np.ndarray):
         super().__init__(inputs)
         self._hidden = []
         source = inputs
         carry = 1.0  # factor the previous layer's output is left scaled by
-        for k, (kernel, _recurrent, bias) in enumerate(weights):
-            units = kernel.shape[1] // 4
-            last = k == len(weights) - 1
-            gate_i, gate_c, gate_o = (slice(g * units, (g + 1) * units) for g in (0, 2, 3))
-            rows = np.vstack([kernel / carry, bias])
-            # Columns z_i/2, z_o/2, z_c: a hidden layer then yields 4 h (undone by the next
-            # layer's kernel / 4); the last one scales z_c by 1/4 (relu is positively
-            # homogeneous) and so yields h itself.
-            matrix = np.hstack([0.5 * rows[:, gate_i], 0.5 * rows[:, gate_o],
-                                (0.25 if last else 1.0) * rows[:, gate_c]])
+        layers = len(weights[0])
+        for k in range(layers):
+            last = k == layers - 1
+            matrices = []
+            for lane in weights:
+                kernel, _recurrent, bias = lane[k]
+                units = kernel.shape[1] // 4
+                gate_i, gate_c, gate_o = (slice(g * units, (g + 1) * units) for g in (0, 2, 3))
+                rows = np.vstack([kernel / carry, bias])
+                # Columns z_i/2, z_o/2, z_c: a hidden layer then yields 4 h (undone by the
+                # next layer's kernel / 4); the last one scales z_c by 1/4 (relu is
+                # positively homogeneous) and so yields h itself.
+                matrices.append(np.hstack([0.5 * rows[:, gate_i], 0.5 * rows[:, gate_o],
+                                           (0.25 if last else 1.0) * rows[:, gate_c]]))
+            matrix = _stacked(matrices)
+            units = matrix.shape[2] // 3
             carry = 4.0
             if last:
                 self._output_layer(source, matrix, units)
                 break
-            z = np.zeros(3 * units)
-            buffer = _augmented(units)
-            self._hidden.append((source, matrix, z, z[:2 * units], np.ones(2 * units),
-                                 z[:units], z[units:2 * units], z[2 * units:], np.zeros(units),
-                                 buffer[:-1]))
+            z = np.zeros((self.lanes, 1, 3 * units))
+            buffer = _augmented(self.lanes, units)
+            self._hidden.append((source, matrix, z, z[:, :, :2 * units], z[:, :, :units],
+                                 z[:, :, units:2 * units], z[:, :, 2 * units:], buffer[:, :, :-1]))
             source = buffer
 
-    def forward(self) -> tuple[float, float, float]:
-        """Evaluate the network on ``inputs``; return its 3 outputs."""
-        dot = np.dot
-        multiply = np.multiply
-        for source, matrix, z, gates, ones, gate_in, gate_out, cell, zeros, hidden in self._hidden:
-            dot(source, matrix, z)
+    def forward(self) -> np.ndarray:
+        """Evaluate every lane's network on ``inputs``; return ``outputs``."""
+        matmul, multiply = np.matmul, np.multiply
+        for source, matrix, z, gates, gate_in, gate_out, cell, hidden in self._hidden:
+            matmul(source, matrix, z)
             np.tanh(gates, gates)
-            np.add(gates, ones, gates)             # 2 sigmoid(z) for the i and o gates
+            np.add(gates, 1.0, gates)             # 2 sigmoid(z) for the i and o gates
             multiply(gate_in, gate_out, gate_in)
-            np.maximum(cell, zeros, out=cell)
+            np.maximum(cell, 0.0, out=cell)
             multiply(gate_in, cell, hidden)        # 4 h
         source, matrix, z = self._last
-        dot(source, matrix, z)
-        i_p, i_i, i_d, o_p, o_i, o_d, c_p, c_i, c_d = z.tolist()
-        tanh = math.tanh
-        return ((1.0 + tanh(i_p)) * (1.0 + tanh(o_p)) * (0.0 if c_p <= 0.0 else c_p),
-                (1.0 + tanh(i_i)) * (1.0 + tanh(o_i)) * (0.0 if c_i <= 0.0 else c_i),
-                (1.0 + tanh(i_d)) * (1.0 + tanh(o_d)) * (0.0 if c_d <= 0.0 else c_d))
+        matmul(source, matrix, z)
+        gates = _libm_tanh(z[:, 0, :6]).astype(float)  # tanh of z_i/2 and z_o/2
+        cell = z[:, 0, 6:9].copy()
+        np.copyto(cell, 0.0, where=cell <= 0.0)
+        out = self.outputs
+        np.add(gates[:, :3], 1.0, out)
+        out *= gates[:, 3:] + 1.0
+        out *= cell
+        return out

@@ -7,8 +7,10 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from ecpid.checks import check_finite, check_limits, check_positive
-from ecpid.controllers.base import Controller
+from ecpid.controllers.base import Bank, Controller
 
 PRESETS = {
     "textbook": dict(derivative_on="error", derivative_filter=0.0, anti_windup="none",
@@ -101,8 +103,9 @@ class PID(Controller):
         self._on_measurement = self.derivative_on == "measurement"
         self._clamping = self.anti_windup == "clamping"
         self._back_gain = self.dt / tracking_time if self.anti_windup == "back_calculation" else 0.0
+        self._setpoint, self._measurement = np.zeros(1), np.zeros(1)
+        self._bank = None
         self._update_limits()
-        self.reset()
 
     def _default_tracking_time(self) -> float:
         kp, ki, kd = abs(self.kp), abs(self.ki), abs(self.kd)
@@ -125,52 +128,24 @@ class PID(Controller):
                                  f"actuator limits {self.actuator_limits}")
         #: Limits u is clipped to (actuator units).
         self.limits = (low, high)
-        self._low, self._high = low, high
+        # This controller's own update is a bank of one (module docstring of base).
+        self._bank = PIDBank([self])
+        self.signals = self._bank.signals[0]
+
+    @classmethod
+    def bank(cls, controllers) -> "PIDBank":
+        """The controllers (PIDs, any options) as one bank, lane j computing exactly
+        what ``controllers[j]`` would."""
+        return PIDBank(controllers)
 
     def reset(self) -> None:
-        self._integral = 0.0      # the integral term i itself (actuator units)
-        self._derivative = 0.0    # the filtered derivative term d
-        self._source_prev = 0.0   # previous derivative source sample
-        self._started = not self.bumpless
-        self.signals[:] = 0.0
+        self._bank.reset()
 
     def update(self, setpoint: float, measurement: float) -> float:
         """Advance one control period and return the control signal u."""
-        y = float(measurement)
-        e = float(setpoint) - y
-        source = -y if self._on_measurement else e
-        if not self._started:
-            self._source_prev = source
-            self._started = True
-        d = self._d_decay * self._derivative + self._d_gain * (source - self._source_prev)
-        self._derivative = d
-        self._source_prev = source
-
-        p = self.kp * e
-        i = self._integral + self._ki_dt * e
-        u = p + i + d
-        high, low = self._high, self._low
-        if u > high or u < low:
-            if self._clamping:
-                # Integrate no further than to where u reaches the limit it exceeds.
-                if u > high and i > self._integral:
-                    i = max(self._integral, high - p - d)
-                elif u < low and i < self._integral:
-                    i = min(self._integral, low - p - d)
-                u = min(max(p + i + d, low), high)
-                self._integral = i
-            else:
-                saturated = min(max(u, low), high)
-                self._integral = i + self._back_gain * (saturated - u)
-                u = saturated
-        else:
-            self._integral = i
-
-        signals = self.signals
-        signals[0] = p
-        signals[1] = i
-        signals[2] = d
-        return u
+        self._setpoint[0] = setpoint
+        self._measurement[0] = measurement
+        return self._bank.update(self._setpoint, self._measurement).item(0)
 
     def __repr__(self) -> str:
         return (f"PID(kp={self.kp}, ki={self.ki}, kd={self.kd}, dt={self.dt}, "
@@ -181,3 +156,101 @@ def _check_bool(name: str, value) -> bool:
     if not isinstance(value, bool):
         raise ValueError(f"{name} must be true or false, got {value!r}")
     return value
+
+
+class PIDBank(Bank):
+    """The PID law for many PIDs at once, each lane with its own gains, filter,
+    anti-windup and limits (``PID.update`` is a bank of one, so a lane's numbers are
+    those of its PID alone). Per lane: ``e = setpoint - y``; derivative source ``-y`` or
+    ``e``; ``d = decay d + gain (source - source_prev)``; ``p = kp e``; ``i = I + ki dt e``;
+    ``u = p + i + d``, and while u is beyond a limit the lane's anti-windup."""
+
+    signal_names = PID.signal_names
+
+    def __init__(self, controllers):
+        super().__init__(len(controllers))
+
+        def column(get, dtype=float):
+            return np.array([get(c) for c in controllers], dtype=dtype)
+
+        self._kp = column(lambda c: c.kp)
+        self._ki_dt = column(lambda c: c._ki_dt)
+        self._d_decay = column(lambda c: c._d_decay)
+        self._d_gain = column(lambda c: c._d_gain)
+        self._back_gain = column(lambda c: c._back_gain)
+        self._low = column(lambda c: c.limits[0])
+        self._high = column(lambda c: c.limits[1])
+        self._on_measurement = column(lambda c: c._on_measurement, bool)
+        self._clamping = column(lambda c: c._clamping, bool)
+        self._bumpless = column(lambda c: c.bumpless, bool)
+        self._any_clamping = bool(self._clamping.any())
+        self._all_clamping = bool(self._clamping.all())
+        self._any_bumpless = bool(self._bumpless.any())
+        n = self.n
+        self._integral = np.zeros(n)     # the integral term i itself (actuator units)
+        self._derivative = np.zeros(n)   # the filtered derivative term d
+        self._source_prev = np.zeros(n)  # previous derivative source sample
+        self._error, self._source, self._p, self._i, self._u = (np.zeros(n) for _ in range(5))
+        self._work = np.zeros(n)
+        self.reset()
+
+    def reset(self) -> None:
+        self._integral[:] = 0.0
+        self._derivative[:] = 0.0
+        self._source_prev[:] = 0.0
+        self._unstarted = self._any_bumpless  # lanes still to take their first source sample
+        self.signals[:] = 0.0
+
+    def update(self, setpoints, measurements, observed=None):
+        e, source, p, i, u, work = self._error, self._source, self._p, self._i, self._u, self._work
+        np.subtract(setpoints, measurements, e)
+        np.negative(measurements, source)
+        np.copyto(source, e, where=~self._on_measurement)
+        if self._unstarted:  # bumpless lanes start the derivative from their first sample
+            np.copyto(self._source_prev, source, where=self._bumpless)
+            self._unstarted = False
+        d = self._derivative
+        np.subtract(source, self._source_prev, work)
+        np.multiply(self._d_gain, work, work)
+        np.multiply(self._d_decay, d, d)
+        np.add(d, work, d)
+        np.copyto(self._source_prev, source)
+        np.multiply(self._kp, e, p)
+        np.multiply(self._ki_dt, e, i)
+        np.add(self._integral, i, i)
+        np.add(p, i, u)
+        np.add(u, d, u)
+        high, low = self._high, self._low
+        above, below = u > high, u < low
+        saturated = above | below
+        if saturated.any():
+            self._saturate(saturated, above, below, p, i, d, u)
+        else:
+            np.copyto(self._integral, i)
+        signals = self.signals
+        signals[:, 0] = p
+        signals[:, 1] = i
+        signals[:, 2] = d
+        return u
+
+    def _saturate(self, saturated, above, below, p, i, d, u) -> None:
+        """The saturated lanes' anti-windup (``PID.update``'s two branches)."""
+        integral, high, low = self._integral, self._high, self._low
+        if self._any_clamping:
+            clamp = saturated & self._clamping
+            # Integrate no further than to where u reaches the limit it exceeds.
+            up = clamp & above & (i > integral)
+            down = clamp & below & (i < integral)
+            if up.any():
+                np.copyto(i, np.maximum(integral, high - p - d), where=up)
+            if down.any():
+                np.copyto(i, np.minimum(integral, low - p - d), where=down)
+            clamped = np.minimum(np.maximum(p + i + d, low), high)
+            np.copyto(u, clamped, where=clamp)
+        if not self._all_clamping:
+            back = saturated & ~self._clamping
+            if back.any():
+                limited = np.minimum(np.maximum(u, low), high)
+                np.copyto(integral, i + self._back_gain * (limited - u), where=back)
+                np.copyto(u, limited, where=back)
+        np.copyto(integral, i, where=~saturated | (saturated & self._clamping))

@@ -1,8 +1,8 @@
-"""Running a scenario: every selected controller in turn on one plant, with its outputs.
+"""Running a scenario: every selected controller on a plant of its own, in lockstep, with its outputs.
 
-``run_scenario`` builds the plant and the controllers once, samples the control grid
-(:class:`~ecpid.sim.loop.Plan`), runs each controller's closed loop from a fresh reset
-(:func:`~ecpid.sim.loop.simulate`), computes its metrics, and, when asked, writes
+``run_scenario`` builds a plant and the controllers per controller, samples the control
+grid once (:class:`~ecpid.sim.plan.Plan`), runs all of them in one closed loop
+(:class:`~ecpid.sim.loop.ClosedLoop`), computes their metrics, and, when asked, writes
 ``results.json`` and streams the Rerun recording. It is the one path a run takes,
 from the CLI, sweeps, tuning, tests and the Python API.
 """
@@ -22,8 +22,9 @@ from ecpid.files import run_folder, write_parquet
 from ecpid.plants import registry as _plants
 from ecpid.recording.recorder import FRAME_RATE, Recorder, check_view
 from ecpid.resources import memory_limit
-from ecpid.sim.loop import Plan, simulate
-from ecpid.sim.results import ControllerRun, Frames, LoopTrace, ScenarioResult
+from ecpid.sim.loop import ClosedLoop, RunSetup
+from ecpid.sim.plan import Plan
+from ecpid.sim.results import Frames, ScenarioResult
 from ecpid.sim.schema import Randomize, Scenario
 from ecpid.sim.seeds import derive_seed
 
@@ -56,13 +57,14 @@ def run_scenario(
     :class:`~ecpid.recording.recorder.Recorder` (``scene``, ``cameras``, ``camera_rate``,
     ``follow``, ...). ``view`` streams the recording live, to a Rerun viewer spawned on
     this machine (``"spawn"``) or at a gRPC URL (``rerun+http://HOST:PORT/proxy``), with
-    or without a file. Each controller is recorded as soon as it finishes. ``progress`` is
-    called with the number of control steps just simulated; with ``frame_rate`` (Hz)
+    or without a file. The controllers run in lockstep, each on a plant of its own, and
+    are recorded when they have all finished. ``progress`` is called with the number of
+    control steps just simulated (summed over the controllers); with ``frame_rate`` (Hz)
     the plant state is captured at least that often (``run.frames``) even without a
-    recording. A Ctrl-C stops the run: the controller in progress keeps its partial
-    traces, the rest do not run, the result says ``interrupted`` and is written at once;
-    the interrupted controller's recording is saved after that, and a second Ctrl-C
-    skips it (``notify`` is told each step, one line). A Ctrl-C before any simulation
+    recording. A Ctrl-C stops the run: every controller keeps its traces up to the same
+    step, the result says ``interrupted`` and is written at once; the recording of what
+    ran is saved after that, and a second Ctrl-C skips the rest of it (``notify`` is told
+    each step, one line). A Ctrl-C before any simulation
     raises KeyboardInterrupt and leaves no folder. A run whose estimated memory
     (:func:`estimate_memory`) exceeds ``memory_limit`` bytes (default
     :func:`ecpid.resources.memory_limit`) is refused before anything is allocated.
@@ -81,8 +83,11 @@ def run_scenario(
                                   argument="recording")
             recording = folder / "recording.rrd"
         params = resolved_model_params(scenario)
-        plant = _plants.make_plant(scenario.model_ref, params, timestep=scenario.timestep,
-                                   backend=scenario.plant, integrator=scenario.physics.integrator)
+        # One plant per controller: the runs advance in lockstep (``sim.loop``).
+        plants = {name: _plants.make_plant(scenario.model_ref, params, timestep=scenario.timestep,
+                                           backend=scenario.plant, integrator=scenario.physics.integrator)
+                  for name in names}
+        plant = plants[names[0]]
         built = {name: _build_controllers(scenario, name) for name in names}
         capture = frame_rate
         if (recording or view is not None) and (recording_options or {}).get("scene", True):
@@ -98,47 +103,47 @@ def run_scenario(
                                 view=view, **(recording_options or {}))
             if recorder.frame_rate is not None:
                 frame_rate = recorder.frame_rate if frame_rate is None else max(frame_rate, recorder.frame_rate)
+        setups = [RunSetup(name, scenario, plants[name], plan, built[name],
+                           None if frame_rate is None else _new_frames(scenario, plants[name], frame_rate))
+                  for name in names]
+        loop = ClosedLoop(setups, progress=progress)
     except BaseException:  # nothing ran: leave no empty folder behind
         if recorder is not None:
             recorder.close()
         _discard_if_empty(folder, recording if recording else None)
         raise
 
-    unrecorded: list[ControllerRun] = []
     try:
         try:
-            for name in names:
-                run = _new_run(scenario, name, plan, plant, built[name])
-                if frame_rate is not None:
-                    run.frames = _new_frames(scenario, plant, frame_rate)
-                result.runs[name] = run
-                try:
-                    simulate(scenario, run, plan, plant, built[name], progress)
-                except KeyboardInterrupt:
-                    run.interrupted = result.interrupted = True
-                compute_metrics(scenario, run)
-                if result.interrupted:  # results first; its recording after them, skippable
-                    unrecorded.append(run)
-                    break
-                if recorder is not None:
-                    recorder.log_run(run)
-        except KeyboardInterrupt:  # between simulations (metrics, a finished run's recording)
+            loop.run()
+        except KeyboardInterrupt:
             result.interrupted = True
-            for run in result.runs.values():
+        for run in loop.runs:  # those still running when Ctrl-C came
+            run.interrupted = result.interrupted and not run.diverged and run.steps_done < loop.n
+            result.runs[run.name] = run
+        try:
+            for run in loop.runs:
+                compute_metrics(scenario, run)
+        except KeyboardInterrupt:  # results first, whatever else is cut short
+            result.interrupted = True
+            for run in loop.runs:
+                run.interrupted = True
                 if not run.metrics:
-                    run.interrupted = True
                     compute_metrics(scenario, run)
         if folder is not None:
             _write_outputs(result, folder, traces)
             if result.interrupted:
                 say(f"interrupted: results saved to {folder / 'results.json'}")
-        if recorder is not None and unrecorded:
-            say("saving the recording of what ran... (Ctrl-C again to skip)")
+        if recorder is not None:
+            if result.interrupted:
+                say("saving the recording of what ran... (Ctrl-C again to skip)")
             try:
-                for run in unrecorded:
+                for run in loop.runs:
                     recorder.log_run(run)
             except KeyboardInterrupt:
-                say("recording: the interrupted controller's part was skipped; the file holds the rest")
+                if not result.interrupted:
+                    raise
+                say("recording: the rest was skipped; the file holds what was recorded before")
     except Exception:
         if folder is not None:  # keep the controllers that finished; the failing one has no metrics
             result.runs = {n: r for n, r in result.runs.items() if r.metrics}
@@ -292,18 +297,6 @@ def controller_spec(scenario: Scenario, controller: str, loop: str) -> dict:
     return spec
 
 
-def _new_run(scenario: Scenario, name: str, plan: Plan, plant, controllers) -> ControllerRun:
-    n = plan.n
-    loops = {}
-    for (loop_name, loop), ctrl in zip(scenario.loops.items(), controllers):
-        internal = ctrl.signal_names
-        loops[loop_name] = LoopTrace(
-            *(np.full(n, np.nan) for _ in range(5)),
-            internals=np.full((n, len(internal)), np.nan),
-            internal_names=tuple(internal), limits=_loop_limits(plant, loop))
-    return ControllerRun(name=name, time=plan.time, loops=loops)
-
-
 def frame_substeps(scenario: Scenario, frame_rate: float) -> int:
     """Physics steps between captured frames: the largest divisor of the control
     substeps that still gives at least ``frame_rate`` frames per second."""
@@ -334,10 +327,3 @@ def _new_frames(scenario: Scenario, plant, frame_rate: float) -> Frames:
     n = -(-scenario.n_control_steps // every) * (scenario.control_substeps // stride) + 1
     return Frames(time=np.full(n, np.nan), qpos=np.zeros((n, len(plant.qpos))),
                   mocap_pos=np.zeros((n, *np.shape(plant.mocap_pos))), substeps=stride, every=every)
-
-
-def _loop_limits(plant, loop) -> tuple[float, float]:
-    low, high = plant.actuator_range(loop.actuator)
-    if loop.limits is not None:
-        low, high = max(low, loop.limits[0]), min(high, loop.limits[1])
-    return float(low), float(high)

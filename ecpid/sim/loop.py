@@ -1,226 +1,461 @@
-"""The per-step closed loop: everything time-dependent sampled before it, nothing
-allocated or looked up by name inside it.
+"""The closed loop: B runs advanced one control step at a time, together.
 
-:class:`Plan` samples setpoints, disturbances and noise on the control grid once, for
-all controllers; :func:`simulate` then only reads sensors, calls the controllers,
-writes the plant's controls and loads, steps it and stores into preallocated traces.
+One implementation serves the runner (controllers decide every loop), the environments
+(an agent decides the loops left to it) and lockstep batches (many runs at once). Each
+run is its own plant (its own ``MjData`` or twin), plan and controllers; the built-in
+controllers of all runs advance as banks (``controllers.base.Bank``: one array
+operation for every lane), a user's class once per controller. A run's numbers never
+depend on what it is batched with.
 
 Timing convention: at control step k (time ``t_k = k * control_period``) the sensors
 are read, the controllers compute ``u_k``, and ``u_k`` is held on the actuators over
-``[t_k, t_{k+1})``.
+``[t_k, t_{k+1})``. One step is :meth:`ClosedLoop.observe` (every loop's signal and the
+observed ones; what a controller sees after sensor delay and noise; an angle loop's
+setpoint on the branch nearest the measurement), :meth:`~ClosedLoop.decide` (the banks,
+and the caller's commands for its loops), :meth:`~ClosedLoop.act` (actuator delay,
+offsets, saturation, the plant's controls) and :meth:`~ClosedLoop.advance` (loads,
+physics, frames, checks). A run that diverges (a controller raised or gave a
+non-finite command; the plant became unstable or insane) stops there; the others go on.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
-from ecpid.sim.schema import (
-    ActuatorDelay, ActuatorNoise, ActuatorOffset, Force, JointTorque, Scenario, SensorDelay,
-    SensorNoise, TargetSetpoint, Torque, Wind,
-)
-from ecpid.sim.seeds import derive_seed
+from ecpid.controllers.base import Each, MultiLoopController
+from ecpid.sim.plan import Plan
+from ecpid.sim.results import ControllerRun, Frames, LoopTrace
+from ecpid.sim.schema import Scenario
 
+_PI = math.pi
 _TWO_PI = 2.0 * math.pi
+#: The series of a loop trace the loop writes every step, in ``ClosedLoop.series`` order.
+SERIES = ("setpoint", "measured", "error", "command", "applied")
 
 
-class Plan:
-    """Everything sampled on the control grid before the loop, shared by all controllers."""
+@dataclass
+class RunSetup:
+    """One run of a batch: its label, validated scenario, plant (reset by the loop), plan,
+    and per loop the object that drives it: a ``Controller``, a ``MultiLoopController``
+    (the same object for every loop it drives) or None for a loop the caller drives
+    (:meth:`ClosedLoop.decide`'s ``commands``); ``frames`` to capture plant states into."""
 
-    def __init__(self, scenario: Scenario, plant):
-        s = scenario
-        n = s.n_control_steps
-        self.n = n
-        self.time = np.arange(n) * s.physics.control_period
-        loops = list(s.loops.values())
-        nl = len(loops)
-        t = self.time
-
-        self.target = None
-        if s.target is not None:
-            rng_t = np.random.default_rng(derive_seed(s.seed, "target"))
-            self.target = np.stack([s.target.lateral.sample(t, rng_t),
-                                    s.target.vertical.sample(t, rng_t)], axis=1)
-        self.setpoint = np.empty((nl, n))
-        for i, loop in enumerate(loops):
-            sp = loop.setpoint
-            if isinstance(sp, TargetSetpoint):
-                column = 0 if sp.axis == "lateral" else 1
-                self.setpoint[i] = np.arctan2(self.target[:, column], plant.target_depth)
-            else:
-                self.setpoint[i] = sp.sample(t, np.random.default_rng(derive_seed(s.seed, "setpoint", str(i))))
-
-        names = list(s.loops)
-        self.sensor_add = np.zeros((nl, n))
-        self.actuator_add = np.zeros((nl, n))
-        self.sensor_delay = [0] * nl
-        self.actuator_delay = [0] * nl
-        self.wind = None
-        # Only the bodies and joints a disturbance names get a column over the grid, so the
-        # plan grows with the duration times what is disturbed, not times the model's size.
-        world_wrench: dict[int, np.ndarray] = {}  # body -> (6, n) world-frame wrench
-        body_frame: list[tuple[int, int, np.ndarray, np.ndarray]] = []  # (body, offset, axis, values)
-        joint_torque: dict[int, np.ndarray] = {}  # dof -> (n,) generalised force
-        for j, d in enumerate(s.disturbances):
-            rng = np.random.default_rng(derive_seed(s.seed, "disturbance", str(j)))
-            if isinstance(d, (SensorNoise, ActuatorNoise)):
-                target = self.sensor_add if isinstance(d, SensorNoise) else self.actuator_add
-                target[names.index(d.loop)] += d.std * rng.standard_normal(n)
-            elif isinstance(d, ActuatorOffset):
-                self.actuator_add[names.index(d.loop)] += d.signal.sample(t, rng)
-            elif isinstance(d, SensorDelay):
-                self.sensor_delay[names.index(d.loop)] += d.steps
-            elif isinstance(d, ActuatorDelay):
-                self.actuator_delay[names.index(d.loop)] += d.steps
-            elif isinstance(d, Wind):
-                direction = np.asarray(d.direction) / np.linalg.norm(d.direction)
-                wind = np.outer(d.signal.sample(t, rng), direction)
-                self.wind = wind if self.wind is None else self.wind + wind
-            elif isinstance(d, JointTorque):
-                dof = plant.joint_dof(d.joint)
-                column = joint_torque.setdefault(dof, np.zeros(n))
-                column += d.signal.sample(t, rng)
-            elif isinstance(d, (Force, Torque)):
-                body = plant.body_index(d.body)
-                offset = 0 if isinstance(d, Force) else 3
-                axis = np.asarray(d.axis, dtype=float)
-                values = d.signal.sample(t, rng)
-                if d.frame == "world":
-                    wrench = world_wrench.setdefault(body, np.zeros((6, n)))
-                    wrench[offset:offset + 3] += np.outer(axis, values)
-                else:
-                    body_frame.append((body, offset, axis, values))
-        used = [b for b, wrench in world_wrench.items() if np.any(wrench)]
-        self.wrench_bodies = np.asarray(sorted(set(used) | {b for b, *_ in body_frame}), dtype=int)
-        # Row k: the (n_bodies, 6) world-frame wrenches to hold during step k.
-        self.world_wrench = np.zeros((n, len(self.wrench_bodies), 6))
-        for i, body in enumerate(self.wrench_bodies):
-            if body in world_wrench:
-                self.world_wrench[:, i] = world_wrench[body].T
-        self.body_frame = body_frame
-        self.joint_dofs = np.asarray(sorted(d for d, column in joint_torque.items() if np.any(column)), dtype=int)
-        self.joint_torque = np.zeros((n, len(self.joint_dofs)))
-        for i, dof in enumerate(self.joint_dofs):
-            self.joint_torque[:, i] = joint_torque[dof]
+    name: str
+    scenario: Scenario
+    plant: object
+    plan: Plan
+    controllers: Sequence
+    frames: Frames | None = None
 
 
-def simulate(scenario: Scenario, run, plan: Plan, plant, controllers: Sequence, progress) -> None:
-    """Run one controller's closed loop on ``plant`` from the scenario's initial state,
-    filling ``run``'s preallocated traces (and ``run.frames``, if any) in place.
+def loop_limits(plant, loop) -> tuple[float, float]:
+    """The range a loop's command is saturated to: its actuator's, narrowed by the loop's
+    ``limits``."""
+    low, high = plant.actuator_range(loop.actuator)
+    if loop.limits is not None:
+        low, high = max(low, loop.limits[0]), min(high, loop.limits[1])
+    return float(low), float(high)
 
-    ``controllers`` holds one built controller per loop, in the scenario's loop order.
-    Stops early, marking ``run`` diverged, on a non-finite command or an unstable or
-    insane plant state; a KeyboardInterrupt passes through with the traces kept.
+
+class _Lanes:
+    """A bank in the loop: where its lanes read and write in the ``(loops, runs)`` arrays."""
+
+    def __init__(self, bank, index: np.ndarray, runs: np.ndarray, loops: list, observed=None):
+        self.bank = bank
+        self.index = index            # flat indices into (loops, runs): (lanes,) or (lanes, m)
+        self.runs = runs              # run of each lane
+        self.loops = loops            # first loop (in loop order) of each lane
+        self.observed = observed      # per lane, readers of its observed signals (multi-loop)
+        shape = index.shape
+        self.setpoints, self.measurements = np.zeros(shape), np.zeros(shape)
+        self.observations = None if observed is None else np.zeros((shape[0], len(observed[0])))
+        self.each = isinstance(bank, Each)
+
+
+class ClosedLoop:
+    """B runs (``setups``) of scenarios with the same control grid and loops, in lockstep.
+
+    ``runs`` are their :class:`~ecpid.sim.results.ControllerRun` (traces filled as the
+    loop goes). :meth:`run` runs every step with the controllers deciding; an
+    environment calls :meth:`observe`, :meth:`decide` (with its agent's commands),
+    :meth:`act` and :meth:`advance` itself. ``progress(n)`` is told the control steps
+    just simulated (summed over runs).
     """
-    s = scenario
-    plant.reset(**s.initial)
 
-    loop_names = list(s.loops)
-    readers, act_index, lows, highs, traces, angle = [], [], [], [], [], []
-    for name, ctrl in zip(loop_names, controllers):
-        loop = s.loops[name]
-        trace = run.loops[name]
-        ctrl.set_actuator_limits(*trace.limits)
-        readers.append(plant.reader(loop.measure))
-        act_index.append(plant.actuator_index(loop.actuator))
-        lows.append(trace.limits[0])
-        highs.append(trace.limits[1])
-        traces.append(trace)
-        angle.append(loop.angle)
-    ctrls = list(controllers)
+    def __init__(self, setups: Sequence[RunSetup], *, progress: Callable[[int], None] | None = None):
+        self.setups = list(setups)
+        first = self.setups[0].scenario
+        self.loop_names = list(first.loops)
+        self.n = first.n_control_steps
+        self.dt = first.physics.control_period
+        self.nsub = first.control_substeps
+        for setup in self.setups:
+            s = setup.scenario
+            if (list(s.loops) != self.loop_names or s.n_control_steps != self.n
+                    or s.physics.control_period != self.dt or s.control_substeps != self.nsub):
+                raise ValueError(f"run '{setup.name}' of {s.name} has another control grid or other "
+                                 "loops: runs of one batch share both")
+        self.B = B = len(self.setups)
+        L = len(self.loop_names)
+        n = self.n
+        self.progress = progress
+        self.time = self.setups[0].plan.time
+        loops = [first.loops[name] for name in self.loop_names]
+        self.angle = [loop.angle for loop in loops]
 
-    nsub = s.control_substeps
-    frames = run.frames
-    if frames is not None:
-        chunk = frames.substeps
-        chunks = nsub // chunk
-    ctrl_array = plant.ctrl
-    xfrc, qfrc, plant_wind = plant.xfrc_applied, plant.qfrc_applied, plant.wind
-    bodies, joint_dofs, wind = plan.wrench_bodies, plan.joint_dofs, plan.wind
-    step, unstable, insane, body_rotation = plant.step, plant.unstable, plant.insane, plant.body_rotation
-    set_target = plant.set_target if plan.target is not None else None
-    report_every = max(1, plan.n // 200)
-    loops = list(zip(range(len(loop_names)), ctrls, readers, act_index, lows, highs, traces, angle,
-                     plan.sensor_delay, plan.actuator_delay))
-    setpoints, sensor_add, actuator_add = plan.setpoint, plan.sensor_add, plan.actuator_add
-    started = time.perf_counter()
-    reported = 0
-    try:
-        for k in range(plan.n):
-            if set_target is not None:
-                set_target(plan.target[k, 0], plan.target[k, 1])
-            for i, ctrl, read, act, low, high, trace, is_angle, s_delay, a_delay in loops:
-                y = read()
-                trace.measured[k] = y
-                seen = (trace.measured[k - s_delay] if k >= s_delay else trace.measured[0]) + sensor_add[i, k]
-                sp = setpoints[i, k]
-                if is_angle:  # pursue the setpoint's branch nearest the measurement
-                    error = math.pi - ((math.pi - (sp - y)) % _TWO_PI)
-                    trace.setpoint[k] = y + error
-                    sp = seen + (math.pi - ((math.pi - (sp - seen)) % _TWO_PI))
+        for setup in self.setups:
+            setup.plant.reset(**setup.scenario.initial)
+        # Traces: one (loops, runs, steps) block per series; each run's LoopTrace is a view.
+        self.series = {s: np.full((L, B, n), np.nan) for s in SERIES}
+        limits = np.array([[loop_limits(setup.plant, setup.scenario.loops[name]) for setup in self.setups]
+                           for name in self.loop_names]).reshape(L, B, 2)
+        self.low, self.high = np.ascontiguousarray(limits[..., 0]), np.ascontiguousarray(limits[..., 1])
+        self.lanes, self.external = self._banks()
+        self._pending: list[tuple[int, int]] = []  # (run, loop) stopped by a controller this step
+        self.runs = []
+        for b, setup in enumerate(self.setups):
+            traces = {}
+            for l, name in enumerate(self.loop_names):
+                internals, names = self._internals_of(l, b)
+                traces[name] = LoopTrace(*(self.series[s][l, b] for s in SERIES), internals=internals,
+                                         internal_names=names, limits=(float(self.low[l, b]), float(self.high[l, b])))
+            run = ControllerRun(name=setup.name, time=self.time, loops=traces)
+            run.frames = setup.frames
+            self.runs.append(run)
+
+        plans = [setup.plan for setup in self.setups]
+        shared = all(p is plans[0] for p in plans)
+
+        def grid(get):  # (steps, loops, runs): one plan's arrays broadcast, or each run's stacked
+            if shared:
+                return np.broadcast_to(get(plans[0]).T[:, :, None], (n, L, B))
+            return np.ascontiguousarray(np.stack([get(p).T for p in plans], axis=2))
+
+        self._setpoint = grid(lambda p: p.setpoint)
+        self._sensor_add = grid(lambda p: p.sensor_add)
+        self._actuator_add = grid(lambda p: p.actuator_add)
+        rows = np.arange(L * B).reshape(L, B) * n  # flat index of (l, b, 0) in a series block
+        sensor = np.array([p.sensor_delay for p in plans], dtype=np.int64).T  # (L, B)
+        actuator = np.array([p.actuator_delay for p in plans], dtype=np.int64).T
+        self._sensor_delay = (rows, sensor) if sensor.any() else None
+        self._actuator_delay = (rows, actuator) if actuator.any() else None
+        self._angle_rows = [l for l, a in enumerate(self.angle) if a]
+
+        # Per run, what the plant side of a step needs, bound once.
+        self._readers = [self.setups[b].plant.reader(self.setups[b].scenario.loops[name].measure)
+                         for name in self.loop_names for b in range(B)]
+        self._ctrl = []
+        for b, setup in enumerate(self.setups):
+            plant, s = setup.plant, setup.scenario
+            self._ctrl.append((plant.ctrl, [plant.actuator_index(s.loops[name].actuator) for name in self.loop_names]))
+        self._plant_steps = [self._plant_step(b) for b in range(B)]
+        self._targets = [(setup.plant.set_target, setup.plan.target) for setup in self.setups
+                         if setup.plan.target is not None]
+
+        # Step buffers, (loops, runs), and their flat views for the banks' gathers.
+        self.measured = np.zeros((L, B))
+        self.seen = np.zeros((L, B))            # what a controller sees of each loop
+        self.setpoint = np.zeros((L, B))        # the setpoint a controller pursues
+        self.error = np.zeros((L, B))
+        self.commands = np.zeros((L, B))
+        self.applied = np.zeros((L, B))
+        self._flat = {name: getattr(self, name).reshape(-1) for name in ("seen", "setpoint", "commands")}
+        self._y = self.measured.reshape(-1)
+        self.k = 0
+        self.active = list(range(B))
+        self._live = np.ones(B, dtype=bool)
+        self._valid_until = [n] * B  # per run: steps after this index hold nothing
+        self._started = None
+        self._reported = 0
+        self._report_every = max(1, n // 200)
+        self.wall_time_s = 0.0
+
+    # -- building ----------------------------------------------------------------
+
+    def _banks(self):
+        """Group every run's controllers into banks; return the lanes and the flat indices
+        of the loops the caller drives."""
+        B, L = self.B, len(self.loop_names)
+        groups: dict = {}
+        external = []
+        seen_multi: set[int] = set()
+        for b, setup in enumerate(self.setups):
+            s = setup.scenario
+            for l, (name, controller) in enumerate(zip(self.loop_names, setup.controllers)):
+                if controller is None:
+                    external.append(l * B + b)
+                    continue
+                low, high = self.low[l, b], self.high[l, b]
+                if isinstance(controller, MultiLoopController):
+                    if id(controller) in seen_multi:
+                        continue
+                    seen_multi.add(id(controller))
+                    driven = [self.loop_names.index(d) for d in controller.drives]
+                    controller.set_actuator_limits([(self.low[j, b], self.high[j, b]) for j in driven])
+                    plant = setup.plant
+                    readers = [plant.reader(signal) for signal in controller.observe]
+                    key = ("multi", type(controller), getattr(controller, "bank_group", None),
+                           tuple(driven), len(readers))
+                    groups.setdefault(key, []).append((controller, [j * B + b for j in driven], b, driven[0], readers))
                 else:
-                    error = sp - y
-                    trace.setpoint[k] = sp
-                trace.error[k] = error
-                try:  # free in Python 3.11 unless raised
-                    u = ctrl.update(sp, seen)
-                    trace.command[k] = u
-                    trace.internals[k] = ctrl.signals
-                    finite = math.isfinite(u)
-                except Exception as error:  # a controller's bug ends its own run, not the scenario
-                    _diverge(run, k, f"loop '{loop_names[i]}': controller update raised "
-                                     f"{type(error).__name__}: {error}")
-                    return
-                if not finite:
-                    _diverge(run, k, f"loop '{loop_names[i]}': controller output is not finite ({u})")
-                    return
-                if a_delay:
-                    u = trace.command[k - a_delay] if k >= a_delay else 0.0
-                u += actuator_add[i, k]
-                u = low if u < low else high if u > high else u
-                trace.applied[k] = u
-                ctrl_array[act] = u
+                    controller.set_actuator_limits(low, high)
+                    key = ("siso", type(controller), getattr(controller, "bank_group", None))
+                    groups.setdefault(key, []).append((controller, l * B + b, b, l, None))
+        lanes = []
+        for (kind, cls, _group, *_), members in groups.items():
+            controllers = [m[0] for m in members]
+            bank = cls.bank(controllers) if hasattr(cls, "bank") else Each(controllers, multi=kind == "multi")
+            index = np.array([m[1] for m in members], dtype=np.int64)
+            observed = [m[4] for m in members] if kind == "multi" else None
+            lanes.append(_Lanes(bank, index, np.array([m[2] for m in members]), [m[3] for m in members], observed))
+        self._lane_of: dict[int, tuple[_Lanes, int]] = {}  # flat (loop, run) -> its bank and lane
+        for entry in lanes:
+            entry.internals = np.full((self.n, entry.bank.n, len(entry.bank.signal_names)), np.nan)
+            for j, flat in enumerate(entry.index.reshape(entry.bank.n, -1)):
+                for f in flat:
+                    self._lane_of[int(f)] = (entry, j)
+        return lanes, np.array(external, dtype=np.int64)
+
+    def _internals_of(self, l: int, b: int):
+        """The internals trace of loop l of run b (a view of its bank's block; a
+        multi-loop controller's on every loop it drives) and the signal names."""
+        found = self._lane_of.get(l * self.B + b)
+        if found is None:  # a loop the caller drives has no internals
+            return np.full((self.n, 0), np.nan), ()
+        entry, j = found
+        return entry.internals[:, j, :], tuple(entry.bank.signal_names)
+
+    def _plant_step(self, b: int):
+        """Run b's plant side of a step: loads, physics (and frames), as one callable."""
+        setup = self.setups[b]
+        plant, plan, frames, nsub = setup.plant, setup.plan, setup.frames, self.nsub
+        step = plant.step
+        xfrc, qfrc, wind = plant.xfrc_applied, plant.qfrc_applied, plant.wind
+        bodies, dofs = plan.wrench_bodies, plan.joint_dofs
+        body_rotation = plant.body_rotation
+        loaded = len(bodies) or len(dofs) or plan.wind is not None
+
+        def loads(k: int) -> None:
             if len(bodies):
                 xfrc[bodies] = plan.world_wrench[k]
                 for body, offset, axis, values in plan.body_frame:
                     xfrc[body, offset:offset + 3] += body_rotation(body) @ (axis * values[k])
-            if len(joint_dofs):
-                qfrc[joint_dofs] = plan.joint_torque[k]
-            if wind is not None:
-                plant_wind[:] = wind[k]
-            if frames is None or k % frames.every:
+            if len(dofs):
+                qfrc[dofs] = plan.joint_torque[k]
+            if plan.wind is not None:
+                wind[:] = plan.wind[k]
+
+        if frames is None:
+            if not loaded:
+                return lambda k: step(nsub)
+            return lambda k: (loads(k), step(nsub))
+        chunk = frames.substeps
+        chunks = nsub // chunk
+
+        def with_frames(k: int) -> None:
+            if loaded:
+                loads(k)
+            if k % frames.every:
                 step(nsub)
-            else:
-                for _ in range(chunks):
-                    j = frames.count
-                    frames.time[j] = plant.time
-                    frames.qpos[j] = plant.qpos
-                    frames.mocap_pos[j] = plant.mocap_pos
-                    frames.count = j + 1
-                    step(chunk)
+                return
+            for _ in range(chunks):
+                j = frames.count
+                frames.time[j] = plant.time
+                frames.qpos[j] = plant.qpos
+                frames.mocap_pos[j] = plant.mocap_pos
+                frames.count = j + 1
+                step(chunk)
+        return with_frames
+
+    # -- one step ------------------------------------------------------------------
+
+    @property
+    def done(self) -> bool:
+        """Every run has finished or stopped."""
+        return self.k >= self.n or not self.active
+
+    def observe(self) -> None:
+        """Read the plants at step k: every loop's signal, what the controllers see, the
+        setpoints they pursue and the errors (into the traces), the observed signals."""
+        k = self.k
+        if self._started is None:
+            self._started = time.perf_counter()
+        for set_target, target in self._targets:
+            set_target(target.item(k, 0), target.item(k, 1))
+        y, seen, sp, error = self.measured, self.seen, self.setpoint, self.error
+        self._y[:] = [read() for read in self._readers]
+        if len(self.active) < self.B:  # a stopped run's controllers compute on zeros, unused
+            y[:, ~self._live] = 0.0
+        series = self.series
+        series["measured"][:, :, k] = y
+        if self._sensor_delay is None:
+            np.copyto(seen, y)
+        else:
+            rows, delay = self._sensor_delay
+            np.take(series["measured"], rows + np.maximum(k - delay, 0), out=seen)
+        np.add(seen, self._sensor_add[k], seen)
+        planned = self._setpoint[k]
+        np.subtract(planned, y, error)
+        np.copyto(sp, planned)
+        series["setpoint"][:, :, k] = planned
+        for l in self._angle_rows:  # pursue the setpoint's branch nearest the measurement
+            error[l] = _PI - np.remainder(_PI - error[l], _TWO_PI)
+            series["setpoint"][l, :, k] = y[l] + error[l]
+            sp[l] = seen[l] + (_PI - np.remainder(_PI - (planned[l] - seen[l]), _TWO_PI))
+        series["error"][:, :, k] = error
+        for entry in self.lanes:
+            if entry.observed is not None:
+                obs = entry.observations
+                for j, readers in enumerate(entry.observed):
+                    obs[j] = [read() for read in readers]
+
+    def decide(self, commands=None) -> None:
+        """Every bank computes its lanes' commands; ``commands`` (one per loop the caller
+        drives, flat in (loop, run) order: ``external``) fills the others. A run whose
+        controller raised or gave a non-finite command diverges."""
+        k = self.k
+        u = self.commands
+        failures: dict[int, tuple[int, str]] = {}  # run -> (first failing loop, why)
+        if len(self.external):
+            self._flat["commands"][self.external] = commands
+        with np.errstate(all="ignore"):  # a diverging lane's arithmetic: its nan is checked below
+            for entry in self.lanes:
+                self._update_bank(entry, k, failures)
+        self.series["command"][:, :, k] = u
+        finite = np.isfinite(u)
+        if not finite.all():
+            for b in self.active:
+                bad = np.nonzero(~finite[:, b])[0]
+                if bad.size and (b not in failures or failures[b][0] > bad[0]):
+                    l = int(bad[0])
+                    failures[b] = (l, f"controller output is not finite ({u[l, b]})")
+        for b, (l, message) in sorted(failures.items()):
+            if self._live[b]:
+                self._stop_at_controller(b, k, l, f"loop '{self.loop_names[l]}': {message}")
+
+    def _update_bank(self, entry: _Lanes, k: int, failures: dict) -> None:
+        flat = self._flat
+        np.take(flat["setpoint"], entry.index, out=entry.setpoints)
+        np.take(flat["seen"], entry.index, out=entry.measurements)
+        bank = entry.bank
+        if entry.each:
+            out = bank.update(entry.setpoints, entry.measurements, entry.observations,
+                              live=self._live[entry.runs])
+            for j, message in bank.errors.items():
+                failures.setdefault(int(entry.runs[j]), (entry.loops[j], message))
+        else:
+            out = bank.update(entry.setpoints, entry.measurements, entry.observations)
+        flat["commands"][entry.index] = out
+        entry.internals[k] = bank.signals
+
+    def act(self) -> None:
+        """Actuator delay, offsets and saturation; write every live run's controls."""
+        k = self.k
+        a = self.applied
+        if self._actuator_delay is None:
+            np.copyto(a, self.commands)
+        else:
+            rows, delay = self._actuator_delay
+            past = np.take(self.series["command"], rows + np.maximum(k - delay, 0))
+            np.copyto(a, np.where(delay == 0, self.commands, np.where(k >= delay, past, 0.0)))
+        np.add(a, self._actuator_add[k], a)
+        np.maximum(a, self.low, out=a)
+        np.minimum(a, self.high, out=a)
+        self.series["applied"][:, :, k] = a
+        for b, l in self._pending:  # a run stopped in loop l: nothing of loop l or later is applied
+            self.series["applied"][l:, b, k] = np.nan
+        self._pending.clear()
+        for b in self.active:
+            ctrl, indices = self._ctrl[b]
+            for l, i in enumerate(indices):
+                ctrl[i] = a.item(l, b)
+
+    def advance(self) -> None:
+        """Step every live run's plant over the control period and check it; k += 1."""
+        k = self.k
+        stopped = []
+        for b in self.active:
+            self._plant_steps[b](k)
+            run = self.runs[b]
             run.steps_done = k + 1
-            reason = unstable() or insane()
+            plant = self.setups[b].plant
+            reason = plant.unstable() or plant.insane()
             if reason is not None:
                 _diverge(run, k + 1, reason)
-                return
-            if progress is not None and (k + 1) % report_every == 0:
-                progress(report_every)
-                reported += report_every
-    finally:
-        if frames is not None and frames.count < len(frames.time):  # the state the run ended in
-            j = frames.count
-            frames.time[j], frames.qpos[j], frames.mocap_pos[j] = plant.time, plant.qpos, plant.mocap_pos
-            frames.count = j + 1
-        run.wall_time_s = time.perf_counter() - started
-        plant.clear_loads()
-        if progress is not None:  # the rest of this controller's share, even if it stopped early
-            progress(plan.n - reported)
+                self._valid_until[b] = k + 1
+                stopped.append(b)
+        self.k = k + 1
+        for b in stopped:
+            self._drop(b)
+        if self.progress is not None and self.k % self._report_every == 0:
+            self.progress(self._report_every * len(self.active))
+            self._reported += self._report_every * len(self.active)
+
+    def run(self) -> None:
+        """Every step until each run has finished or stopped (the controllers decide every
+        loop); a KeyboardInterrupt passes through with the traces kept."""
+        try:
+            while not self.done:
+                self.observe()
+                self.decide()
+                self.act()
+                self.advance()
+        finally:
+            self.finish()
+
+    def finish(self) -> None:
+        """Close the runs: what was not simulated is NaN, frames hold the last state,
+        loads are cleared, the wall time shared out and the progress completed."""
+        elapsed = time.perf_counter() - self._started if self._started is not None else 0.0
+        self.wall_time_s = elapsed
+        for b, (setup, run) in enumerate(zip(self.setups, self.runs)):
+            # A stopped run's rows after its last step hold nothing (a Ctrl-C can come
+            # between two runs' plant steps: each keeps the steps it completed).
+            end = self._valid_until[b] if run.diverged else run.steps_done
+            if end < self.n:
+                for block in self.series.values():
+                    block[:, b, end:] = np.nan
+                for entry in self.lanes:
+                    entry.internals[end:, entry.runs == b] = np.nan
+            frames = run.frames
+            if frames is not None and frames.count < len(frames.time):  # the state the run ended in
+                plant = setup.plant
+                j = frames.count
+                frames.time[j], frames.qpos[j], frames.mocap_pos[j] = plant.time, plant.qpos, plant.mocap_pos
+                frames.count = j + 1
+            run.wall_time_s = elapsed / self.B
+            setup.plant.clear_loads()
+        if self.progress is not None:  # the rest of the batch's share, even if runs stopped early
+            self.progress(self.n * self.B - self._reported)
+            self._reported = self.n * self.B
+
+    # -- stopping ------------------------------------------------------------------
+
+    def _stop_at_controller(self, b: int, k: int, l: int, reason: str) -> None:
+        """Run b diverges at step k in loop l: nothing of loop l is applied, and the later
+        loops of step k were never reached."""
+        _diverge(self.runs[b], k, reason)
+        for name in ("setpoint", "measured", "error", "command"):
+            self.series[name][l + 1:, b, k] = np.nan
+        self._pending.append((b, l))
+        for entry in self.lanes:
+            for j in np.nonzero(entry.runs == b)[0]:
+                if entry.loops[j] > l:
+                    entry.internals[k, j] = np.nan
+        self._valid_until[b] = k + 1
+        self._drop(b)
+
+    def _drop(self, b: int) -> None:
+        self._live[b] = False
+        self.active = [r for r in self.active if r != b]
 
 
-def _diverge(run, k: int, reason: str) -> None:
+def _diverge(run: ControllerRun, k: int, reason: str) -> None:
     run.diverged = True
     run.diverged_at = float(k) * float(run.time[1] - run.time[0]) if len(run.time) > 1 else 0.0
     run.reason = reason

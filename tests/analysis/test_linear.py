@@ -30,9 +30,9 @@ def test_pid_system_is_the_controller_below_its_limits(preset):
     pid = PID(2.9, 1.5, 3.5, dt=0.01, preset=preset)
     pid.reset()
     if preset == "fair":
-        pid.update(0.0, 0.0)  # bumpless start: the first derivative sample is the state's 0
-        pid.reset()
-        pid._started = True  # state-space starts with e_prev = 0, like this
+        # Bumpless start: the first update takes its derivative sample (0) and leaves every
+        # term 0, so the PID starts as the state space does, from e_prev = 0.
+        pid.update(0.0, 0.0)
     expected = np.array([pid.update(0.0, -e) for e in errors])
     system = linear.pid_system(pid.kp, pid.ki, pid.kd, pid.dt, pid.derivative_filter)
     np.testing.assert_allclose(_simulate(system, errors), expected, rtol=1e-12, atol=1e-13)

@@ -41,17 +41,21 @@ def test_ctrl_c_saves_results_first_and_a_second_ctrl_c_skips_only_the_recording
     # behaviour (146-225 s of rendering before anything was saved).
     assert _wait_for(lambda: (folder / "results.json").exists(), 10) < 3.0
     time.sleep(0.5)
-    proc.send_signal(signal.SIGINT)  # skip the recording of the interrupted controller
+    proc.send_signal(signal.SIGINT)  # skip the rest of the recording
     started = time.monotonic()
     stdout, stderr = proc.communicate(timeout=30)
     assert time.monotonic() - started < 5
     assert proc.returncode == 130, stderr
     assert "saving the recording of what ran... (Ctrl-C again to skip)" in stderr
-    assert "part was skipped" in stderr and "Traceback" not in stderr
+    assert "the rest was skipped" in stderr and "Traceback" not in stderr
     results = json.loads((folder / "results.json").read_text())
-    assert results["interrupted"] and results["controllers"]["pid"]["interrupted"]
-    assert 0 < results["controllers"]["pid"]["steps"] < 360000
-    assert list(results["controllers"]) == ["pid"]  # the others did not run
+    # The controllers run in lockstep: each one still running stopped at the same step
+    # (Algorithm 1 diverged long before, and says so).
+    runs = results["controllers"]
+    running = [r for r in runs.values() if not r["diverged"]]
+    assert results["interrupted"] and all(r["interrupted"] for r in running) and len(running) == 5
+    assert len({r["steps"] for r in running}) == 1 and 0 < runs["pid"]["steps"] < 360000
+    assert runs["ecpidunn"]["diverged"] and not runs["ecpidunn"]["interrupted"]
     assert (folder / "recording.rrd").read_bytes()[:4] == b"RRF2"
 
 

@@ -222,7 +222,7 @@ def test_an_unwritable_output_folder_is_found_before_simulating(short_scenario, 
     def must_not_run(*args, **kwargs):
         raise AssertionError("simulated before checking the output folder")
 
-    monkeypatch.setattr(ecpid.experiment.runner, "simulate", must_not_run)
+    monkeypatch.setattr(ecpid.experiment.runner, "ClosedLoop", must_not_run)
     blocker = tmp_path / "not_a_folder"
     blocker.write_text("")
     with pytest.raises(ConfigError, match="not writable"):
