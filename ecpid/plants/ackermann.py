@@ -13,7 +13,7 @@ import numpy as np
 
 from ecpid.angles import wrap_to_pi
 from ecpid.plants.base import Parameter, Plant
-from ecpid.plants.tyres import COMMONROAD_TYRE, magic_formula
+from ecpid.plants.tyres import COMMONROAD_TYRE, SENSOR_BLOCK, coefficients, tyre_step
 
 XML = "ackermann_car.xml"
 
@@ -89,7 +89,7 @@ BODY_HALF_WIDTH = 0.68  # m, narrower than the track so the wheels show
 
 SUSPENSION_TRAVEL = 0.15  # m, bump and droop stops either side of the static position
 SLIP_SPEED_FLOOR = 1.0  # m/s, least speed dividing the slips (standstill, see design.md)
-TYRE_SENSOR_BLOCK = 11  # sensor values per wheel: patch x axis, y axis, velocity, spin, load
+TYRE_SENSOR_BLOCK = SENSOR_BLOCK  # sensor values per wheel: patch x axis, y axis, velocity, spin, load
 GRAVITY = 9.81  # m/s^2, MuJoCo's default
 SETTLE_TIME = 3.0  # s, for the car on its suspension to come to rest
 
@@ -359,6 +359,7 @@ class CarPlant(Plant):
         }
         self._yaw_last = 0.0
         self._heading = 0.0
+        self._previous_along = np.zeros(4)
         self._tyres = self.params["tyre_model"] == "magic_formula"
         if self._tyres:
             self._bind_tyres()
@@ -386,49 +387,23 @@ class CarPlant(Plant):
             range(ctrl0, ctrl0 + 12))
         self._tyre_ctrl = d.ctrl[ctrl0 : ctrl0 + 12]
         self._spin_damping = m.actuator_biasprm[ctrl0 + 2 : ctrl0 + 12 : 3, 2]  # a view
-        self._tyre_forces = magic_formula(COMMONROAD_TYRE, self.params["tire_friction"])
-        self._slip_radius = self.params["wheel_radius"]
+        self._tyre_set = coefficients(COMMONROAD_TYRE)
+        self._tyre_settings = np.array([self.params["tire_friction"], self.params["wheel_radius"],
+                                        SLIP_SPEED_FLOOR])
 
     def step(self, nstep: int) -> None:
-        """Advance ``nstep`` physics steps; the Magic Formula tyres act at each one."""
+        """Advance ``nstep`` physics steps; the Magic Formula tyres act at each one
+        (``tyres.tyre_step``, compiled, between ``mj_step1`` and ``mj_step2``)."""
         if not self._tyres:
             mujoco.mj_step(self.model, self.data, nstep=nstep)
             return
         m, d = self.model, self.data
-        step1, step2 = mujoco.mj_step1, mujoco.mj_step2
-        inputs, ctrl, damping = self._tyre_inputs, self._tyre_ctrl, self._spin_damping
-        forces, r, floor = self._tyre_forces, self._slip_radius, SLIP_SPEED_FLOOR
-        sqrt, atan, asin = math.sqrt, math.atan, math.asin
-        out, previous = [0.0] * 12, self._previous_along
+        step1, step2, tyres = mujoco.mj_step1, mujoco.mj_step2, tyre_step
+        inputs, tyre_set, settings = self._tyre_inputs, self._tyre_set, self._tyre_settings
+        ctrl, damping, previous = self._tyre_ctrl, self._spin_damping, self._previous_along
         for _ in range(nstep):
             step1(m, d)  # positions, velocities and their sensors, at this state
-            values = inputs.tolist()
-            for w in range(4):
-                o = TYRE_SENSOR_BLOCK * w
-                hx, hy, _, _, _, yz, vx, vy, _, spin, load = values[o : o + TYRE_SENSOR_BLOCK]
-                # Road-plane heading of the wheel; patch velocity along and across it.
-                n = sqrt(hx * hx + hy * hy)
-                ex, ey = hx / n, hy / n
-                along = vx * ex + vy * ey
-                across = vy * ex - vx * ey
-                speed = abs(along)
-                if speed < floor:
-                    speed = floor
-                fl, ft, dfl = forces((spin * r - along) / speed, atan(across / speed), asin(yz), load)
-                # Spin torque of the patch force on the wheel, and its slope in the spin
-                # rate: MuJoCo integrates that damping implicitly (the stiff wheel mode).
-                # The slip also moves with the patch speed, by -slope/r per m/s: its
-                # change over the last step stands in for this one's.
-                slope = -r * r * n * dfl / speed
-                if slope > 0.0:  # past the peak: left explicit
-                    slope = 0.0
-                k = 3 * w
-                out[k] = fl * ex - ft * ey
-                out[k + 1] = fl * ey + ft * ex
-                out[k + 2] = -r * n * fl - slope * (spin + (along - previous[w]) / r)
-                damping[w] = slope
-                previous[w] = along
-            ctrl[:] = out
+            tyres(inputs, tyre_set, settings, ctrl, damping, previous)
             step2(m, d)
 
     def hidden_state(self) -> np.ndarray:
@@ -443,7 +418,7 @@ class CarPlant(Plant):
         """Set the tyres' memory (after any ``mj_forward``, which recomputes the loads)."""
         if self._tyres:
             values = np.asarray(values, dtype=float)
-            self._previous_along = values[:4].tolist()
+            self._previous_along[:] = values[:4]
             self._loads[:] = values[4:]
 
     def _settle(self) -> None:
@@ -480,7 +455,7 @@ class CarPlant(Plant):
         c, s = math.cos(heading), math.sin(heading)
         level = speed / ((1.0 - 2.0 * (qy * qy + qz * qz)) * c + 2.0 * (qx * qy + qw * qz) * s)
         data.qvel[v : v + 3] = (level * c, level * s, 0.0)
-        self._previous_along = [speed] * 4  # each patch's forward speed a step earlier (m/s)
+        self._previous_along[:] = speed  # each patch's forward speed a step earlier (m/s)
         if self._tyres:  # the reset's mj_forward must not see the last run's spin damping
             self._spin_damping[:] = 0.0
         spin = speed / (self.params["wheel_radius"] if self._tyres else self.rolling_radius)

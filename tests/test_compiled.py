@@ -1,0 +1,61 @@
+"""ecpid.compiled: a kernel compiled by numba gives the numbers of the same function
+interpreted, bit for bit (the car's tyre kernel on random inputs over its range)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from ecpid.compiled import compiling
+from ecpid.plants.tyres import COMMONROAD_TYRE, SENSOR_BLOCK, coefficients, magic_formula, tyre_step
+
+
+def _inputs(rng, wheels):
+    values = rng.normal(size=SENSOR_BLOCK * wheels)
+    for w in range(wheels):
+        o = SENSOR_BLOCK * w
+        values[o + 5] = rng.uniform(-0.1, 0.1)  # camber's sine
+        values[o + 6:o + 8] = rng.normal(0.0, 20.0, 2)  # patch velocity, m/s
+        values[o + 9] = rng.normal(60.0, 30.0)  # spin, rad/s
+        values[o + 10] = abs(rng.normal(5000.0, 2000.0))  # load, N
+    return values
+
+
+@pytest.mark.skipif(not compiling(), reason="numba is not installed: kernels run interpreted")
+def test_compiled_tyre_kernel_is_the_interpreted_one_bit_for_bit():
+    rng = np.random.default_rng(0)
+    c = coefficients(COMMONROAD_TYRE)
+    for trial in range(300):
+        wheels = 4 if trial % 3 else int(rng.integers(1, 40))
+        values = _inputs(rng, wheels)
+        settings = np.array([rng.uniform(0.3, 1.2), 0.33, 1.0])
+        previous = rng.normal(20.0, 5.0, wheels)
+        results = []
+        for run in (tyre_step, tyre_step.py_func):
+            out, damping, prev = np.zeros(3 * wheels), np.zeros(wheels), previous.copy()
+            run(values, c, settings, out, damping, prev)
+            results.append((out, damping, prev))
+        for compiled, interpreted in zip(*results):
+            assert np.array_equal(compiled.view(np.int64), interpreted.view(np.int64))
+
+
+def test_the_kernel_evaluates_the_magic_formula():
+    """Each wheel's patch forces are ``magic_formula`` of its slips, rotated into the road
+    plane: the kernel and the scalar law are one formula."""
+    rng = np.random.default_rng(1)
+    c = coefficients(COMMONROAD_TYRE)
+    forces = magic_formula(COMMONROAD_TYRE, 0.8)
+    values = _inputs(rng, 4)
+    out, damping, previous = np.zeros(12), np.zeros(4), np.full(4, 20.0)
+    tyre_step(values, c, np.array([0.8, 0.33, 1.0]), out, damping, previous)
+    for w in range(4):
+        o = SENSOR_BLOCK * w
+        hx, hy, yz, vx, vy, spin, load = (values[o + i] for i in (0, 1, 5, 6, 7, 9, 10))
+        n = math.hypot(hx, hy)
+        ex, ey = hx / n, hy / n
+        along, across = vx * ex + vy * ey, vy * ex - vx * ey
+        speed = max(abs(along), 1.0)
+        fl, ft, _ = forces((spin * 0.33 - along) / speed, math.atan(across / speed), math.asin(yz), load)
+        assert out[3 * w] == pytest.approx(fl * ex - ft * ey, rel=1e-12, abs=1e-9)
+        assert out[3 * w + 1] == pytest.approx(fl * ey + ft * ex, rel=1e-12, abs=1e-9)
+        assert previous[w] == pytest.approx(along, rel=1e-15)
