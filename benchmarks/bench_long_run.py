@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 from ecpid.plants.registry import make_plant
-from ecpid.experiment.runner import _build_controllers, estimate_memory
+from ecpid.experiment.runner import build_controllers, estimate_memory
 from ecpid.sim.scenario import load_scenario
 
 
@@ -33,7 +33,7 @@ def main() -> None:
     args = parser.parse_args()
 
     scenario = load_scenario("pan_tilt_step", {"duration": args.duration})
-    built = {name: _build_controllers(scenario, name) for name in scenario.controllers}
+    built = {name: build_controllers(scenario, name) for name in scenario.controllers}
     parts = estimate_memory(scenario, built, make_plant(scenario.model_ref), frame_rate=30.0)
     print(f"estimate: {sum(parts.values()) / 2**20:.0f} MiB ("
           + ", ".join(f"{k} {v / 2**20:.0f}" for k, v in parts.items()) + " MiB)")

@@ -62,32 +62,62 @@ def static_gain(k: float) -> System:
     return System(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[float(k)]]))
 
 
-def _stack(controllers: Sequence[System | None], m: int):
-    """Block-diagonal controller over ``m`` loops; None is a loop left open (u held)."""
-    n = sum(c.order for c in controllers if c is not None)
-    Ac, Bc, Cc, Dc = np.zeros((n, n)), np.zeros((n, m)), np.zeros((m, n)), np.zeros((m, m))
-    k = 0
+@dataclass(frozen=True)
+class Block:
+    """A controller in a loop: ``system`` (its errors in, controls out) reading the plant
+    outputs ``inputs`` (rows of C, the error of each being ``-dy``) and driving the
+    actuators ``outputs`` (columns of B). A single-loop controller of loop i is
+    ``Block(system, (i,), (i,))``; a multi-loop one reads its loops' measurements and its
+    observed signals and drives its loops."""
+
+    system: System
+    inputs: tuple[int, ...]
+    outputs: tuple[int, ...]
+
+
+def _blocks(controllers: Sequence) -> list[Block]:
+    """Blocks from a list of blocks, or of single-loop systems by loop (None: open)."""
+    out = []
     for i, c in enumerate(controllers):
-        if c is None:
-            continue
+        if isinstance(c, Block):
+            out.append(c)
+        elif c is not None:
+            out.append(Block(c, (i,), (i,)))
+    return out
+
+
+def _stack(blocks: Sequence[Block], m: int, p: int):
+    """The controllers as one block-diagonal system from the p plant outputs' errors to
+    the m actuators."""
+    n = sum(b.system.order for b in blocks)
+    Ac, Bc, Cc, Dc = np.zeros((n, n)), np.zeros((n, p)), np.zeros((m, n)), np.zeros((m, p))
+    k = 0
+    for block in blocks:
+        c, rows, cols = block.system, list(block.inputs), list(block.outputs)
         r = slice(k, k + c.order)
-        Ac[r, r], Bc[r, i], Cc[i, r], Dc[i, i] = c.A, c.B[:, 0], c.C[0], c.D[0, 0]
+        Ac[r, r] = c.A
+        Bc[r, rows] = c.B
+        Cc[cols, r] = c.C
+        Dc[np.ix_(cols, rows)] = c.D
         k += c.order
     return Ac, Bc, Cc, Dc
 
 
-def closed_loop(A: np.ndarray, B: np.ndarray, C: np.ndarray, controllers: Sequence[System | None],
-                broken: int | None = None):
-    """The plant ``(A, B, C)`` (loop i: input i, output i) with each loop's controller.
+def closed_loop(A: np.ndarray, B: np.ndarray, C: np.ndarray, controllers: Sequence,
+                broken: int | None = None, active: Sequence[int] | None = None):
+    """The plant ``(A, B, C)`` with its controllers: a list of :class:`Block`, or of one
+    single-loop ``System`` per loop (loop i: input i, output i; None leaves it open).
 
     Without ``broken``: the closed-loop matrix (plant states, then controller states).
     With ``broken = i``: loop i opened at its actuator, as ``(A, B, C)`` of the loop
     transfer ``L_i(z)`` from the actuator's input to minus the controller's output, the
-    other loops closed; the closed loop is ``1 + L_i = 0``.
+    other loops closed; the closed loop is ``1 + L_i = 0``. ``active`` names the
+    actuators the controllers drive (default all): a multi-loop controller on loop i
+    alone is that block with ``active = [i]``.
     """
-    m = B.shape[1]
-    Ac, Bc, Cc, Dc = _stack(controllers, m)
-    closed = np.ones(m)
+    m, p = B.shape[1], C.shape[0]
+    Ac, Bc, Cc, Dc = _stack(_blocks(controllers), m, p)
+    closed = np.ones(m) if active is None else np.isin(np.arange(m), list(active)).astype(float)
     if broken is not None:
         closed[broken] = 0.0
     S = np.diag(closed)  # loops whose actuators the controllers drive
@@ -96,7 +126,6 @@ def closed_loop(A: np.ndarray, B: np.ndarray, C: np.ndarray, controllers: Sequen
     Acl = np.vstack([top, bottom])
     if broken is None:
         return Acl
-    n = A.shape[0]
     B_L = np.concatenate([B[:, broken], np.zeros(Ac.shape[0])])[:, None]
     C_L = np.concatenate([Dc[broken] @ C, -Cc[broken]])[None, :]
     return Acl, B_L, C_L

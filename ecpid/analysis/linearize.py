@@ -27,6 +27,9 @@ CONTROL_STEP = 1e-6
 INERT_TOL = 1e-7
 #: Newton iterations of the trim.
 TRIM_ITERATIONS = 4
+#: Seconds a MuJoCo plant runs under its trim controls before it is linearised, so
+#: contacts and suspension settle (the twins have no such transients), by plant kind.
+SETTLE_S = {"mujoco": 1.0, "ideal": 0.0}
 
 
 class PeriodMap:
@@ -223,9 +226,11 @@ def _inert(A: np.ndarray, C: np.ndarray, j: int) -> bool:
 
 
 def operating_point(plant, initial: Mapping[str, float], actuators: Sequence[str], signals: Sequence[str],
-                    nsub: int, dt: float, *, settle: float = 0.0) -> Linearization:
-    """Reset ``plant`` to ``initial`` (its initial-state keys), trim, let it settle for
-    ``settle`` seconds under the trim controls (MuJoCo contacts), trim again, linearise."""
+                    nsub: int, dt: float, *, settle: float = 0.0, observed: Sequence[str] = ()) -> Linearization:
+    """Reset ``plant`` to ``initial`` (its initial-state keys), trim the loops' ``signals``,
+    let it settle for ``settle`` seconds under the trim controls (MuJoCo contacts), trim
+    again, linearise; ``observed`` signals are further outputs (rows of ``C`` and ``y0``
+    after the loops'), not trimmed."""
     pmap = PeriodMap(plant, actuators, signals, nsub)
     plant.reset(**initial)
     snapshot = pmap.save()
@@ -236,4 +241,7 @@ def operating_point(plant, initial: Mapping[str, float], actuators: Sequence[str
             pmap.step(u)
         snapshot = pmap.save()
         u, residual = trim(pmap, snapshot, u)
+    if observed:
+        pmap = PeriodMap(plant, actuators, [*signals, *observed], nsub)
+        residual = np.concatenate([residual, np.zeros(len(observed))])
     return linearize(pmap, snapshot, u, dt, residual=residual)

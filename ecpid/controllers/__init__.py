@@ -1,10 +1,12 @@
-"""Controllers: the textbook and fair PID baselines and EC-PIDUNN, behind one interface."""
+"""Controllers: the textbook and fair PID baselines, EC-PIDUNN and LQR, behind the
+contracts of ``base`` (one loop, several loops, banks of many), and the registry of kinds."""
 
-from ecpid.controllers.base import Controller
+from ecpid.controllers.base import Bank, Controller, MultiLoopController
 from ecpid.controllers.ecpidunn import ECPIDUNN
+from ecpid.controllers.lqr import LQR
+from ecpid.controllers.pid import PID
 from ecpid.controllers.registry import (CONTROLLER_KINDS, REQUIRED, controller_option_types,
                                        controller_options, make_controller)
-from ecpid.controllers.pid import PID
 
-__all__ = ["CONTROLLER_KINDS", "Controller", "ECPIDUNN", "PID", "REQUIRED",
-           "controller_option_types", "controller_options", "make_controller"]
+__all__ = ["Bank", "CONTROLLER_KINDS", "Controller", "ECPIDUNN", "LQR", "MultiLoopController", "PID",
+           "REQUIRED", "controller_option_types", "controller_options", "make_controller"]

@@ -142,7 +142,11 @@ class Each(Bank):
                 continue
             try:
                 if self.multi:
-                    commands[j] = update(setpoints[j], measurements[j], observed[j])
+                    result = np.asarray(update(setpoints[j], measurements[j], observed[j]), dtype=float)
+                    if result.shape != commands[j].shape:
+                        raise ValueError(f"returned {result.size} commands for the {commands.shape[1]} loops "
+                                         f"it drives ({', '.join(self.controllers[j].drives)})")
+                    commands[j] = result
                 else:
                     commands[j] = update(setpoints.item(j), measurements.item(j))
                 if self._signalled[j]:

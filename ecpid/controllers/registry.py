@@ -16,13 +16,13 @@ import sys
 from collections.abc import Mapping
 from pathlib import Path
 
-from ecpid.controllers.base import Controller
 from ecpid.controllers.ecpidunn import ECPIDUNN
+from ecpid.controllers.lqr import LQR
 from ecpid.controllers.pid import PID
 from ecpid.errors import one_of, suggest
 
 #: The kinds ecpid ships, and their classes.
-CONTROLLER_KINDS: dict[str, type[Controller]] = {"pid": PID, "ecpidunn": ECPIDUNN}
+CONTROLLER_KINDS: dict[str, type] = {"pid": PID, "ecpidunn": ECPIDUNN, "lqr": LQR}
 
 #: Where installed packages register controller kinds (``name = "module:Class"``).
 ENTRY_POINT_GROUP = "ecpid.controllers"
@@ -32,6 +32,14 @@ REQUIRED = inspect.Parameter.empty
 
 #: The loop gains a scenario passes to classes whose signature takes them.
 GAINS = ("kp", "ki", "kd")
+
+#: The option a multi-loop class takes (``[controllers.X] drives = [...]``): the loops it drives.
+MULTI_LOOP_KEY = "drives"
+
+#: Options the runner passes, not a scenario: a multi-loop class whose signature takes
+#: ``linear_model`` gets the plant's linearisation at the scenario's initial operating
+#: point (``analysis.linearize.Linearization``), ``None`` when it is only checked.
+RUNNER_OPTIONS = ("drives", "observe", "linear_model")
 
 
 def installed_kinds() -> dict[str, str]:

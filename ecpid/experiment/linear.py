@@ -14,20 +14,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from ecpid.analysis import linear
-from ecpid.analysis.linearize import Linearization, operating_point
+from ecpid.analysis.linearize import SETTLE_S, Linearization, operating_point
 from ecpid.experiment.metrics import segment_bounds
 from ecpid.angles import wrap_angle
 from ecpid.controllers import registry as _controllers
 from ecpid.controllers.ecpidunn import ECPIDUNN
 from ecpid.controllers.pid import PID
 from ecpid.plants import registry as _plants
-from ecpid.sim.loop import Plan
+from ecpid.sim.plan import Plan
 from ecpid.sim.profiles import Constant
-from ecpid.experiment.runner import controller_spec, resolved_model_params, run_scenario, select_controllers
+from ecpid.experiment.runner import (build_controllers, resolved_model_params, run_scenario,
+                                     select_controllers)
 
-#: Seconds a MuJoCo plant runs under its trim controls before it is linearised, so
-#: contacts and suspension settle (the twins have no such transients).
-SETTLE_S = {"mujoco": 1.0, "ideal": 0.0}
 
 
 @dataclass
@@ -41,9 +39,10 @@ class OperatingPoint:
     lin: Linearization
 
 
-def operating_points(scenario, plant) -> list[OperatingPoint]:
+def operating_points(scenario, plant, observed=()) -> list[OperatingPoint]:
     """The initial state, then each setpoint segment's target (loops that step set their
-    measured state to the target; the others keep the initial value); duplicates once."""
+    measured state to the target; the others keep the initial value); duplicates once.
+    ``observed`` signals (of multi-loop controllers) are outputs after the loops'."""
     dt = scenario.physics.control_period
     loops = list(scenario.loops.values())
     plan = Plan(scenario, plant)
@@ -65,7 +64,7 @@ def operating_points(scenario, plant) -> list[OperatingPoint]:
             continue
         seen.append(state)
         lin = operating_point(plant, state, actuators, signals, scenario.control_substeps, dt,
-                              settle=SETTLE_S[scenario.plant])
+                              settle=SETTLE_S[scenario.plant], observed=tuple(observed))
         out.append(OperatingPoint(label, k, state, lin))
     return out
 
@@ -112,22 +111,26 @@ def _amplitudes(scenario, plant) -> list[float]:
     return out
 
 
-def loop_analysis(point: OperatingPoint, systems: list[linear.System], names: list[str], *,
+def loop_analysis(point: OperatingPoint, blocks: list[linear.Block], names: list[str], *,
                   margins: bool = True) -> dict:
-    """Poles, radius, wn, zeta of all loops closed and of each loop alone, and each
-    loop's margins broken at its actuator (alone, and with the others closed)."""
+    """Poles, radius, wn, zeta of all loops closed and of each loop alone (its controller
+    alone; a multi-loop controller driving that loop only), and each loop's margins
+    broken at its actuator (alone, and with the others closed)."""
     A, B, C, dt = point.lin.A, point.lin.B, point.lin.C, point.lin.dt
-    all_poles = np.linalg.eigvals(linear.closed_loop(A, B, C, systems))
+    loops = len(names)
+    all_poles = np.linalg.eigvals(linear.closed_loop(A, B, C, blocks))
     out = {"operating_point": {"label": point.label, "time": point.step * dt, "state": point.state,
-                               "measured": dict(zip(names, map(float, point.lin.y0))),
+                               "measured": dict(zip(names, map(float, point.lin.y0[:loops]))),
                                "trim": dict(zip(names, map(float, point.lin.u0))),
                                "states": len(point.lin.states), "removed_states": point.lin.removed},
            "all_loops": linear.summarize(all_poles, dt), "loops": {}}
     open_poles = np.linalg.eigvals(A) if A.size else np.zeros(0)
     for i, name in enumerate(names):
-        alone = [s if j == i else None for j, s in enumerate(systems)]
-        closed = np.linalg.eigvals(linear.closed_loop(A, B, C, alone))
-        reference = np.concatenate([open_poles, np.linalg.eigvals(systems[i].A) if systems[i].order else []])
+        block = next(b for b in blocks if i in b.outputs)
+        alone = {"controllers": [block], "active": [i]}
+        closed = np.linalg.eigvals(linear.closed_loop(A, B, C, **alone))
+        own = block.system
+        reference = np.concatenate([open_poles, np.linalg.eigvals(own.A) if own.order else []])
         moved, unmoved = linear.moved_poles(closed, reference)
         if len(moved):
             entry = linear.summarize(moved, dt, unmoved)
@@ -137,9 +140,9 @@ def loop_analysis(point: OperatingPoint, systems: list[linear.System], names: li
         if not margins:
             out["loops"][name] = entry
             continue
-        entry.update(linear.margins(*linear.closed_loop(A, B, C, alone, broken=i), dt))
+        entry.update(linear.margins(*linear.closed_loop(A, B, C, broken=i, **alone), dt))
         if len(names) > 1:
-            entry["with_others_closed"] = linear.margins(*linear.closed_loop(A, B, C, systems, broken=i), dt)
+            entry["with_others_closed"] = linear.margins(*linear.closed_loop(A, B, C, blocks, broken=i), dt)
         out["loops"][name] = entry
     return out
 
@@ -179,25 +182,59 @@ def analyze(scenario, controllers=None, *, margins: bool = True) -> dict:
     dt = scenario.physics.control_period
     loop_names = list(scenario.loops)
     amplitudes = _amplitudes(scenario, plant)
-    points = operating_points(scenario, plant)
+    # The outputs: the loops' measured signals, then every signal a multi-loop controller observes.
+    observed = list(dict.fromkeys(signal for name in names for signal in scenario.controllers[name].observe))
+    points = operating_points(scenario, plant, observed)
     out = {}
     for name in names:
-        built = [_controllers.make_controller(controller_spec(scenario, name, loop), dt=dt) for loop in loop_names]
-        laws = [controller_law(c, dt, a) for c, a in zip(built, amplitudes)]
-        entry = {"laws": {loop: note for loop, (_, note) in zip(loop_names, laws)}}
-        systems = [s for s, _ in laws]
-        if any(s is None for s in systems):
+        blocks, notes = controller_blocks(scenario, name, amplitudes, observed)
+        entry = {"laws": notes}
+        if any(b is None for b in blocks):
             entry["lti"] = False
             entry["note"] = ("not LTI: the gains change every step with the network's output, so no "
                              "poles or margins; the gains along the scenario's run instead")
             entry["gains"] = gains_along_run(scenario, name)
         else:
             entry["lti"] = True
-            analysed = [loop_analysis(p, systems, loop_names, margins=margins) for p in points]
+            analysed = [loop_analysis(p, blocks, loop_names, margins=margins) for p in points]
             entry.update(analysed[0])
             entry["segments"] = analysed[1:]
         out[name] = entry
     return out
+
+
+def controller_blocks(scenario, name: str, amplitudes: list[float], observed: list[str]):
+    """The blocks (``analysis.linear.Block``; None where a controller is not LTI) of a
+    run of controller ``name`` and the law of each loop: one single-loop controller per
+    loop, or a multi-loop one on its loops (its ``state_space()``, if it has one) and its
+    ``rest`` on the others. Outputs: the loops' measured signals, then ``observed``."""
+    dt = scenario.physics.control_period
+    loop_names = list(scenario.loops)
+    built = build_controllers(scenario, name)
+    blocks, notes, done = [], {}, set()
+    for i, (loop, controller) in enumerate(zip(loop_names, built)):
+        if getattr(controller, "drives", None) is None:
+            system, notes[loop] = controller_law(controller, dt, amplitudes[i])
+            blocks.append(None if system is None else linear.Block(system, (i,), (i,)))
+            continue
+        if id(controller) in done:
+            notes[loop] = notes[controller.drives[0]]
+            continue
+        done.add(id(controller))
+        driven = tuple(loop_names.index(d) for d in controller.drives)
+        rows = driven + tuple(len(loop_names) + observed.index(o) for o in controller.observe)
+        state_space = getattr(controller, "state_space", None)
+        if state_space is None:
+            blocks.append(None)
+            notes[loop] = {"law": f"{type(controller).__name__}: a multi-loop controller without "
+                                  "state_space(): not analysed as LTI", "exact": False}
+            continue
+        matrices = [np.asarray(x, dtype=float) for x in state_space()]
+        blocks.append(linear.Block(linear.System(*matrices), rows, driven))
+        notes[loop] = {"law": f"{type(controller).__name__} of loops {', '.join(controller.drives)}"
+                              f"{' seeing ' + ', '.join(controller.observe) if controller.observe else ''}: "
+                              f"state space of order {matrices[0].shape[0]}", "exact": True}
+    return blocks, notes
 
 
 #: Small-amplitude check: the initial offset of each loop's measurement (rad, or

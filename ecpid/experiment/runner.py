@@ -9,12 +9,14 @@ from the CLI, sweeps, tuning, tests and the Python API.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ecpid.analysis.linearize import SETTLE_S, Linearization, operating_point
 from ecpid.experiment.metrics import compute_metrics
 from ecpid.controllers import registry as _controllers
 from ecpid.errors import ConfigError, one_of, suggest
@@ -88,7 +90,7 @@ def run_scenario(
                                            backend=scenario.plant, integrator=scenario.physics.integrator)
                   for name in names}
         plant = plants[names[0]]
-        built = {name: _build_controllers(scenario, name) for name in names}
+        built = {name: build_controllers(scenario, name) for name in names}
         capture = frame_rate
         if (recording or view is not None) and (recording_options or {}).get("scene", True):
             capture = max(frame_rate or 0.0, (recording_options or {}).get("frame_rate", FRAME_RATE))
@@ -239,42 +241,80 @@ def with_seed(scenario: Scenario, seed: int) -> Scenario:
     return scenario.model_copy(update={"seed": seed, "overrides": (*scenario.overrides, f"seed={seed}")})
 
 
-def _build_controllers(scenario: Scenario, name: str) -> list:
-    """One controller ``name`` per loop, in loop order, its network seeds resolved."""
+def build_controllers(scenario: Scenario, name: str) -> list:
+    """Per loop, in loop order, the controller that drives it in a run of ``name``: one
+    single-loop controller per loop, or a multi-loop controller (the same object on each
+    loop it drives) and its ``rest`` on the others; network seeds resolved, a multi-loop
+    class that takes ``linear_model`` given the plant's linearisation."""
     dt = scenario.physics.control_period
-    return [_adapted(_controllers.make_controller(controller_spec(scenario, name, loop), dt=dt,
-                                                  search_path=scenario.folder))
-            for loop in scenario.loops]
+    drivers = scenario.drivers(name)
+    built, multi = [], None
+    for loop, (entry, is_multi) in drivers.items():
+        if is_multi:
+            if multi is None:
+                spec = multi_loop_spec(scenario, name)
+                if "linear_model" in _controllers.controller_options(spec["kind"], scenario.folder):
+                    spec["linear_model"] = linear_model(scenario, spec["drives"], spec["observe"])
+                multi = _adapted(_controllers.make_controller(spec, dt=dt, search_path=scenario.folder), spec)
+            built.append(multi)
+        else:
+            built.append(_adapted(_controllers.make_controller(controller_spec(scenario, entry, loop), dt=dt,
+                                                               search_path=scenario.folder)))
+    return built
 
 
 class _Plain:
     """A controller written to the bare contract (``update``, ``reset``), given what the
-    runner reads: its own ``signal_names``/``signals`` if it has them (none otherwise),
-    actuator limits passed on if it takes them. ``update`` is the controller's own bound
-    method: no cost per step."""
+    loop reads: its own ``signal_names``/``signals`` if it has them (none otherwise),
+    actuator limits passed on if it takes them, and a multi-loop one's ``drives`` and
+    ``observe``. ``update`` is the controller's own bound method: no cost per step."""
 
-    def __init__(self, controller):
+    def __init__(self, controller, spec=None):
         self.controller = controller
         self.update = controller.update
         self.reset = controller.reset
         self.signal_names = tuple(getattr(controller, "signal_names", ()))
         self._none = np.zeros(0)
+        if spec is not None and "drives" in spec:
+            self.drives, self.observe = tuple(spec["drives"]), tuple(spec["observe"])
 
     @property
     def signals(self):
         return self.controller.signals if self.signal_names else self._none
 
-    def set_actuator_limits(self, low: float, high: float) -> None:
+    def set_actuator_limits(self, *limits) -> None:
         tell = getattr(self.controller, "set_actuator_limits", None)
         if tell is not None:
-            tell(low, high)
+            tell(*limits)
 
 
-def _adapted(controller):
-    """``controller`` itself if it has everything the runner reads, else a :class:`_Plain`."""
-    if all(hasattr(controller, a) for a in ("signal_names", "signals", "set_actuator_limits")):
+def _adapted(controller, spec=None):
+    """``controller`` itself if it has everything the loop reads, else a :class:`_Plain`."""
+    needed = ("signal_names", "signals", "set_actuator_limits", *(("drives", "observe") if spec else ()))
+    if all(hasattr(controller, a) for a in needed):
         return controller
-    return _Plain(controller)
+    return _Plain(controller, spec)
+
+
+def linear_model(scenario: Scenario, drives, observe) -> Linearization:
+    """The plant's one-period map linearised at the scenario's initial operating point,
+    the driven loops' actuators as inputs, their measured signals then the observed ones
+    as outputs (trimmed on the measured ones): what ``ecpid analyze`` computes. Kept per
+    process for each plant, operating point and loops (a sweep's seeds share it)."""
+    loops = [scenario.loops[d] for d in drives]
+    return _linear_model(scenario.model_ref, tuple(sorted(resolved_model_params(scenario).items())),
+                         scenario.timestep, scenario.plant, scenario.physics.integrator,
+                         tuple(sorted(scenario.initial.items())), tuple(loop.actuator for loop in loops),
+                         tuple(loop.measure for loop in loops), tuple(observe), scenario.control_substeps,
+                         scenario.physics.control_period)
+
+
+@functools.lru_cache(maxsize=64)
+def _linear_model(model_ref, params, timestep, backend, integrator, initial, actuators, measured, observed,
+                  nsub, dt) -> Linearization:
+    plant = _plants.make_plant(model_ref, dict(params), timestep=timestep, backend=backend, integrator=integrator)
+    return operating_point(plant, dict(initial), actuators, measured, nsub, dt, settle=SETTLE_S[backend],
+                           observed=observed)
 
 
 def resolved_model_params(scenario: Scenario) -> dict[str, float | str]:
@@ -294,6 +334,16 @@ def controller_spec(scenario: Scenario, controller: str, loop: str) -> dict:
         pinned = spec.get("seed")
         spec["seed"] = (derive_seed(int(pinned), loop) if pinned is not None
                         else derive_seed(scenario.seed, "controller", controller, loop))
+    return spec
+
+
+def multi_loop_spec(scenario: Scenario, controller: str) -> dict:
+    """The factory dict of a multi-loop controller, with its seed (if it takes one) resolved."""
+    spec = scenario.multi_loop_spec(controller)
+    if "seed" in _controllers.controller_options(spec["kind"], scenario.folder):
+        pinned = spec.get("seed")
+        spec["seed"] = (derive_seed(int(pinned), "multi") if pinned is not None
+                        else derive_seed(scenario.seed, "controller", controller))
     return spec
 
 

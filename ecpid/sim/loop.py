@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ecpid.controllers.base import Each, MultiLoopController
+from ecpid.controllers.base import Each
 from ecpid.sim.plan import Plan
 from ecpid.sim.results import ControllerRun, Frames, LoopTrace
 from ecpid.sim.schema import Scenario
@@ -191,7 +191,7 @@ class ClosedLoop:
                     external.append(l * B + b)
                     continue
                 low, high = self.low[l, b], self.high[l, b]
-                if isinstance(controller, MultiLoopController):
+                if getattr(controller, "drives", None) is not None:  # a multi-loop controller
                     if id(controller) in seen_multi:
                         continue
                     seen_multi.add(id(controller))

@@ -147,6 +147,15 @@ def _check_references(s: Scenario) -> None:
             options = _controllers.controller_options(entry.kind, folder)
         except ValueError as error:
             fail(f"controllers.{cname}.kind", str(error).removeprefix("kind: "))
+        if entry.drives is not None:
+            _check_multi_loop(s, cname, entry, options, plant, fail)
+            continue
+        for key in ("observe", "rest"):
+            if getattr(entry, key):
+                fail(f"controllers.{cname}.{key}", "applies to a multi-loop controller (one with drives = [...])")
+        if _controllers.MULTI_LOOP_KEY in options:
+            fail(f"controllers.{cname}", f"kind '{entry.kind}' drives several loops: name them with "
+                                         f"drives = [...] (of {one_of(s.loops)})")
         gains = {g for g in _controllers.GAINS if g in options}
         allowed = set(options) - set(_controllers.GAINS)
         for key in entry.options:
@@ -191,3 +200,43 @@ def _check_references(s: Scenario) -> None:
                     fail(f"expect.{cname}.{loop_name}.{metric}" + (f".{inner.key}" if inner.key else ""),
                          inner.message)
 
+
+
+def _check_multi_loop(s: Scenario, cname: str, entry, options: dict, plant, fail) -> None:
+    """A multi-loop controller's ``drives``, ``observe``, ``rest`` and options."""
+    where = f"controllers.{cname}"
+    if _controllers.MULTI_LOOP_KEY not in options:
+        fail(f"{where}.drives", f"kind '{entry.kind}' is a single-loop controller (its class takes no "
+                                "drives); leave drives out")
+    for i, loop in enumerate(entry.drives):
+        if loop not in s.loops:
+            fail(f"{where}.drives.{i}", f"unknown loop '{loop}'{suggest(loop, s.loops)}; allowed: {one_of(s.loops)}")
+        if loop in entry.drives[:i]:
+            fail(f"{where}.drives.{i}", f"loop '{loop}' is listed twice")
+    for i, signal in enumerate(entry.observe):
+        if signal not in plant.signals:
+            fail(f"{where}.observe.{i}", f"unknown signal '{signal}'{suggest(signal, plant.signals)}; "
+                                         f"the plant's signals: {one_of(plant.signals)}")
+    undriven = [loop for loop in s.loops if loop not in entry.drives]
+    if undriven and entry.rest is None:
+        fail(f"{where}.rest", f"loops {one_of(undriven)} are not driven: name the single-loop "
+                              "controller that drives them with rest = \"...\"")
+    if entry.rest is not None:
+        if not undriven:
+            fail(f"{where}.rest", "every loop is driven by this controller: leave rest out")
+        singles = [n for n, e in s.controllers.items() if e.drives is None]
+        if entry.rest not in singles:
+            fail(f"{where}.rest", f"unknown single-loop controller '{entry.rest}'{suggest(entry.rest, singles)}; "
+                                  f"allowed: {one_of(singles)}")
+    if entry.loops:
+        fail(f"{where}.loops", "per-loop options apply to single-loop controllers; a multi-loop "
+                               "controller's options are its table's")
+    allowed = set(options) - set(_controllers.GAINS) - set(_controllers.RUNNER_OPTIONS)
+    for key in entry.options:
+        if key not in allowed:
+            fail(f"{where}.{key}", f"unknown option{suggest(key, allowed)} for kind '{entry.kind}'; "
+                                   f"allowed: {one_of(allowed)}")
+    try:  # build once (without its design), so a bad value is reported before any simulation
+        _controllers.make_controller(s.multi_loop_spec(cname), dt=s.physics.control_period, search_path=s.folder)
+    except (ValueError, TypeError) as error:
+        fail(where, str(error))

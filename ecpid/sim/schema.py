@@ -85,13 +85,30 @@ class ControllerEntry(BaseModel):
     """A named controller: ``kind``, shared options, and per-loop overrides in ``loops``.
 
     Options are those of the controller class (``ecpid.controllers``); they are
-    checked against its signature after parsing.
+    checked against its signature after parsing. A multi-loop controller names the
+    loops it ``drives`` (in the order of its arrays), the plant signals it ``observe``s
+    besides their measurements, and the single-loop controller entry that drives the
+    ``rest`` of the loops (required when it does not drive them all).
     """
 
     model_config = ConfigDict(extra="allow", frozen=True)
 
     kind: str
     loops: dict[str, dict[str, Any]] = Field(default_factory=dict)
+    drives: Annotated[list[StrictStr], Field(min_length=1)] | None = None
+    observe: list[StrictStr] = Field(default_factory=list)
+    rest: StrictStr | None = None
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler):
+        # The multi-loop keys at their defaults are left out of dumps, so the sweep store
+        # and tuning fingerprints of single-loop entries read as before they existed.
+        dump = handler(self)
+        if isinstance(dump, dict):
+            for key, default in (("drives", None), ("observe", []), ("rest", None)):
+                if dump.get(key, default) == default:
+                    dump.pop(key, None)
+        return dump
 
     @property
     def options(self) -> dict[str, Any]:
@@ -345,3 +362,19 @@ class Scenario(_Strict):
         spec.update(entry.options)
         spec.update(entry.loops.get(loop, {}))
         return spec
+
+    def multi_loop_spec(self, controller: str) -> dict[str, Any]:
+        """Plain dict for :func:`ecpid.controllers.registry.make_controller` of a
+        multi-loop controller: its kind, options, ``drives`` and ``observe``."""
+        entry = self.controllers[controller]
+        return {"kind": entry.kind, **entry.options, "drives": list(entry.drives),
+                "observe": list(entry.observe)}
+
+    def drivers(self, controller: str) -> dict[str, tuple[str, bool]]:
+        """Per loop, the controller entry that drives it in a run of ``controller`` and
+        whether that entry is a multi-loop one: the entry itself, or for a multi-loop
+        entry, itself on the loops it drives and its ``rest`` on the others."""
+        entry = self.controllers[controller]
+        if entry.drives is None:
+            return {loop: (controller, False) for loop in self.loops}
+        return {loop: (controller, True) if loop in entry.drives else (entry.rest, False) for loop in self.loops}

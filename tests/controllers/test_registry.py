@@ -7,7 +7,7 @@ import tomllib
 import numpy as np
 import pytest
 
-from ecpid.controllers import ECPIDUNN, PID, Controller
+from ecpid.controllers import ECPIDUNN, LQR, PID, Controller, MultiLoopController
 from ecpid.controllers.registry import (CONTROLLER_KINDS, REQUIRED, controller_option_types,
                                        controller_options, make_controller)
 
@@ -69,11 +69,12 @@ def test_toml_specs_round_trip(name):
 
 
 def test_kinds():
-    assert CONTROLLER_KINDS == {"pid": PID, "ecpidunn": ECPIDUNN}
-    assert all(issubclass(c, Controller) for c in CONTROLLER_KINDS.values())
+    assert CONTROLLER_KINDS == {"pid": PID, "ecpidunn": ECPIDUNN, "lqr": LQR}
+    assert issubclass(PID, Controller) and issubclass(ECPIDUNN, Controller)
+    assert issubclass(LQR, MultiLoopController)
 
 
-@pytest.mark.parametrize("kind", sorted(CONTROLLER_KINDS))
+@pytest.mark.parametrize("kind", ["ecpidunn", "pid"])
 def test_options_list_every_keyword_but_dt(kind):
     signature = inspect.signature(CONTROLLER_KINDS[kind])
     options = controller_options(kind)
@@ -85,9 +86,23 @@ def test_options_list_every_keyword_but_dt(kind):
     make_controller({"kind": kind, "kp": 1.0, "ki": 0.5, "kd": 0.1, **defaults}, dt=0.1)
 
 
+def test_lqr_options_and_their_checks():
+    options = controller_options("lqr")
+    assert [n for n, d in options.items() if d is REQUIRED] == ["drives", "q", "r"]
+    lqr = make_controller({"kind": "lqr", "drives": ["pan", "tilt"], "observe": ["pan_rate"],
+                           "q": [1, 1, 0.1], "r": [0.01, 0.01]}, dt=0.01)
+    assert lqr.design is None and lqr.signal_names == ("pan.feedback", "pan.integral", "tilt.feedback",
+                                                       "tilt.integral")
+    for bad, key in (({"q": [1, 1]}, "q must have 3 entries"), ({"r": [0.01, 0.0]}, "r: every entry must be > 0"),
+                     ({"integral": [1.0]}, "integral must have 2 entries")):
+        with pytest.raises(ValueError, match=key):
+            make_controller({"kind": "lqr", "drives": ["pan", "tilt"], "observe": ["pan_rate"],
+                             "q": [1, 1, 0.1], "r": [0.01, 0.01], **bad}, dt=0.01)
+
+
 @pytest.mark.parametrize("spec, key", [
     ({"kp": 1, "ki": 1, "kd": 1}, "kind"),
-    ({"kind": "lqr", "kp": 1}, "kind"),
+    ({"kind": "mpc", "kp": 1}, "kind"),
     ({"kind": ["pid"]}, "kind"),
     ({"kind": "pid", "kp": 1, "ki": 1}, "kd"),
     ({"kind": "pid", "kp": 1, "ki": 1, "kd": 1, "Kp": 2}, "Kp"),

@@ -21,7 +21,8 @@ def test_shipped_scenario_loads_with_the_four_controllers(name):
     s = load_scenario(name)
     assert s.name == name
     assert list(s.controllers)[:4] == ["pid", "pid_aw", "ecpidunn", "ecpidunn_ref"]
-    assert all(name.endswith("_tuned") for name in list(s.controllers)[4:])
+    # Then the tuned baselines and, in the step scenarios, the LQR (a multi-loop controller).
+    assert all(name.endswith("_tuned") or name == "lqr" for name in list(s.controllers)[4:])
     assert s.controller_spec("ecpidunn", next(iter(s.loops)))["rho0"] == [0.1, 0.3, 0.4]
 
 
