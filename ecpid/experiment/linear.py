@@ -9,7 +9,8 @@ no printing here. Design notes and definitions: ``docs/design.md`` (section
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -20,6 +21,7 @@ from ecpid.angles import wrap_angle
 from ecpid.controllers import registry as _controllers
 from ecpid.controllers.ecpidunn import ECPIDUNN
 from ecpid.controllers.pid import PID
+from ecpid.errors import one_of
 from ecpid.plants import registry as _plants
 from ecpid.sim.loop import Plan
 from ecpid.sim.profiles import Constant
@@ -33,12 +35,24 @@ SETTLE_S = {"mujoco": 1.0, "ideal": 0.0}
 @dataclass
 class OperatingPoint:
     """Where a plant is linearised: a label, the control step it stands for, the
-    initial-state values set, and the linearisation."""
+    initial-state values set, the linearisation, and the loops whose setpoint target
+    could not be set (``{loop: target}``: their measure is no initial-state key, such as
+    a user model's ``sensor:NAME``; they stay at the initial value)."""
 
     label: str
     step: int
     state: dict[str, float]
     lin: Linearization
+    unset: dict[str, float] = field(default_factory=dict)
+
+
+def initial_state(scenario, plant) -> dict[str, float]:
+    """The plant's state after the scenario's ``[initial]``, as ``reset`` keywords: every
+    initial-state key that is also a signal, read back. A key that is not a signal is an
+    alias of one (a user model's bare joint name ``elbow`` stands for ``joint:elbow``),
+    set through the signal's key."""
+    plant.reset(**scenario.initial)
+    return {k: float(plant.reader(k)()) for k in plant.initial_state_keys if k in plant.signals}
 
 
 def operating_points(scenario, plant) -> list[OperatingPoint]:
@@ -47,26 +61,31 @@ def operating_points(scenario, plant) -> list[OperatingPoint]:
     dt = scenario.physics.control_period
     loops = list(scenario.loops.values())
     plan = Plan(scenario, plant)
-    plant.reset(**scenario.initial)
-    initial = {k: float(plant.reader(k)()) for k in plant.initial_state_keys}
-    points: list[tuple[str, int, dict[str, float]]] = [("initial", 0, initial)]
+    initial = initial_state(scenario, plant)
+    measured = [float(plant.reader(loop.measure)()) for loop in loops]
+    points: list[tuple[str, int, dict[str, float], dict[str, float]]] = [("initial", 0, initial, {})]
     starts = sorted({start for name in scenario.loops for start, _ in (segment_bounds(scenario, name) or [])})
     for k in starts:
-        state = dict(initial)
+        state, unset = dict(initial), {}
         for i, (name, loop) in enumerate(scenario.loops.items()):
-            if segment_bounds(scenario, name) is not None and loop.measure in state:
-                state[loop.measure] = float(plan.setpoint[i, k])
-        points.append((f"segment at {k * dt:g} s", k, state))
+            if segment_bounds(scenario, name) is None:
+                continue
+            target = float(plan.setpoint[i, k])
+            if loop.measure in state:
+                state[loop.measure] = target
+            elif not math.isclose(target, measured[i], rel_tol=1e-9, abs_tol=1e-12):
+                unset[name] = target
+        points.append((f"segment at {k * dt:g} s", k, state, unset))
     out, seen = [], []
     actuators = [loop.actuator for loop in loops]
     signals = [loop.measure for loop in loops]
-    for label, k, state in points:
-        if state in seen:
+    for label, k, state, unset in points:
+        if (state, unset) in seen:
             continue
-        seen.append(state)
+        seen.append((state, unset))
         lin = operating_point(plant, state, actuators, signals, scenario.control_substeps, dt,
                               settle=SETTLE_S[scenario.plant])
-        out.append(OperatingPoint(label, k, state, lin))
+        out.append(OperatingPoint(label, k, state, lin, unset))
     return out
 
 
@@ -94,8 +113,17 @@ def controller_law(controller, dt: float, amplitude: float) -> tuple[linear.Syst
                 "exact": False, "slope": k, "quadratic": q, "error_amplitude": amplitude,
                 "quadratic_ratio": abs(q) * amplitude / abs(k) if k else None}
         return linear.static_gain(k), note
-    return None, {"law": f"{type(controller).__name__} ({getattr(controller, 'mode', '')}): "
-                         "time-varying gains, not LTI", "exact": False}
+    if isinstance(controller, ECPIDUNN):
+        return None, {"law": "EC-PIDUNN (paper): the network rewrites the gains every step: "
+                             "time-varying, not LTI", "exact": False, "not_lti": NOT_LTI["time_varying"]}
+    kind = f"{type(controller).__module__}:{type(controller).__qualname__}"
+    return None, {"law": f"{kind}: no linear model known to ecpid (it has those of its PIDs and of "
+                         "EC-PIDUNN's reference law), so not analysed as LTI", "exact": False,
+                  "not_lti": NOT_LTI["unknown"]}
+
+
+#: Why a controller has no poles or margins (a law's ``not_lti``).
+NOT_LTI = {"time_varying": "time-varying gains", "unknown": "no linear model known"}
 
 
 def _amplitudes(scenario, plant) -> list[float]:
@@ -121,7 +149,8 @@ def loop_analysis(point: OperatingPoint, systems: list[linear.System], names: li
     out = {"operating_point": {"label": point.label, "time": point.step * dt, "state": point.state,
                                "measured": dict(zip(names, map(float, point.lin.y0))),
                                "trim": dict(zip(names, map(float, point.lin.u0))),
-                               "states": len(point.lin.states), "removed_states": point.lin.removed},
+                               "states": len(point.lin.states), "removed_states": point.lin.removed,
+                               "targets_not_set": dict(point.unset)},
            "all_loops": linear.summarize(all_poles, dt), "loops": {}}
     open_poles = np.linalg.eigvals(A) if A.size else np.zeros(0)
     for i, name in enumerate(names):
@@ -134,6 +163,10 @@ def loop_analysis(point: OperatingPoint, systems: list[linear.System], names: li
         else:  # closing the loop changes nothing: report the loop's closed loop as it is
             entry = linear.summarize(closed, dt)
             entry["note"] = "the loop moves no pole here: no authority at this operating point"
+        if name in point.unset:
+            entry["note"] = "; ".join(filter(None, [entry.get("note"), (
+                f"target {point.unset[name]:g} not set (its measure is no initial-state key): "
+                "linearised at the initial value")]))
         if not margins:
             out["loops"][name] = entry
             continue
@@ -182,14 +215,21 @@ def analyze(scenario, controllers=None, *, margins: bool = True) -> dict:
     points = operating_points(scenario, plant)
     out = {}
     for name in names:
-        built = [_controllers.make_controller(controller_spec(scenario, name, loop), dt=dt) for loop in loop_names]
+        built = [_controllers.make_controller(controller_spec(scenario, name, loop), dt=dt,
+                                              search_path=scenario.folder) for loop in loop_names]
         laws = [controller_law(c, dt, a) for c, a in zip(built, amplitudes)]
         entry = {"laws": {loop: note for loop, (_, note) in zip(loop_names, laws)}}
         systems = [s for s, _ in laws]
         if any(s is None for s in systems):
             entry["lti"] = False
-            entry["note"] = ("not LTI: the gains change every step with the network's output, so no "
-                             "poles or margins; the gains along the scenario's run instead")
+            why = next(note["not_lti"] for s, note in laws if s is None)
+            entry["not_lti"] = why
+            entry["note"] = (("not LTI: the gains change every step with the network's output"
+                              if why == NOT_LTI["time_varying"] else
+                              f"not analysed as LTI: ecpid has no linear model of "
+                              f"{scenario.controllers[name].kind}") +
+                             ", so no poles or margins; its run instead (with the gains kp, ki, kd "
+                             "along it where the controller logs them)")
             entry["gains"] = gains_along_run(scenario, name)
         else:
             entry["lti"] = True
@@ -257,19 +297,36 @@ def worst_radius(entry: dict) -> float | None:
     return max(radii)
 
 
-__all__ = ["OperatingPoint", "analyze", "controller_law", "gains_along_run", "loop_analysis",
-           "analysis_document", "operating_points", "small_amplitude", "worst_radius", "SETTLE_S"]
+__all__ = ["NOT_LTI", "OperatingPoint", "analyze", "analysis_document", "controller_law", "gains_along_run",
+           "initial_state", "loop_analysis", "operating_points", "plants_to_analyze", "small_amplitude",
+           "worst_radius", "SETTLE_S"]
 
 
-def analysis_document(scenarios: dict, controllers=None) -> dict:
+def plants_to_analyze(scenario, wanted: Sequence[str]) -> tuple[list[str], dict[str, str]]:
+    """Which of the ``wanted`` plants (``"mujoco"``, ``"ideal"``) exist for the scenario's
+    model, and why each other one is left out (``{plant: reason}``): the ideal twin
+    exists for the shipped models only."""
+    kept, left_out = [], {}
+    for plant in wanted:
+        if plant == "ideal" and _plants.is_model_file(scenario.model_ref):
+            left_out[plant] = (f"no ideal twin: it exists for {one_of(_plants.MODEL_NAMES)} only, "
+                               f"not for {scenario.model}")
+        else:
+            kept.append(plant)
+    return kept, left_out
+
+
+def analysis_document(scenarios: dict, controllers=None, *, left_out: dict[str, str] | None = None) -> dict:
     """The ``analysis.json`` document of one scenario loaded for each plant
     (``{plant: Scenario}``): ``controllers.<name>.plants.<plant>`` is :func:`analyze`'s
-    entry for that controller."""
+    entry for that controller; ``left_out`` (``{plant: reason}``, from
+    :func:`plants_to_analyze`) says which plants were not analysed and why."""
     first = next(iter(scenarios.values()))
     doc = {"scenario": first.name, "control_period": first.physics.control_period,
            "seed": first.seed, "overrides": list(first.overrides),
            "plants": {p: {"integrator": s.physics.integrator, "timestep": s.timestep}
                       for p, s in scenarios.items()},
+           "left_out": dict(left_out or {}),
            "controllers": {}}
     for plant, scenario in scenarios.items():
         for name, entry in analyze(scenario, controllers).items():

@@ -2,10 +2,11 @@
 against simulation at small amplitude (one test per shipped scenario)."""
 
 import math
+from pathlib import Path
 
 import pytest
 
-from ecpid.experiment.linear import analysis_document, analyze, small_amplitude
+from ecpid.experiment.linear import analysis_document, analyze, plants_to_analyze, small_amplitude
 from ecpid.resources import scenarios_dir
 from ecpid.sim.scenario import load_scenario
 
@@ -62,3 +63,29 @@ def test_prediction_agrees_with_simulation_at_small_amplitude(name):
                 assert grew == (radius >= 1.0), (plant, controller, point["operating_point"]["label"], radius, sim)
                 checked += 1
     assert checked >= 4
+
+
+ARM = Path(__file__).resolve().parents[2] / "examples" / "two_link_arm" / "arm_step.toml"
+
+
+def test_a_user_model_is_linearised_at_its_own_state_and_says_what_it_could_not_set():
+    arm = load_scenario(ARM, {"duration": 2.0})
+    assert plants_to_analyze(arm, ("mujoco", "ideal")) == (
+        ["mujoco"], {"ideal": "no ideal twin: it exists for 'ackermann_car' or 'pan_tilt' only, not for arm.xml"})
+    doc = analyze(arm, ["pid", "leadlag"], margins=False)
+    pid = doc["pid"]
+    assert pid["lti"] is True
+    # The state is set through the model's signals (joint:NAME), not the alias "shoulder".
+    assert set(pid["operating_point"]["state"]) == {"joint:shoulder", "joint:elbow", "joint_rate:shoulder",
+                                                     "joint_rate:elbow"}
+    shoulder_step, elbow_step = pid["segments"]
+    assert shoulder_step["operating_point"]["state"]["joint:shoulder"] == 0.8
+    assert shoulder_step["operating_point"]["targets_not_set"] == {}
+    # The elbow measures a <sensor>, which is no state ecpid can set: said, not hidden.
+    assert elbow_step["operating_point"]["targets_not_set"] == {"elbow": 0.6}
+    assert "target 0.6 not set" in elbow_step["loops"]["elbow"]["note"]
+    assert all(point["all_loops"]["stable"] for point in [pid, *pid["segments"]])
+    leadlag = doc["leadlag"]
+    assert leadlag["lti"] is False and leadlag["not_lti"] == "no linear model known"
+    assert "no linear model of my_controllers:LeadLag" in leadlag["note"]
+    assert not leadlag["gains"]["diverged"] and leadlag["gains"]["loops"] == {"shoulder": {}, "elbow": {}}
