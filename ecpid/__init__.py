@@ -10,15 +10,56 @@ The Python API is what the ``ecpid`` command runs::
 ``sweep``, ``tune`` and ``reproduce`` take typed keyword options likewise.
 """
 
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
+
 from ecpid.errors import ConfigError
 from ecpid.resources import __version__
-from ecpid.sim.results import ControllerRun, LoopTrace, ScenarioResult
-from ecpid.experiment.runner import run_scenario as run
-from ecpid.sim.scenario import load_scenario
-from ecpid.sim.schema import Scenario
-from ecpid.studies.reproduce.plan import reproduce
-from ecpid.studies.sweep import SweepResult, sweep
-from ecpid.studies.tune.study import TuneResult, tune
+
+#: Where each name of the API lives: ``name: (module, attribute)``. They are imported on
+#: first use (PEP 562), because importing them loads MuJoCo, Rerun and Optuna (about
+#: 1 s) and every ``ecpid.<module>`` import runs this file first: the pytest plugin
+#: (``ecpid.testing.plugin``), loaded at every pytest start where ecpid is installed,
+#: must cost nothing until it is asked for.
+_API = {
+    "ControllerRun": ("ecpid.sim.results", "ControllerRun"),
+    "LoopTrace": ("ecpid.sim.results", "LoopTrace"),
+    "ScenarioResult": ("ecpid.sim.results", "ScenarioResult"),
+    "run": ("ecpid.experiment.runner", "run_scenario"),
+    "load_scenario": ("ecpid.sim.scenario", "load_scenario"),
+    "Scenario": ("ecpid.sim.schema", "Scenario"),
+    "reproduce": ("ecpid.studies.reproduce.plan", "reproduce"),
+    "SweepResult": ("ecpid.studies.sweep", "SweepResult"),
+    "sweep": ("ecpid.studies.sweep", "sweep"),
+    "TuneResult": ("ecpid.studies.tune.study", "TuneResult"),
+    "tune": ("ecpid.studies.tune.study", "tune"),
+}
+
+if TYPE_CHECKING:  # what the names are, for type checkers and editors
+    from ecpid.experiment.runner import run_scenario as run
+    from ecpid.sim.results import ControllerRun, LoopTrace, ScenarioResult
+    from ecpid.sim.scenario import load_scenario
+    from ecpid.sim.schema import Scenario
+    from ecpid.studies.reproduce.plan import reproduce
+    from ecpid.studies.sweep import SweepResult, sweep
+    from ecpid.studies.tune.study import TuneResult, tune
+
+
+def __getattr__(name: str):
+    try:
+        module, attribute = _API[name]
+    except KeyError:
+        raise AttributeError(f"module 'ecpid' has no attribute '{name}'") from None
+    value = getattr(importlib.import_module(module), attribute)
+    globals()[name] = value  # once: later uses are plain attribute reads
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_API})
+
 
 __all__ = ["ConfigError", "ControllerRun", "LoopTrace", "Scenario", "ScenarioResult", "SweepResult",
            "TuneResult", "__version__", "load_scenario", "reproduce", "run", "sweep", "tune"]
