@@ -10,7 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ecpid.sim.results import ScenarioResult
+from ecpid.analysis.units import metric_unit
+from ecpid.sim.results import ScenarioResult, metric_cell, on_grid
 from ecpid.sim.schema import Bound, Scenario
 from ecpid.text import format_number, layout_table
 
@@ -72,3 +73,30 @@ def format_failures(failures: list[Failure]) -> str:
     """Table of unmet expectations."""
     rows = [[f.controller, f.loop, f.metric, format_number(f.value), f.expected] for f in failures]
     return layout_table(["controller", "loop", "metric", "value", "expected"], rows, rule=False)
+
+
+def describe_failure(result: ScenarioResult, failure: Failure) -> str:
+    """One unmet expectation as a line, with units: ``pan overshoot_pct = 47.2 % > max 40 %``,
+    ``pan settling_time = never, expected >= 1.5 and <= 2 s``; a divergence that is not as
+    expected says when and why."""
+    run = result.runs[failure.controller]
+    scenario = result.scenario
+    if failure.metric == "diverged":
+        if run.diverged:
+            when = format_number(on_grid(run.diverged_at, scenario.physics.control_period))
+            return f"diverged at {when} s, not expected: {run.reason}"
+        return (f"did not diverge ({run.steps_done} control steps), but [expect.{failure.controller}] "
+                "says diverged = true")
+    loop = scenario.loops[failure.loop]
+    unit = metric_unit(failure.metric, scenario.units.get(loop.measure, ""), scenario.units.get(loop.actuator, ""))
+    bound = expectation_bounds(scenario, failure.controller)[failure.loop][failure.metric]
+    head = f"{failure.loop} {failure.metric} = "
+    value = failure.value
+    if value is None or value != value:  # no number: never reached, or no step to measure
+        return head + f"{metric_cell(run, failure.loop, failure.metric)}, expected {bound.describe()} {unit}".rstrip()
+    shown = format_number(value, unit)
+    if bound.nan:
+        return head + f"{shown}, expected NaN (never)"
+    if bound.max is not None and value > bound.max:
+        return head + f"{shown} > max {format_number(bound.max, unit)}"
+    return head + f"{shown} < min {format_number(bound.min, unit)}"
