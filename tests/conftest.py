@@ -1,10 +1,13 @@
-"""Shared test helpers: small scenarios written on the fly."""
+"""Shared test helpers: small scenarios written on the fly; pytest's ``pytester`` (the
+tests of ecpid's pytest plugin run pytest inside pytest)."""
 
 import textwrap
 
 import pytest
 
 from ecpid.sim.scenario import load_scenario
+
+pytest_plugins = ["pytester"]
 
 PAN_STEP = """
     extends = "{controllers}"

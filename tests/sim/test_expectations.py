@@ -1,26 +1,20 @@
-"""The pytest checks of overshoot and settling under full physics, and ecpid.sim.expectations.
+"""ecpid.sim.expectations: [expect] bounds checked against a result, and their unmet ones
+described.
 
-Each shipped scenario's ``[expect]`` bounds are checked through the same code as
-``ecpid check`` (``run_scenario`` + ``check_expectations``). The bounds live in the
-scenario files, each with the measured value and the margin.
+The shipped scenarios' own bounds are checked by ecpid's pytest plugin
+(``ecpid_scenarios = ["scenarios"]`` in pyproject.toml: an item per scenario and
+controller, through the same ``check_expectations`` as ``ecpid check``); the bounds live
+in the scenario files, each with the measured value and the margin.
 """
 
+import numpy as np
 import pytest
 
 from ecpid.errors import ConfigError
-from ecpid.sim.expectations import Failure, check_expectations, checks_made, expectation_bounds, format_failures
-from ecpid.sim.loading import shipped_scenarios
+from ecpid.sim.expectations import (Failure, check_expectations, checks_made, describe_failure, expectation_bounds,
+                                    format_failures)
 from ecpid.experiment.runner import run_scenario
-from ecpid.sim.scenario import load_scenario
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("name", sorted(shipped_scenarios()))
-def test_shipped_scenario_meets_its_expectations(name):
-    scenario = load_scenario(name)
-    assert scenario.expect, f"{name} states no expectations"
-    failures = check_expectations(run_scenario(scenario))
-    assert not failures, "\n" + format_failures(failures)
+from ecpid.sim.results import ControllerRun, ScenarioResult
 
 
 EXPECT = """
@@ -58,6 +52,12 @@ def test_unmet_expectations_are_listed_one_per_line(short_scenario):
     # One divergence check per controller; pid_aw's bounds (none) are skipped, pid's 3 and
     # ecpidunn_ref's 1 are checked.
     assert checks_made(result) == (3, 4)
+    # Each as the pytest plugin prints it: value, bound and unit; a divergence check as a sentence.
+    assert [describe_failure(result, f) for f in failures] == [
+        "pan overshoot_pct = 0 % < min 1 %",
+        f"pan rms_error = {pid['rms_error']:.4g} rad > max 0.1 rad",
+        "did not diverge (100 control steps), but [expect.pid_aw] says diverged = true",
+    ]
     assert check_expectations(run_scenario(s, ["ecpidunn_ref"])) == []  # only what ran is checked
 
 
@@ -70,3 +70,20 @@ def test_impossible_bounds_are_refused(short_scenario, where, bound):
     extra = "[expect.pid.pan]\n" + ("overshoot_pct = { max = 40.0 }" if where == "set" else bound)
     with pytest.raises(ConfigError, match="expect.pid.pan.overshoot_pct: impossible bound"):
         short_scenario(extra=extra, overrides=[f"expect.pid.pan.{bound}"] if where == "set" else None)
+
+
+def test_each_kind_of_unmet_expectation_reads_as_one_line(short_scenario):
+    s = short_scenario(extra="[expect.pid.pan]\nsettling_time = { min = 0.5, max = 2.0 }\nrise_time = { nan = true }\n"
+                             "[expect.pid.tilt]\nsettling_time = { max = 1.0 }\n")
+    stepped = {"pan": [{"start": 0.1}], "tilt": []}  # the tilt loop holds a constant: no step
+    run = ControllerRun("pid", np.zeros(0), {}, steps_done=100, segments=stepped,
+                        metrics={"pan": {"settling_time": None, "rise_time": 0.31}, "tilt": {"settling_time": None}})
+    gone = ControllerRun("pid_aw", np.zeros(0), {}, steps_done=57, diverged=True, diverged_at=57 * 0.01,
+                         reason="loop 'pan': controller output is not finite (inf)")
+    result = ScenarioResult(s, s.seed, {}, {"pid": run, "pid_aw": gone})
+    assert [describe_failure(result, f) for f in check_expectations(result)] == [
+        "pan settling_time = never, expected >= 0.5 and <= 2 s",
+        "pan rise_time = 0.31 s, expected NaN (never)",
+        "tilt settling_time = n/a, expected <= 1 s",
+        "diverged at 0.57 s, not expected: loop 'pan': controller output is not finite (inf)",
+    ]
