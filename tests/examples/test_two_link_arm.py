@@ -1,6 +1,7 @@
 """The shipped example: a user's MJCF robot and a user's controller, from outside ecpid."""
 
 import math
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +11,6 @@ import pytest
 import ecpid
 from ecpid.__main__ import main
 from ecpid.analysis.metrics import tracking_metrics
-from ecpid.sim.expectations import check_expectations
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "two_link_arm" / "arm_step.toml"
 
@@ -20,12 +20,8 @@ def result():
     return ecpid.run(ecpid.load_scenario(EXAMPLE))
 
 
-def test_example_meets_its_measured_expectations(result):
-    assert check_expectations(result) == []
-    assert set(result.runs) == {"pid", "leadlag"}
-
-
 def test_user_controller_runs_with_its_internal_signals(result):
+    assert set(result.runs) == {"pid", "leadlag"}
     run = result.runs["leadlag"]
     assert not run.diverged and run.steps_done == result.scenario.n_control_steps
     trace = run.loops["shoulder"]
@@ -86,3 +82,14 @@ def test_user_controller_and_model_on_ray(tmp_path):
     finally:
         ray.shutdown()
     assert on_ray.failed == 0 and on_ray.rows == serial.rows
+
+
+def test_the_example_is_a_repository_checked_with_plain_pytest(pytester):
+    """A fresh copy of examples/two_link_arm/, as a user's clone: plain ``pytest`` there
+    runs its tests/ and checks arm_step.toml's bounds as items (its pyproject.toml)."""
+    shutil.copytree(EXAMPLE.parent, pytester.path, dirs_exist_ok=True,
+                    ignore=shutil.ignore_patterns("__pycache__", ".pytest_cache"))
+    result = pytester.runpytest("-v", "-p", "no:hypothesispytest", "-p", "no:cacheprovider")
+    result.assert_outcomes(passed=6)
+    result.stdout.fnmatch_lines_random(["arm_step.toml::pid PASSED*", "arm_step.toml::leadlag PASSED*",
+                                        "tests/test_arm.py::test_the_lead_lag_pays_for_it_in_shoulder_overshoot PASSED*"])
