@@ -1,0 +1,105 @@
+"""Every command of ``ecpid`` that takes a scenario, on the README's own example (a user's
+MJCF arm and a user's controller class), as a new user runs them: a user's model is
+never second class. Short durations and tiny budgets; the numbers are checked elsewhere
+(tests/examples/test_two_link_arm.py, the example's own bounds through the plugin)."""
+
+import json
+import subprocess
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+
+from ecpid.__main__ import COMMANDS, main
+
+EXAMPLE = str(Path(__file__).resolve().parents[2] / "examples" / "two_link_arm" / "arm_step.toml")
+
+#: The commands that take no scenario of the user's: ``ecpid list`` lists the shipped
+#: ones, ``ecpid reproduce`` runs the paper's experiments.
+NOT_ON_A_USER_SCENARIO = {"scenarios", "reproduce"}
+#: Each command here (its ``ecpid.cli`` module) and the test that runs it on the arm.
+TESTED = {"run": "test_run_then_view_checks_the_recording", "view": "test_run_then_view_checks_the_recording",
+          "check": "test_check", "sweep": "test_sweep", "tune": "test_tune", "analyze": "test_analyze"}
+
+
+def ecpid(capsys, *args) -> tuple[int, str, str]:
+    capsys.readouterr()
+    code = main([str(a) for a in args])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_every_command_that_takes_a_scenario_is_run_on_the_example():
+    commands = {module.__name__.rsplit(".", 1)[1] for module in COMMANDS} - NOT_ON_A_USER_SCENARIO
+    missing = sorted(commands - set(TESTED))
+    assert not missing, (f"ecpid {', '.join(missing)}: not run on the example arm; add a test to "
+                         f"{Path(__file__).name} (and to TESTED)")
+    assert all(name in globals() for name in TESTED.values())
+
+
+def test_run_then_view_checks_the_recording(tmp_path, capsys, monkeypatch):
+    code, out, _ = ecpid(capsys, "run", EXAMPLE, "--out", tmp_path, "--duration", "1")
+    folder = tmp_path / "arm_step"
+    assert code == 0 and "leadlag" in out and str(folder) in out
+    assert {p.name for p in folder.iterdir()} >= {"results.json", "traces.parquet", "recording.rrd"}
+    # view: the recording is found and checked before any viewer starts (none here: the hint).
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr(subprocess, "Popen", lambda *a, **k: pytest.fail("started a viewer"))
+    code, out, _ = ecpid(capsys, "view", folder)
+    assert code == 1 and f"To look at {folder / 'recording.rrd'}" in out
+    code, _, err = ecpid(capsys, "view", folder / "results.json")
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "not a Rerun recording" in err
+
+
+def test_check(capsys):
+    code, out, _ = ecpid(capsys, "check", EXAMPLE)
+    assert code == 0
+    assert "arm_step: all expectations met (2 divergence checks and 16 metric bounds checked)" in out
+    code, out, _ = ecpid(capsys, "check", EXAMPLE, "--duration", "1")  # the bounds are of 6 s
+    assert code == 1 and "FAILED" in out
+
+
+def test_sweep(tmp_path, capsys):
+    code, out, _ = ecpid(capsys, "sweep", EXAMPLE, "--seeds", "2", "--controllers", "leadlag", "--duration", "0.5",
+                         "--jobs", "1", "--out", tmp_path, "--quiet")
+    assert code == 0 and "leadlag" in out
+    table = pq.read_table(tmp_path / "arm_step-sweep" / "results.parquet")
+    assert table.column("seed").to_pylist() == [0, 1] and not any(table.column("diverged").to_pylist())
+    # The forearm's mass is drawn per seed: the two rows differ.
+    rms = table.column("elbow.rms_error").to_pylist()
+    assert rms[0] != rms[1]
+
+
+def test_tune(tmp_path, capsys):
+    code, out, _ = ecpid(capsys, "tune", EXAMPLE, "--controller", "leadlag", "--param", "k", "--trials", "2",
+                         "--seeds", "1", "--duration", "0.5", "--out", tmp_path, "--quiet")
+    assert code == 0
+    overlays = list(tmp_path.rglob("*.toml"))
+    assert len(overlays) == 1 and 'kind = "my_controllers:LeadLag"' in overlays[0].read_text()
+    # The tuned overlay runs the user's class with the tuned option.
+    code, out, _ = ecpid(capsys, "run", EXAMPLE, "--overlay", overlays[0], "--controllers", "leadlag_tuned",
+                         "--duration", "0.5", "--out", tmp_path / "runs", "--no-record")
+    assert code == 0 and "leadlag_tuned" in out
+
+
+def test_analyze(tmp_path, capsys):
+    # 1 s: the initial point and the shoulder's step (the margins cost most of it).
+    code, out, _ = ecpid(capsys, "analyze", EXAMPLE, "--duration", "1", "--out", tmp_path)
+    assert code == 0
+    assert ("plant ideal left out: no ideal twin: it exists for 'ackermann_car' or 'pan_tilt' only, "
+            "not for arm.xml") in out
+    doc = json.loads((tmp_path / "arm_step" / "analysis.json").read_text())
+    assert set(doc["plants"]) == {"mujoco"} and set(doc["left_out"]) == {"ideal"}
+    pid = doc["controllers"]["pid"]["plants"]["mujoco"]
+    assert pid["lti"] and pid["all_loops"]["stable"] and len(pid["segments"]) == 1
+    assert pid["loops"]["shoulder"]["gain_margin_db"] > 0
+    leadlag = doc["controllers"]["leadlag"]["plants"]["mujoco"]
+    assert leadlag["lti"] is False and "no linear model of my_controllers:LeadLag" in leadlag["note"]
+    row = next(line for line in out.splitlines() if line.startswith("leadlag"))
+    assert "no model" in row and "not LTI" not in row
+    code, out, _ = ecpid(capsys, "analyze", EXAMPLE, "--plant", "mujoco", "--controllers", "leadlag",
+                         "--out", tmp_path)
+    assert code == 0 and "left out" not in out and "no model" in out
+    code, _, err = ecpid(capsys, "analyze", EXAMPLE, "--plant", "ideal", "--out", tmp_path)
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "ideal twin exists" in err
