@@ -125,8 +125,9 @@ def test_bad_input_is_one_failing_item_and_the_others_still_run(pytester):
 
 def test_seeds_are_items_and_the_twin_runs_them(pytester):
     write(pytester.path, "met", MET)
-    shutil.copytree(ROOT / "examples" / "two_link_arm", pytester.path / "arm",
-                    ignore=shutil.ignore_patterns("__pycache__"))
+    (pytester.path / "arm").mkdir()
+    for name in ("arm.xml", "arm_step.toml", "my_controllers.py"):  # the scenario alone
+        shutil.copy(ROOT / "examples" / "two_link_arm" / name, pytester.path / "arm")
     result = pytester.runpytest(*QUIET, "--ecpid", "--ecpid-seeds", "2", "--ecpid-plant", "ideal", "-v", "-rs",
                                 )
     # met: pid and blowup for seeds 0 and 1, on the twin; the arm has no twin: skipped.
