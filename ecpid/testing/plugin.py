@@ -101,4 +101,4 @@ def ecpid_run(request: pytest.FixtureRequest):
     # Imported when a test asks for the fixture, not when pytest starts (see above).
     from ecpid.testing import scenarios
 
-    return scenarios.Runner(request.config.rootpath)
+    return scenarios.RunOnce(request.config.rootpath)

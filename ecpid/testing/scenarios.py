@@ -194,7 +194,7 @@ def _plain(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", name)
 
 
-class Runner:
+class RunOnce:
     """The ``ecpid_run`` fixture's function: one run per distinct call, kept for the
     session. Relative scenario paths are taken from ``root`` (pytest's rootdir)."""
 
