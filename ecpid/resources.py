@@ -7,6 +7,8 @@ source checkout reads them from the repository's top-level ``models/`` and ``sce
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import os
 from importlib.metadata import PackageNotFoundError, version as _version
 from pathlib import Path
@@ -41,6 +43,18 @@ def mujoco_version() -> str:
     import mujoco  # its own __version__, not the wheel's metadata; loaded only when asked
 
     return mujoco.__version__
+
+
+@functools.cache
+def source_digest() -> str:
+    """SHA-256 (16 hex digits) of the package's Python source and the shipped MJCF
+    models: a stored result of another code or model is never taken for this one's."""
+    digest = hashlib.sha256()
+    for folder, pattern in ((_PACKAGE, "*.py"), (models_dir(), "*")):
+        for path in sorted(p for p in folder.rglob(pattern) if p.is_file() and "__pycache__" not in p.parts):
+            digest.update(str(path.relative_to(folder)).encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
 
 
 #: A run may hold at most this fraction of the machine's memory, or 4 GiB, whichever is less.

@@ -59,3 +59,32 @@ def test_the_kernel_evaluates_the_magic_formula():
         assert out[3 * w] == pytest.approx(fl * ex - ft * ey, rel=1e-12, abs=1e-9)
         assert out[3 * w + 1] == pytest.approx(fl * ey + ft * ex, rel=1e-12, abs=1e-9)
         assert previous[w] == pytest.approx(along, rel=1e-15)
+
+
+@pytest.mark.skipif(not compiling(), reason="numba is not installed: kernels run interpreted")
+@pytest.mark.parametrize("mode, network, activation", [("paper", "mlp", "relu"), ("paper", "mlp", "sigmoid"),
+                                                       ("paper", "lstm", "relu"), ("reference", "lstm", "relu")])
+def test_ecpidunn_kernels_compiled_are_the_interpreted_ones(monkeypatch, mode, network, activation):
+    """A bank on the compiled kernels and one on the same functions interpreted give the
+    same commands and signals, bit for bit, over runs that saturate and diverge."""
+    from ecpid.controllers import ecpidunn, networks
+    from ecpid.controllers.ecpidunn import ECPIDUNN, ECPIDUNNBank
+
+    def bank():
+        lanes = [ECPIDUNN(2.9, 1.5, 3.5, dt=0.01, mode=mode, network=network, output_activation=activation,
+                          seed=s, tau=0.3 + 0.2 * s, output_limits=(-20.0, 20.0) if mode == "paper" else None,
+                          gain_limits=(-50.0, 50.0) if s == 2 else None) for s in range(5)]
+        return ECPIDUNNBank(lanes)
+
+    rng = np.random.default_rng(3)
+    inputs = [(rng.normal(0, 2, 5), rng.normal(0, 2, 5)) for _ in range(400)]
+    compiled = bank()
+    outputs = [(compiled.update(sp, y).copy(), compiled.signals.copy()) for sp, y in inputs]
+    for name in ("reference_law", "paper_law"):
+        monkeypatch.setattr(ecpidunn, name, getattr(ecpidunn, name).py_func)
+    for name in ("dense_output", "lstm_output"):
+        monkeypatch.setattr(networks, name, getattr(networks, name).py_func)
+    interpreted = bank()
+    for (sp, y), (u, signals) in zip(inputs, outputs):
+        assert np.array_equal(interpreted.update(sp, y), u, equal_nan=True)
+        assert np.array_equal(interpreted.signals, signals, equal_nan=True)

@@ -11,6 +11,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ecpid.checks import check_finite, check_limits, check_positive
+from ecpid.compiled import inline, kernel
 from ecpid.controllers.base import Bank, Controller
 from ecpid.controllers.networks import (ACTIVATIONS, DenseStack, ZeroStateLSTMStack, check_weights,
                                         init_dense, init_lstm)
@@ -136,15 +137,17 @@ class ECPIDUNN(Controller):
                                  f"actuator limits {self.actuator_limits}")
         #: Limits u is clipped to (actuator units; infinite without ``output_limits``).
         self.limits = (low, high)
-        # This controller's own update is a bank of one (``controllers.base``).
-        self._bank = ECPIDUNNBank([self])
-        self.signals = self._bank.signals[0]
+        self._bank = None  # this controller's own update: a bank of one, made on first use
 
     def reset(self) -> None:
-        self._bank.reset()
+        if self._bank is not None:
+            self._bank.reset()
 
     def update(self, setpoint: float, measurement: float) -> float:
         """Advance one control period and return the control signal u."""
+        if self._bank is None:  # the law of ``controllers.base``: a bank of one
+            self._bank = ECPIDUNNBank([self])
+            self.signals = self._bank.signals[0]
         self._setpoint[0] = setpoint
         self._measurement[0] = measurement
         return self._bank.update(self._setpoint, self._measurement).item(0)
@@ -194,11 +197,123 @@ def _check_gain_limits(gain_limits):
     return tuple(check_limits(f"gain_limits[{k}]", pair) for k, pair in enumerate(items))
 
 
+# The law per lane, after the network, as compiled kernels (``ecpid.compiled``): the
+# arithmetic of Algorithm 1 and of the authors' code in scalar form, operation for
+# operation; ``_max``/``_min`` are np.maximum/np.minimum (nan propagates).
+#: Columns of a bank's parameter matrix, per lane.
+(_KP0, _KI0, _KD0, _DT, _INV_DT, _INV_TAU, _TAU_OVER_DT, _DT_OVER_TAU, _LOW, _HIGH, _CLAMPED,
+ _GAIN_LOW, _GAIN_HIGH) = (0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 14)
+#: Columns of a bank's state matrix (paper mode), per lane.
+_U_PREV, _E_PREV, _INTEGRAL, _LARGE_FLAG, _DIVERGED_FLAG = range(5)
+
+
+@inline
+def _max(a: float, b: float) -> float:
+    return a if (a >= b or a != a) else b
+
+
+@inline
+def _min(a: float, b: float) -> float:
+    return a if (a <= b or a != a) else b
+
+
+@inline
+def _gains(j: int, rho: np.ndarray, factor: float, P: np.ndarray, signals: np.ndarray) -> tuple[float, float, float]:
+    """``K = K0 + rho * factor`` of lane j, clamped to its gain limits if it has them."""
+    kp = rho[j, 0] * factor + P[j, _KP0]
+    ki = rho[j, 1] * factor + P[j, _KI0]
+    kd = rho[j, 2] * factor + P[j, _KD0]
+    if P[j, _CLAMPED] != 0.0:
+        kp = _min(_max(kp, P[j, _GAIN_LOW]), P[j, _GAIN_HIGH])
+        ki = _min(_max(ki, P[j, _GAIN_LOW + 1]), P[j, _GAIN_HIGH + 1])
+        kd = _min(_max(kd, P[j, _GAIN_LOW + 2]), P[j, _GAIN_HIGH + 2])
+    signals[j, 3] = kp
+    signals[j, 4] = ki
+    signals[j, 5] = kd
+    signals[j, 6] = rho[j, 0]
+    signals[j, 7] = rho[j, 1]
+    signals[j, 8] = rho[j, 2]
+    return kp, ki, kd
+
+
+@kernel
+def reference_law(e: np.ndarray, rho: np.ndarray, P: np.ndarray, u: np.ndarray, signals: np.ndarray) -> None:
+    """The authors' law per lane: ``K = K0 + rho e``, ``u = Kp e + Ki e dt/tau + Kd tau/dt
+    e``, saturated to the lane's limits."""
+    for j in range(e.shape[0]):
+        ej = e[j]
+        kp, ki, kd = _gains(j, rho, ej, P, signals)
+        p = kp * ej
+        i = ki * ej * P[j, _DT_OVER_TAU]
+        d = kd * P[j, _TAU_OVER_DT] * ej
+        uj = p + i + d
+        if uj > P[j, _HIGH] or uj < P[j, _LOW]:
+            uj = _min(_max(uj, P[j, _LOW]), P[j, _HIGH])
+        u[j] = uj
+        signals[j, 0] = p
+        signals[j, 1] = i
+        signals[j, 2] = d
+
+
+@kernel
+def paper_law(e: np.ndarray, x: np.ndarray, rho: np.ndarray, P: np.ndarray, S: np.ndarray, u: np.ndarray,
+              signals: np.ndarray) -> None:
+    """Algorithm 1 per lane after its network (``x`` holds this step's inputs): the gains,
+    the command with the optional limits' anti-windup, the state for the next step; a
+    lane whose rho or u left (-1e100, 1e100) non-finite stays diverged (nan, state kept)."""
+    for j in range(e.shape[0]):
+        live = S[j, _DIVERGED_FLAG] == 0.0
+        if live:
+            x[j, 3] = rho[j, 0]  # fed back as the next step's input
+            x[j, 4] = rho[j, 1]
+            x[j, 5] = rho[j, 2]
+        ej = e[j]
+        kp, ki, kd = _gains(j, rho, x[j, 2] * P[j, _INV_DT], P, signals)
+        ki_tau = ki * P[j, _INV_TAU]
+        held_integral = S[j, _INTEGRAL]
+        integral = held_integral + ej * P[j, _DT]
+        p = kp * ej
+        i = ki_tau * integral
+        d = kd * P[j, _TAU_OVER_DT] * (ej - S[j, _E_PREV])
+        uj = p + i + d
+        high, low = P[j, _HIGH], P[j, _LOW]
+        above, below = uj > high, uj < low
+        if above or below:
+            # Anti-windup: if this step's integration pushes u beyond a limit, take only
+            # the fraction of it that brings u to the limit (none if u was beyond already).
+            held = p + ki_tau * held_integral + d
+            if (above and uj > held) or (below and uj < held):
+                limit = high if above else low
+                fraction = (limit - held) / (uj - held)
+                fraction = fraction if fraction > 0.0 else 0.0  # max(0, f), nan -> 0
+                integral = held_integral + fraction * ej * P[j, _DT]
+                i = ki_tau * integral
+            uj = _min(_max(p + i + d, low), high)
+        signals[j, 0] = p
+        signals[j, 1] = i
+        signals[j, 2] = d
+        if not live:  # a diverged lane gives nan and keeps its state
+            u[j] = math.nan
+            for k in range(9):
+                signals[j, k] = math.nan
+            continue
+        S[j, _INTEGRAL] = integral
+        S[j, _U_PREV] = uj
+        S[j, _E_PREV] = ej
+        u[j] = uj
+        r0, r1, r2 = rho[j, 0], rho[j, 1], rho[j, 2]
+        if not (-_LARGE < uj < _LARGE and -_LARGE < r0 < _LARGE and -_LARGE < r1 < _LARGE
+                and -_LARGE < r2 < _LARGE):
+            S[j, _LARGE_FLAG] = 1.0
+            if not (math.isfinite(uj) and math.isfinite(r0) and math.isfinite(r1) and math.isfinite(r2)):
+                S[j, _DIVERGED_FLAG] = 1.0
+
+
 class ECPIDUNNBank(Bank):
     """The EC-PIDUNN law for many controllers of one ``bank_group`` at once, each lane
     with its own gains, tau, rho0, weights and limits (``ECPIDUNN.update`` is a bank of
-    one, so a lane's numbers are those of its controller alone); the networks' forward
-    pass is one stacked matrix product per layer.
+    one, so a lane's numbers are those of its controller alone): the networks' forward
+    pass one stacked matrix product per layer, the rest one compiled kernel per step.
 
     Paper mode (Algorithm 1), per lane: ``d_eps = e - u_prev``; rho = network([e,
     u_prev, d_eps, rho_prev]); ``K = K0 + rho d_eps/dt``; ``u = Kp e + Ki/tau I + Kd
@@ -215,31 +330,23 @@ class ECPIDUNNBank(Bank):
         if any(c.bank_group != first.bank_group for c in controllers):
             raise ValueError("an ECPIDUNN bank takes controllers of one bank_group (mode, network, hidden)")
         n = self.n
-
-        def column(get):
-            return np.array([get(c) for c in controllers], dtype=float)
-
-        self._kp0, self._ki0, self._kd0 = (column(lambda c, g=g: getattr(c, g)) for g in ("kp", "ki", "kd"))
-        self._dt = column(lambda c: c.dt)
-        self._inv_dt = column(lambda c: 1.0 / c.dt)
-        self._inv_tau = column(lambda c: 1.0 / c.tau)
-        self._tau_over_dt = column(lambda c: c.tau / c.dt)
-        self._dt_over_tau = column(lambda c: c.dt / c.tau)
-        self._low = column(lambda c: c.limits[0])
-        self._high = column(lambda c: c.limits[1])
-        self._clamped_gains = np.array([c.gain_limits is not None for c in controllers])
-        self._any_gain_limits = bool(self._clamped_gains.any())
-        bounds = [c.gain_limits or ((-_INF, _INF),) * 3 for c in controllers]
-        self._gain_low = np.array([[pair[0] for pair in b] for b in bounds])
-        self._gain_high = np.array([[pair[1] for pair in b] for b in bounds])
+        P = np.zeros((n, 17))
+        for j, c in enumerate(controllers):
+            P[j, :_CLAMPED] = (c.kp, c.ki, c.kd, c.dt, 1.0 / c.dt, 1.0 / c.tau, c.tau / c.dt, c.dt / c.tau,
+                               c.limits[0], c.limits[1])
+            if c.gain_limits is not None:
+                P[j, _CLAMPED] = 1.0
+                P[j, _GAIN_LOW:_GAIN_LOW + 3] = [pair[0] for pair in c.gain_limits]
+                P[j, _GAIN_HIGH:_GAIN_HIGH + 3] = [pair[1] for pair in c.gain_limits]
+        self._P = P
         self._rho0 = np.array([c.rho0 for c in controllers])
         self._reference = first.mode == "reference"
         if self._reference:
             # The input [e, 0, 0, rho0] is affine in e: fold rho0 into the first bias.
             folded = []
             for c in controllers:
-                kernel, recurrent, bias = c.weights[0]
-                folded.append([(kernel[:1], recurrent, bias + np.asarray(c.rho0) @ kernel[3:6]), *c.weights[1:]])
+                kernel_, recurrent, bias = c.weights[0]
+                folded.append([(kernel_[:1], recurrent, bias + np.asarray(c.rho0) @ kernel_[3:6]), *c.weights[1:]])
             self._x = np.zeros((n, 1, 2))  # [e, 1]
             self._x[:, 0, 1] = 1.0
             self._net = ZeroStateLSTMStack(folded, inputs=self._x)
@@ -251,114 +358,30 @@ class ECPIDUNNBank(Bank):
                 self._net = DenseStack(weights, activation=first.output_activation, inputs=self._x)
             else:
                 self._net = ZeroStateLSTMStack(weights, inputs=self._x)
-        self._u_prev, self._e_prev, self._integral = np.zeros(n), np.zeros(n), np.zeros(n)
-        self._large = np.zeros(n, dtype=bool)
-        self._diverged = np.zeros(n, dtype=bool)
+        self._S = np.zeros((n, 5))  # u_prev, e_prev, integral, large, diverged (paper mode)
+        self._e = np.zeros(n)
         self._u = np.zeros(n)
-        self._gains = np.zeros((n, 3))
         self.reset()
 
     def reset(self) -> None:
-        self._u_prev[:] = 0.0
-        self._e_prev[:] = 0.0
-        self._integral[:] = 0.0
-        self._large[:] = False
-        self._diverged[:] = False
+        self._S[:] = 0.0
         if not self._reference:
             self._x[:, 0, :3] = 0.0
             self._x[:, 0, 3:6] = self._rho0
         self.signals[:] = 0.0
 
     def update(self, setpoints, measurements, observed=None):
-        e = setpoints - measurements
+        e = self._e
+        np.subtract(setpoints, measurements, e)
         x = self._x[:, 0, :]
         with np.errstate(over="ignore", invalid="ignore"):  # huge inputs: nan is the outcome
             if self._reference:
-                return self._reference_law(e, x)
-            return self._paper_law(e, x)
-
-    def _gains_of(self, rho: np.ndarray, factor: np.ndarray) -> np.ndarray:
-        """``K = K0 + rho * factor`` per lane, clamped to a lane's gain limits if it has any."""
-        gains = self._gains
-        np.multiply(rho, factor[:, None], gains)
-        gains[:, 0] += self._kp0
-        gains[:, 1] += self._ki0
-        gains[:, 2] += self._kd0
-        if self._any_gain_limits:
-            clamped = np.minimum(np.maximum(gains, self._gain_low), self._gain_high)
-            np.copyto(gains, clamped, where=self._clamped_gains[:, None])
-        return gains
-
-    def _reference_law(self, e: np.ndarray, x: np.ndarray) -> np.ndarray:
-        x[:, 0] = e
-        rho = self._net.forward()
-        gains = self._gains_of(rho, e)
-        kp, ki, kd = gains[:, 0], gains[:, 1], gains[:, 2]
-        p = kp * e
-        i = ki * e * self._dt_over_tau
-        d = kd * self._tau_over_dt * e
-        u = self._u
-        np.add(p, i, u)
-        u += d
-        beyond = (u > self._high) | (u < self._low)
-        if beyond.any():
-            np.copyto(u, np.minimum(np.maximum(u, self._low), self._high), where=beyond)
-        self._record(p, i, d, gains, rho)
-        return u
-
-    def _paper_law(self, e: np.ndarray, x: np.ndarray) -> np.ndarray:
-        u_prev = self._u_prev
-        d_eps = e - u_prev
-        x[:, 0] = e
-        x[:, 1] = u_prev
-        x[:, 2] = d_eps
-        rho = self._net.forward()
-        live = ~self._diverged
-        np.copyto(x[:, 3:6], rho, where=live[:, None])  # fed back as the next step's input
-        gains = self._gains_of(rho, d_eps * self._inv_dt)
-        kp, ki, kd = gains[:, 0], gains[:, 1], gains[:, 2]
-        ki_tau = ki * self._inv_tau
-        integral = self._integral + e * self._dt
-        p = kp * e
-        i = ki_tau * integral
-        d = kd * self._tau_over_dt * (e - self._e_prev)
-        u = self._u
-        np.add(p, i, u)
-        u += d
-        high, low = self._high, self._low
-        above, below = u > high, u < low
-        beyond = above | below
-        if beyond.any():
-            # Anti-windup: if this step's integration pushes u beyond a limit, take only
-            # the fraction of it that brings u to the limit (none if u was beyond already).
-            held = p + ki_tau * self._integral + d
-            pushed = beyond & ((above & (u > held)) | (below & (u < held)))
-            if pushed.any():
-                limit = np.where(above, high, low)
-                fraction = (limit - held) / (u - held)
-                fraction = np.where(fraction > 0.0, fraction, 0.0)  # max(0, f), nan -> 0
-                np.copyto(integral, self._integral + fraction * e * self._dt, where=pushed)
-                np.copyto(i, ki_tau * integral, where=pushed)
-            np.copyto(u, np.minimum(np.maximum(p + i + d, low), high), where=beyond)
-        np.copyto(self._integral, integral, where=live)
-        np.copyto(self._u_prev, u, where=live)
-        np.copyto(self._e_prev, e, where=live)
-        large = ~((-_LARGE < u) & (u < _LARGE) & np.all((-_LARGE < rho) & (rho < _LARGE), axis=1))
-        newly = live & large
-        if newly.any():
-            self._large |= newly
-            self._diverged |= newly & ~(np.isfinite(u) & np.all(np.isfinite(rho), axis=1))
-        self._record(p, i, d, gains, rho)
-        if not live.all():  # a diverged lane gives nan and keeps its state
-            dead = ~live
-            u[dead] = _NAN
-            self.signals[dead] = _NAN
-        return u
-
-    def _record(self, p, i, d, gains, rho) -> None:
-        signals = self.signals
-        signals[:, 0] = p
-        signals[:, 1] = i
-        signals[:, 2] = d
-        signals[:, 3:6] = gains
-        signals[:, 6:9] = rho
+                x[:, 0] = e
+                reference_law(e, self._net.forward(), self._P, self._u, self.signals)
+            else:
+                u_prev = self._S[:, _U_PREV]
+                x[:, 0] = e
+                x[:, 1] = u_prev
+                np.subtract(e, u_prev, x[:, 2])  # d_eps
+                paper_law(e, x, self._net.forward(), self._P, self._S, self._u, self.signals)
+        return self._u

@@ -82,8 +82,8 @@ class LQR(MultiLoopController):
         self.signal_names = tuple(f"{loop}.{part}" for loop in self.drives for part in ("feedback", "integral"))
         self.signals = np.zeros(len(self.signal_names))
         self.linear_model = linear_model
-        self.design = None if linear_model is None else design(linear_model, self.q, self.r, self.integral,
-                                                                self.measurement_noise, m)
+        self.design = None if linear_model is None else _design(linear_model, self.q, self.r, self.integral,
+                                                                 self.measurement_noise, m)
         self._inputs = [np.zeros((1, m)), np.zeros((1, m)), np.zeros((1, len(self.observe)))]
         self._bank = None
 
@@ -155,6 +155,19 @@ class Design:
         self.static = filter_gain is None
         self.Nx, self.Nu = Nx, Nu       # x_r = Nx (r - y0_m), u_r = Nu (r - y0_m)
         self.u0, self.y0, self.dt = u0, y0, dt
+
+
+#: Designs made in this process, by linearisation (kept alive here, so its id stays its
+#: own) and weights: the runs of a sweep share their plant's linearisation, and the
+#: design (a Riccati equation or two) would be solved again for each.
+_DESIGNS: dict[tuple, tuple[object, Design]] = {}
+
+
+def _design(lin, q, r, integral, noise, m) -> Design:
+    key = (id(lin), tuple(q), tuple(r), tuple(integral), noise, m)
+    if key not in _DESIGNS:
+        _DESIGNS[key] = (lin, design(lin, q, r, integral, noise, m))
+    return _DESIGNS[key][1]
 
 
 def design(lin, q: np.ndarray, r: np.ndarray, integral: np.ndarray, noise: float, m: int) -> Design:

@@ -18,6 +18,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ecpid.compiled import kernel
+
 #: Output activations a dense stack accepts (hidden layers are always ReLU).
 ACTIVATIONS = ("relu", "linear", "tanh", "sigmoid")
 
@@ -96,10 +98,40 @@ def _augmented(lanes: int, n: int) -> np.ndarray:
     return x
 
 
-#: ``math.tanh`` (the C library's) on each element: the output layers' activations are
-#: the scalar functions the networks were first written with (numpy's own tanh differs
-#: from it in the last bit for about one input in five).
-_libm_tanh = np.frompyfunc(math.tanh, 1, 1)
+#: Output activations as the kernels number them.
+ACTIVATION_CODES = {name: code for code, name in enumerate(ACTIVATIONS)}
+
+
+# The output layers' activations are the scalar functions the networks were first written
+# with: ``math.tanh`` (the C library's; numpy's own tanh differs from it in the last bit
+# for about one input in five) and ReLU as ``0 if x <= 0 else x`` (nan propagates, -0.0
+# becomes 0.0). Compiled kernels (``ecpid.compiled``): one call per layer, not per lane.
+
+@kernel
+def dense_output(z: np.ndarray, code: int, out: np.ndarray) -> None:
+    """The last dense layer's activation ``ACTIVATIONS[code]`` of ``z`` (lanes, 1, 3) into
+    ``out`` (lanes, 3)."""
+    for j in range(z.shape[0]):
+        for k in range(3):
+            a = z[j, 0, k]
+            if code == 0:  # relu
+                a = 0.0 if a <= 0.0 else a
+            elif code == 2:  # tanh
+                a = math.tanh(a)
+            elif code == 3:  # sigmoid, through tanh
+                a = 0.5 + 0.5 * math.tanh(0.5 * a)
+            out[j, k] = a
+
+
+@kernel
+def lstm_output(z: np.ndarray, out: np.ndarray) -> None:
+    """The last zero-state LSTM layer's h from ``z`` (lanes, 1, 9: z_i/2, z_o/2, z_c/4)
+    into ``out`` (lanes, 3): ``(1 + tanh(z_i/2)) (1 + tanh(z_o/2)) relu(z_c/4)``."""
+    for j in range(z.shape[0]):
+        for k in range(3):
+            c = z[j, 0, 6 + k]
+            c = 0.0 if c <= 0.0 else c
+            out[j, k] = (math.tanh(z[j, 0, k]) + 1.0) * (math.tanh(z[j, 0, 3 + k]) + 1.0) * c
 
 
 class _Network:
@@ -125,9 +157,7 @@ def _stacked(rows: list[np.ndarray]) -> np.ndarray:
     return np.ascontiguousarray(np.stack(rows))
 
 
-# ReLU as ``0 if x <= 0 else x``, so that nan propagates and -0.0 becomes 0.0 (the
-# scalar form the networks were first written with); np.maximum in the hidden layers,
-# which also propagates nan.
+# np.maximum in the hidden layers: it propagates nan, as the output layers' ReLU does.
 
 class DenseStack(_Network):
     """Dense layers with ReLU hidden activations and a chosen output activation, one
@@ -140,6 +170,7 @@ class DenseStack(_Network):
         if activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {ACTIVATIONS}, got {activation!r}")
         self.activation = activation
+        self._code = ACTIVATION_CODES[activation]
         self._hidden = []
         source = inputs
         layers = len(weights[0])
@@ -160,16 +191,8 @@ class DenseStack(_Network):
             maximum(hidden, 0.0, out=hidden)
         source, matrix, z = self._last
         matmul(source, matrix, z)
-        out = self.outputs
-        np.copyto(out, z[:, 0, :])
-        activation = self.activation
-        if activation == "relu":
-            np.copyto(out, 0.0, where=out <= 0.0)
-        elif activation == "tanh":
-            out[...] = _libm_tanh(out)
-        elif activation == "sigmoid":
-            out[...] = 0.5 + 0.5 * _libm_tanh(0.5 * out).astype(float)
-        return out
+        dense_output(z, self._code, self.outputs)
+        return self.outputs
 
 
 class ZeroStateLSTMStack(_Network):
@@ -227,11 +250,5 @@ class ZeroStateLSTMStack(_Network):
             multiply(gate_in, cell, hidden)        # 4 h
         source, matrix, z = self._last
         matmul(source, matrix, z)
-        gates = _libm_tanh(z[:, 0, :6]).astype(float)  # tanh of z_i/2 and z_o/2
-        cell = z[:, 0, 6:9].copy()
-        np.copyto(cell, 0.0, where=cell <= 0.0)
-        out = self.outputs
-        np.add(gates[:, :3], 1.0, out)
-        out *= gates[:, 3:] + 1.0
-        out *= cell
-        return out
+        lstm_output(z, self.outputs)
+        return self.outputs

@@ -128,9 +128,7 @@ class PID(Controller):
                                  f"actuator limits {self.actuator_limits}")
         #: Limits u is clipped to (actuator units).
         self.limits = (low, high)
-        # This controller's own update is a bank of one (module docstring of base).
-        self._bank = PIDBank([self])
-        self.signals = self._bank.signals[0]
+        self._bank = None  # this controller's own update: a bank of one, made on first use
 
     @classmethod
     def bank(cls, controllers) -> "PIDBank":
@@ -139,10 +137,14 @@ class PID(Controller):
         return PIDBank(controllers)
 
     def reset(self) -> None:
-        self._bank.reset()
+        if self._bank is not None:
+            self._bank.reset()
 
     def update(self, setpoint: float, measurement: float) -> float:
         """Advance one control period and return the control signal u."""
+        if self._bank is None:  # the law of ``controllers.base``: a bank of one
+            self._bank = PIDBank([self])
+            self.signals = self._bank.signals[0]
         self._setpoint[0] = setpoint
         self._measurement[0] = measurement
         return self._bank.update(self._setpoint, self._measurement).item(0)

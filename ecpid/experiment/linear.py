@@ -24,7 +24,7 @@ from ecpid.errors import one_of
 from ecpid.plants import registry as _plants
 from ecpid.sim.plan import Plan
 from ecpid.sim.profiles import Constant
-from ecpid.experiment.runner import (build_controllers, resolved_model_params, run_scenario,
+from ecpid.experiment.runner import (build_controllers, make_run_plant, resolved_model_params, run_scenario,
                                      select_controllers)
 
 
@@ -218,10 +218,7 @@ def analyze(scenario, controllers=None, *, margins: bool = True) -> dict:
     per further segment target in ``segments``), ``{"lti": False, "laws", "gains"}``
     otherwise. ``margins=False`` leaves the gain and phase margins out (faster)."""
     names = select_controllers(scenario, controllers)
-    params = resolved_model_params(scenario)
-    plant = _plants.make_plant(scenario.model_ref, params, timestep=scenario.timestep,
-                               backend=scenario.plant, integrator=scenario.physics.integrator)
-    dt = scenario.physics.control_period
+    plant = make_run_plant(scenario, resolved_model_params(scenario))
     loop_names = list(scenario.loops)
     amplitudes = _amplitudes(scenario, plant)
     # The outputs: the loops' measured signals, then every signal a multi-loop controller observes.

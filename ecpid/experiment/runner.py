@@ -86,9 +86,7 @@ def run_scenario(
             recording = folder / "recording.rrd"
         params = resolved_model_params(scenario)
         # One plant per controller: the runs advance in lockstep (``sim.loop``).
-        plants = {name: _plants.make_plant(scenario.model_ref, params, timestep=scenario.timestep,
-                                           backend=scenario.plant, integrator=scenario.physics.integrator)
-                  for name in names}
+        plants = {name: make_run_plant(scenario, params) for name in names}
         plant = plants[names[0]]
         built = {name: build_controllers(scenario, name) for name in names}
         capture = frame_rate
@@ -158,6 +156,40 @@ def run_scenario(
             if report is not None:
                 say(report)
     return result
+
+
+def run_batch(runs: Sequence[tuple[Scenario, str]], *,
+              progress: Callable[[int], None] | None = None) -> list[ScenarioResult | Exception]:
+    """Runs of one control grid in lockstep, in memory: each ``(scenario, controller)`` on
+    a plant of its own, all in one closed loop (the scenarios may differ in seed, model
+    parameters, disturbances, controllers' options; not in duration, control period or
+    loops). Returns per run its :class:`ScenarioResult` (that one controller), or the
+    exception its setup raised (the others still run). A Ctrl-C raises KeyboardInterrupt."""
+    out: list[ScenarioResult | Exception | None] = [None] * len(runs)
+    built, plans = [], {}
+    for j, (scenario, name) in enumerate(runs):
+        try:
+            params = resolved_model_params(scenario)
+            plant = make_run_plant(scenario, params)
+            if id(scenario) not in plans:  # one plan per scenario object (seed): shared
+                plans[id(scenario)] = Plan(scenario, plant)
+            setup = RunSetup(name, scenario, plant, plans[id(scenario)], build_controllers(scenario, name))
+            built.append((j, params, setup))
+        except Exception as error:  # a bad run is a result of the batch, not its end
+            out[j] = error
+    if built:
+        loop = ClosedLoop([setup for *_, setup in built], progress=progress)
+        loop.run()
+        for (j, params, setup), run in zip(built, loop.runs):
+            compute_metrics(setup.scenario, run)
+            out[j] = ScenarioResult(setup.scenario, setup.scenario.seed, params, {run.name: run})
+    return out
+
+
+def make_run_plant(scenario: Scenario, params: Mapping[str, float | str]):
+    """The plant a run of ``scenario`` uses, with its resolved model parameters."""
+    return _plants.make_plant(scenario.model_ref, params, timestep=scenario.timestep,
+                              backend=scenario.plant, integrator=scenario.physics.integrator)
 
 
 def select_controllers(scenario: Scenario, names: Sequence[str] | None) -> list[str]:
@@ -312,7 +344,8 @@ def linear_model(scenario: Scenario, drives, observe) -> Linearization:
 @functools.lru_cache(maxsize=64)
 def _linear_model(model_ref, params, timestep, backend, integrator, initial, actuators, measured, observed,
                   nsub, dt) -> Linearization:
-    plant = _plants.make_plant(model_ref, dict(params), timestep=timestep, backend=backend, integrator=integrator)
+    plant = _plants.make_plant(model_ref, dict(params), timestep=timestep, backend=backend,
+                               integrator=integrator)
     return operating_point(plant, dict(initial), actuators, measured, nsub, dt, settle=SETTLE_S[backend],
                            observed=observed)
 

@@ -232,9 +232,10 @@ class Plant:
         return self.data.mocap_pos
 
     def _state_finite(self) -> bool:
-        # A sum is non-finite if any term is; no temporary arrays are built.
+        # A sum is non-finite if any term is (Python floats: cheaper than two numpy
+        # reductions on the few coordinates of these models).
         data = self.data
-        return math.isfinite(float(data.qpos.sum()) + float(data.qvel.sum()))
+        return math.isfinite(sum(data.qpos.tolist()) + sum(data.qvel.tolist()))
 
     def insane(self) -> str | None:
         """Why the state left sane bounds, or ``None`` while it is sane."""

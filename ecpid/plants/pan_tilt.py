@@ -130,8 +130,9 @@ class PanTiltPlant(Plant):
     def insane(self) -> str | None:
         if not self._state_finite():
             return "non-finite state (qpos or qvel)"
-        qvel = self.data.qvel
-        for axis, dof in zip(("pan", "tilt"), self._rates):
-            if abs(qvel[dof]) > MAX_RATE:
-                return f"{axis} spinning absurdly: {qvel[dof]:.0f} rad/s"
+        rate = self.data.qvel.item
+        pan, tilt = self._rates
+        if abs(rate(pan)) > MAX_RATE or abs(rate(tilt)) > MAX_RATE:
+            axis, dof = ("pan", pan) if abs(rate(pan)) > MAX_RATE else ("tilt", tilt)
+            return f"{axis} spinning absurdly: {rate(dof):.0f} rad/s"
         return None

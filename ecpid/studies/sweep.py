@@ -25,10 +25,10 @@ from ecpid.checks import check_positive_int
 from ecpid.controllers.registry import kind_source
 from ecpid.errors import ConfigError, argument_error, one_of
 from ecpid.files import output_folder, write_json, write_parquet
-from ecpid.resources import __version__, mujoco_version
+from ecpid.resources import __version__, mujoco_version, source_digest
 from ecpid.sim.loading import override_texts, toml_value
 from ecpid.sim.results import ControllerRun, ScenarioResult
-from ecpid.experiment.runner import run_scenario, select_controllers
+from ecpid.experiment.runner import run_batch, run_scenario, select_controllers
 from ecpid.sim.scenario import load_scenario
 from ecpid.studies.backends import BACKENDS, Lost, import_ray, open_backend
 from ecpid.text import progress_bar
@@ -61,19 +61,24 @@ class Task:
 def run_config(scenario, controller: str) -> dict:
     """The full resolved configuration of one run: what its hash is taken of."""
     dump = scenario.model_dump(mode="json")
-    # A run of one controller reads no other controller's entry: leaving the others out
-    # lets a sweep over one controller's options compute the other controllers once.
-    dump["controllers"] = {controller: dump["controllers"][controller]}
-    config = {"scenario": dump, "controllers": [controller],
-              "ecpid_version": __version__, "mujoco_version": mujoco_version()}
+    # A run of one controller reads no other controller's entry (but the one that drives
+    # the rest of its loops): leaving the others out lets a sweep over one controller's
+    # options compute the other controllers once.
+    used = dict.fromkeys(entry for entry, _ in scenario.drivers(controller).values())
+    dump["controllers"] = {name: dump["controllers"][name] for name in (controller, *used)}
+    # The versions, and the package's source and shipped models: an edited plant or
+    # controller is never served a stale stored run.
+    config = {"scenario": dump, "controllers": [controller], "ecpid_version": __version__,
+              "mujoco_version": mujoco_version(), "source": source_digest()}
     # A user's model or controller file can change under the same scenario: its content
     # is part of the configuration, so an edited file is never served a stale result.
     files = {}
     if scenario.model_ref != scenario.model:
         files["model"] = Path(scenario.model_ref)
-    source = kind_source(scenario.controllers[controller].kind, scenario.folder)
-    if source is not None:
-        files["controller"] = source
+    for name in used:
+        source = kind_source(scenario.controllers[name].kind, scenario.folder)
+        if source is not None:
+            files["controller" if name == controller else f"controller:{name}"] = source
     if files:
         config["files"] = {k: hashlib.sha256(p.read_bytes()).hexdigest() for k, p in files.items()}
     return config
@@ -160,8 +165,8 @@ def plan_sweep(
 
 
 def run_task(task: Task) -> dict:
-    """Run one task (in a worker) and return its stored document; an exception from
-    the run becomes the document's ``error`` and the sweep goes on."""
+    """Run one task with its recording (in a worker) and return its stored document; an
+    exception from the run becomes the document's ``error`` and the sweep goes on."""
     document = _document(task, None)
     try:
         result = run_scenario(task.scenario, [task.controller], out=task.record_dir, overwrite=True,
@@ -173,6 +178,52 @@ def run_task(task: Task) -> dict:
         raise KeyboardInterrupt
     document["results"] = result.to_dict()
     return document
+
+
+def run_tasks(tasks: tuple[Task, ...]) -> list[dict]:
+    """Run tasks of one control grid in lockstep (``experiment.runner.run_batch``, in a
+    worker) and return their stored documents; a run whose setup raised gets its
+    ``error``, the others their results."""
+    documents = [_document(task, None) for task in tasks]
+    try:
+        results = run_batch([(task.scenario, task.controller) for task in tasks])
+    except Exception as error:  # the batch itself failed: every run of it did
+        for document in documents:
+            document["error"] = f"{type(error).__name__}: {error}"
+        return documents
+    for document, result in zip(documents, results):
+        if isinstance(result, Exception):
+            document["error"] = f"{type(result).__name__}: {result}"
+        else:
+            document["results"] = result.to_dict()
+    return documents
+
+
+#: The most runs one batch advances in lockstep: enough to spread the loop's fixed cost
+#: per step thin, few enough that a Ctrl-C loses little and workers share the work;
+#: and the most memory a batch's traces may take (bytes, estimated).
+BATCH_SIZE = 128
+BATCH_MEMORY = 512 * 2**20
+
+
+def batches(tasks: Sequence[Task], jobs: int) -> list[tuple[Task, ...]]:
+    """The tasks as lockstep batches: runs of one control grid and loops together (a
+    task with a recording alone), each batch at most :data:`BATCH_SIZE` runs and
+    :data:`BATCH_MEMORY` of traces, the work split so that each of ``jobs`` workers gets
+    a share."""
+    groups: dict = {}
+    for task in tasks:
+        s = task.scenario
+        key = (task.index,) if task.record_dir is not None else (
+            s.n_control_steps, s.physics.control_period, s.control_substeps, tuple(s.loops))
+        groups.setdefault(key, []).append(task)
+    out = []
+    for group in groups.values():
+        s = group[0].scenario
+        per_run = 8 * s.n_control_steps * len(s.loops) * 16  # five series and a few internals per loop
+        size = max(1, min(BATCH_SIZE, BATCH_MEMORY // per_run, -(-len(group) // jobs)))
+        out += [tuple(group[i:i + size]) for i in range(0, len(group), size)]
+    return out
 
 
 def _document(task: Task, error: str | None) -> dict:
@@ -194,6 +245,14 @@ def _stored(task: Task, runs_dir: Path) -> dict | None:
                                             / "recording.rrd").is_file():
         return None
     return document
+
+
+def _run(batch: tuple[Task, ...]) -> list[dict]:
+    """A batch's documents: a task with a recording through the runner with its files,
+    the others in lockstep (a module-level function: workers import it by name)."""
+    if len(batch) == 1 and batch[0].record_dir is not None:
+        return [run_task(batch[0])]
+    return run_tasks(batch)
 
 
 # ------------------------------------------------------------------------ results
@@ -405,18 +464,19 @@ def sweep(
                            initial=done_rows, enabled=progress)
         computed = lost = failed = 0
         try:
-            for task, document in pool.run(run_task, to_run):
-                if isinstance(document, Lost):
-                    document = _document(task, document.why)
-                    lost += 1
-                elif document["error"] is None:
-                    write_json(runs_dir / f"{task.key}.json", document, indent=1)
-                    computed += 1
-                else:  # not stored: the next run of the sweep tries it again
-                    failed += 1
-                for same in sharing[task.key]:
-                    documents[same.index] = document
-                bar.update(len(sharing[task.key]))
+            for batch, outcome in pool.run(_run, batches(to_run, jobs)):
+                for task, document in zip(batch, outcome if not isinstance(outcome, Lost) else batch):
+                    if isinstance(outcome, Lost):
+                        document = _document(task, outcome.why)
+                        lost += 1
+                    elif document["error"] is None:
+                        write_json(runs_dir / f"{task.key}.json", document, indent=1)
+                        computed += 1
+                    else:  # not stored: the next run of the sweep tries it again
+                        failed += 1
+                    for same in sharing[task.key]:
+                        documents[same.index] = document
+                    bar.update(len(sharing[task.key]))
         finally:
             bar.close()
         clean = True

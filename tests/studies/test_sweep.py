@@ -220,14 +220,17 @@ def test_changed_configuration_never_reuses_a_stored_run(scenario_file, tmp_path
 def test_a_failed_run_is_a_row_and_the_sweep_goes_on(scenario_file, tmp_path, monkeypatch):
     from ecpid.studies import sweep as sweep_module
 
-    real = sweep_module.run_scenario
+    real = sweep_module.run_batch
 
-    def flaky(scenario, *args, **kwargs):
-        if scenario.seed == 1:
-            raise RuntimeError("boom")
-        return real(scenario, *args, **kwargs)
+    def flaky(runs, **kwargs):  # the runs of seed 1 fail in their setup, the others run
+        good = [j for j, (scenario, _) in enumerate(runs) if scenario.seed != 1]
+        results = real([runs[j] for j in good], **kwargs)
+        out = [RuntimeError("boom")] * len(runs)
+        for j, result in zip(good, results):
+            out[j] = result
+        return out
 
-    monkeypatch.setattr(sweep_module, "run_scenario", flaky)
+    monkeypatch.setattr(sweep_module, "run_batch", flaky)
     result = sweep(scenario_file, tmp_path)
     failed = [r for r in result.rows if r["error"] is not None]
     assert len(failed) == 4 and all(r["seed"] == 1 for r in failed)
@@ -237,7 +240,7 @@ def test_a_failed_run_is_a_row_and_the_sweep_goes_on(scenario_file, tmp_path, mo
     pid = [entry for entry in result.summary if entry["controller"] == "pid"]  # one per rho0 point
     assert [(e["failed"], e["diverged_fraction"]) for e in pid] == [(1, 0.0), (1, 0.0)]
     assert "4 rows have no result, their run failed with an error" in result.format_summary()
-    monkeypatch.setattr(sweep_module, "run_scenario", real)
+    monkeypatch.setattr(sweep_module, "run_batch", real)
     retried = sweep(scenario_file, tmp_path)  # failures are not stored: tried again
     assert (retried.computed, retried.failed) == (3, 0)
     assert all(r["error"] is None for r in retried.rows)

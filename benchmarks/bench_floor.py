@@ -1,0 +1,138 @@
+"""A sweep against its physics floor, and the car's ``Plant.step`` against the same floor.
+
+Usage: ``python benchmarks/bench_floor.py [SCENARIO ...] [--seeds 10] [--repeats 3]``
+(default ``pan_tilt_step ackermann_step``). For each scenario:
+
+- ``sweep``: the wall time of ``ecpid.sweep`` from nothing stored (seeds 0..N-1, every
+  controller, one job, validation to written table);
+- ``floor``: MuJoCo's own stepping on the same trajectories: each run replayed through
+  bare ``mj_step`` with the controls it applied (the Magic Formula car: every physics
+  step's tyre controls and spin damping as the run computed them, so the tyre law's
+  arithmetic is all the floor leaves out), summed over the runs;
+- ``Plant.step``: the same runs stepped by the plant adapter (for the car, the compiled
+  tyre kernel between ``mj_step1`` and ``mj_step2``), from the recorded loop controls.
+
+Prints ``sweep / floor`` (target <= 1.3) and ``Plant.step / floor`` (target <= 1.25 for
+the Magic Formula car). Each timing is the best of ``--repeats``, interleaved.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+
+import mujoco
+import numpy as np
+
+import ecpid
+from ecpid.experiment.runner import make_run_plant, resolved_model_params, run_batch
+from ecpid.plants.tyres import tyre_step
+
+
+def trajectories(scenario_name: str, seeds: int):
+    """Per run: (scenario, plant, loop controls per control step, tyre inputs per physics
+    step or None, control steps replayed)."""
+    runs = []
+    for seed in range(seeds):
+        scenario = ecpid.load_scenario(scenario_name, {"seed": seed})
+        pairs = [(scenario, name) for name in scenario.controllers]
+        for (s, name), result in zip(pairs, run_batch(pairs)):
+            run = result.runs[name]
+            steps = run.steps_done - 1 if run.diverged else run.steps_done
+            applied = np.stack([run.loops[loop].applied[:steps] for loop in s.loops], axis=1)
+            plant = make_run_plant(s, resolved_model_params(s))
+            runs.append([s, plant, applied, None, steps])
+    for entry in runs:  # record every physics step's tyre controls (the car on the Magic Formula)
+        s, plant, applied, _, steps = entry
+        if not getattr(plant, "_tyres", False):
+            continue
+        indices = [plant.actuator_index(s.loops[loop].actuator) for loop in s.loops]
+        plant.reset(**s.initial)
+        m, d, nsub = plant.model, plant.data, s.control_substeps
+        tyres = np.empty((steps * nsub, 16))
+        for k in range(steps):
+            d.ctrl[indices] = applied[k]
+            for j in range(nsub):
+                mujoco.mj_step1(m, d)
+                tyre_step(plant._tyre_inputs, plant._tyre_set, plant._tyre_settings, plant._tyre_ctrl,
+                          plant._spin_damping, plant._previous_along)
+                tyres[k * nsub + j, :12] = plant._tyre_ctrl
+                tyres[k * nsub + j, 12:] = plant._spin_damping
+                mujoco.mj_step2(m, d)
+        entry[3] = tyres
+    return runs
+
+
+def floor(runs) -> float:
+    """Seconds of bare ``mj_step`` replaying every run."""
+    total = 0.0
+    for s, plant, applied, tyres, steps in runs:
+        indices = [plant.actuator_index(s.loops[loop].actuator) for loop in s.loops]
+        plant.reset(**s.initial)
+        m, d, nsub = plant.model, plant.data, s.control_substeps
+        step = mujoco.mj_step
+        if tyres is None:
+            started = time.perf_counter()
+            for k in range(steps):
+                d.ctrl[indices] = applied[k]
+                step(m, d, nstep=nsub)
+            total += time.perf_counter() - started
+            continue
+        ctrl, damping = plant._tyre_ctrl, plant._spin_damping
+        started = time.perf_counter()
+        for k in range(steps):
+            d.ctrl[indices] = applied[k]
+            for j in range(nsub):
+                row = tyres[k * nsub + j]
+                ctrl[:] = row[:12]
+                damping[:] = row[12:]
+                step(m, d)
+        total += time.perf_counter() - started
+    return total
+
+
+def plant_steps(runs) -> float:
+    """Seconds of ``Plant.step`` over the same runs, from the recorded loop controls."""
+    total = 0.0
+    for s, plant, applied, _, steps in runs:
+        indices = [plant.actuator_index(s.loops[loop].actuator) for loop in s.loops]
+        plant.reset(**s.initial)
+        ctrl, nsub, step = plant.ctrl, s.control_substeps, plant.step
+        started = time.perf_counter()
+        for k in range(steps):
+            ctrl[indices] = applied[k]
+            step(nsub)
+        total += time.perf_counter() - started
+    return total
+
+
+def sweep_time(scenario_name: str, seeds: int) -> float:
+    with tempfile.TemporaryDirectory() as out:
+        started = time.perf_counter()
+        ecpid.sweep(scenario_name, seeds=list(range(seeds)), jobs=1, out=out)
+        return time.perf_counter() - started
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("scenarios", nargs="*", default=["pan_tilt_step", "ackermann_step"])
+    parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    print(f"mujoco {mujoco.__version__}; best of {args.repeats}, interleaved; one job")
+    for name in args.scenarios:
+        runs = trajectories(name, args.seeds)
+        plant_steps(runs[:2])  # compile and warm up
+        sweeps, floors, plants = [], [], []
+        for _ in range(args.repeats):
+            sweeps.append(sweep_time(name, args.seeds))
+            floors.append(floor(runs))
+            plants.append(plant_steps(runs))
+        s, f, p = min(sweeps), min(floors), min(plants)
+        print(f"{name}: {len(runs)} runs; sweep {s:.2f} s, floor {f:.2f} s, Plant.step {p:.2f} s; "
+              f"sweep / floor {s / f:.3f} (target <= 1.3), Plant.step / floor {p / f:.3f}")
+
+
+if __name__ == "__main__":
+    main()
