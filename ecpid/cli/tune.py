@@ -18,7 +18,7 @@ def cmd_tune(args) -> int:
     try:
         result = tune(args.scenario, args.controller, name=args.name, objective=args.objective,
                       trials=args.trials, seeds=args.seeds, storage=args.storage, study=args.study,
-                      jobs=args.jobs, out=args.out, sampler_seed=args.sampler_seed,
+                      jobs=args.jobs, workers=args.workers, out=args.out, sampler_seed=args.sampler_seed,
                       overrides=common.overrides(args), overlays=args.overlay or [], params=args.param,
                       progress=not args.quiet)
     except KeyboardInterrupt:
@@ -60,7 +60,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="Optuna storage URL (default: sqlite:///DIR/<study>/study.db)")
     p.add_argument("--study", metavar="NAME", help="study name (default: <scenario>-<name>-<objective>)")
     p.add_argument("--jobs", type=int, default=1, metavar="N",
-                   help="trials evaluated at a time, in worker processes (default: 1)")
+                   help="trials asked of TPE at a time: part of what the study finds (default: 1)")
+    p.add_argument("--workers", type=int, metavar="N",
+                   help="processes the trials' runs are shared out among: only how fast "
+                        "(default: every core)")
     p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR", help=f"output folder (default: {DEFAULT_OUT})")
     p.add_argument("--sampler-seed", type=int, default=0, metavar="S", help="TPE sampler seed (default: 0)")
     common.add_scenario_options(p, seed=False)

@@ -27,6 +27,14 @@ class Lost:
     why: str
 
 
+def default_jobs() -> int:
+    """The cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
 class InProcess:
     """Everything in the calling process, one item after another (``--jobs 1``)."""
 

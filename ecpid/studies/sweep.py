@@ -30,7 +30,7 @@ from ecpid.sim.loading import override_texts, toml_value
 from ecpid.sim.results import ControllerRun, ScenarioResult
 from ecpid.experiment.runner import run_batch, run_scenario, select_controllers
 from ecpid.sim.scenario import load_scenario
-from ecpid.studies.backends import BACKENDS, Lost, import_ray, open_backend
+from ecpid.studies.backends import BACKENDS, Lost, default_jobs, import_ray, open_backend
 from ecpid.text import progress_bar
 
 TABLE_NAME = "results.parquet"
@@ -372,14 +372,6 @@ def claim_folder(folder: Path, definition: dict, *, force: bool) -> None:
                           f"{DEFINITION_NAME}); give another --name, or --force to replace its table "
                           "(its stored runs are kept and reused)", source=str(folder))
     write_json(path, definition)
-
-
-def default_jobs() -> int:
-    """The cores this process may use."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:
-        return os.cpu_count() or 1
 
 
 def sweep(

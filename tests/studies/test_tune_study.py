@@ -22,7 +22,7 @@ from ecpid.studies.tune.storage import default_storage
 
 # pan_tilt_step cut to 3 s: one trial at one seed is a single run of about 0.05 s.
 SHORT = ["duration=3"]
-STUDY = dict(objective="step", seeds=1, overrides=SHORT)
+STUDY = dict(objective="step", seeds=1, overrides=SHORT, workers=1)
 
 
 def _study(out, name):
@@ -69,12 +69,15 @@ def test_resumed_study_continues_without_repeating(tmp_path):
 
 @pytest.mark.slow  # worker processes
 def test_worker_processes_share_one_study(tmp_path):
-    kwargs = dict(trials=6, jobs=2, **STUDY)
-    first = tuning.tune("pan_tilt_step", "pid_aw", out=tmp_path / "a", **kwargs)
-    second = tuning.tune("pan_tilt_step", "pid_aw", out=tmp_path / "b", **kwargs)
+    """Two trials at a time, their runs in one process or shared out among two: the same
+    study, bit for bit (workers change only how fast)."""
+    kwargs = dict(trials=6, jobs=2, **{**STUDY, "seeds": 3})
+    first = tuning.tune("pan_tilt_step", "pid_aw", out=tmp_path / "a", **{**kwargs, "workers": 2})
+    second = tuning.tune("pan_tilt_step", "pid_aw", out=tmp_path / "b", **{**kwargs, "workers": 1})
     a, b = _trials(tmp_path / "a", first.study_name), _trials(tmp_path / "b", second.study_name)
     assert [t.number for t in a] == list(range(6)) and all(t.state.name == "COMPLETE" for t in a)
-    assert [(t.params, t.value) for t in a] == [(t.params, t.value) for t in b]  # reproducible
+    assert [(t.params, t.value, t.user_attrs["scores"]) for t in a] == \
+        [(t.params, t.value, t.user_attrs["scores"]) for t in b]
 
 
 def test_overlay_round_trips_through_run(tmp_path):
@@ -93,15 +96,15 @@ def test_overlay_round_trips_through_run(tmp_path):
 
 
 def test_diverging_and_failing_trials_do_not_stop_the_study(tmp_path, monkeypatch):
-    real_run, calls = tuning.run_scenario, []
+    real_run, calls = tuning.run_batch, []
 
-    def flaky_run(*args, **kwargs):
+    def flaky_run(runs, **kwargs):  # the second batch of runs (the second trial) fails
         calls.append(1)
         if len(calls) == 2:
-            raise RuntimeError("simulated failure")
-        return real_run(*args, **kwargs)
+            return [RuntimeError("simulated failure")] * len(runs)
+        return real_run(runs, **kwargs)
 
-    monkeypatch.setattr(tuning, "run_scenario", flaky_run)
+    monkeypatch.setattr(tuning, "run_batch", flaky_run)
     # Paper-mode EC-PIDUNN diverges on this step whatever its parameters (each trial ends
     # within a second of the step).
     result = tuning.tune("pan_tilt_step", "ecpidunn", trials=3, out=tmp_path, **STUDY)

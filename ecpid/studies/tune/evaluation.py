@@ -5,13 +5,14 @@ value is the median of the K scores (``statistics.median_high``: for an even K t
 middle value, so half the seeds diverging scores as diverged). For EC-PIDUNN the seed
 draws the untrained network's weights, so the result describes the method, not one lucky
 draw; PID runs differ only in the scenario's noise. The runs are made by
-``study.evaluate`` and ``study.TrialEvaluator``; this module needs no simulation.
+``study.evaluate`` and ``study.TrialRunner``; this module needs no simulation.
 """
 
 from __future__ import annotations
 
 import math
 import statistics
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -49,42 +50,71 @@ class Evaluation:
         return sorted(values, key=_sort_key)[(len(values)) // 2]
 
 
-#: What evaluates a candidate table (a ``[controllers.<name>]`` dict): picklable.
-Evaluator = Callable[[dict], Evaluation]
+@dataclass(frozen=True)
+class Scored:
+    """One run of a candidate: its score, whether it diverged, the error it raised (None
+    if none) and its metrics (``{}`` where it raised)."""
 
-# Each worker process holds one evaluator, sent once when it starts.
-_WORKER: Evaluator | None = None
+    score: float
+    diverged: bool
+    error: str | None
+    metrics: dict
 
 
-def _init_worker(evaluator: Evaluator) -> None:
-    """Keep ``evaluator`` in this worker process (the pool's initializer)."""
+def collect(seeds: list[int], scored: list[Scored], wall_s: float = 0.0) -> Evaluation:
+    """The evaluation of a candidate from its runs at ``seeds``, in seed order."""
+    return Evaluation(seeds=list(seeds), scores=[r.score for r in scored], diverged=[r.diverged for r in scored],
+                      errors=[r.error for r in scored], metrics=[r.metrics for r in scored], wall_s=wall_s)
+
+
+#: What runs candidates: ``(candidate tables, seeds) -> Scored`` per (table, seed) pair, in
+#: order (a picklable object, for worker processes).
+Runner = Callable[[list[tuple[dict, int]]], list[Scored]]
+
+# Each worker process holds one runner, sent once when it starts.
+_WORKER: Runner | None = None
+
+
+def _init_worker(runner: Runner) -> None:
+    """Keep ``runner`` in this worker process (the pool's initializer)."""
     global _WORKER
-    _WORKER = evaluator
+    _WORKER = runner
 
 
-def _worker_evaluate(entry: dict) -> Evaluation:
-    """Evaluate ``entry`` with this worker's evaluator (a module-level function: picklable)."""
-    return _WORKER(entry)
+def _worker_run(pairs: list[tuple[dict, int]]) -> list[Scored]:
+    """Run ``pairs`` with this worker's runner (a module-level function: picklable)."""
+    return _WORKER(pairs)
 
 
 class Workers:
-    """``jobs`` worker processes (the sweeps' local pool) that evaluate candidate tables
-    with ``evaluator``, or the calling process for one.
+    """``processes`` worker processes (the sweeps' local pool), or the calling process for
+    one, that run candidate tables at ``seeds`` with ``runner``: the runs of all the
+    tables of a call are shared out among them, so a trial's seeds use every core
+    whatever the number of trials in flight (and each run's numbers are its own).
 
     A context manager: leaving it by an exception (Ctrl-C) ends the workers at once,
     leaving it normally lets them finish.
     """
 
-    def __init__(self, jobs: int, evaluator: Evaluator):
-        if jobs > 1:
-            self.pool = ProcessPool(jobs, initializer=_init_worker, initargs=(evaluator,))
-            self.fn = _worker_evaluate
+    def __init__(self, processes: int, runner: Runner, seeds: list[int]):
+        self.seeds = list(seeds)
+        self.processes = processes
+        if processes > 1:
+            self.pool = ProcessPool(processes, initializer=_init_worker, initargs=(runner,))
+            self.fn = _worker_run
         else:
-            self.pool, self.fn = InProcess(), evaluator
+            self.pool, self.fn = InProcess(), runner
 
     def map(self, entries: list[dict]) -> list[Evaluation]:
         """The evaluations of ``entries``, in their order."""
-        return list(self.pool.map(self.fn, entries))
+        started = time.perf_counter()
+        pairs = [(entry, seed) for entry in entries for seed in self.seeds]
+        size = -(-len(pairs) // self.processes)
+        chunks = [pairs[i:i + size] for i in range(0, len(pairs), size)]
+        scored = [r for chunk in self.pool.map(self.fn, chunks) for r in chunk]
+        wall = time.perf_counter() - started
+        k = len(self.seeds)
+        return [collect(self.seeds, scored[i * k:(i + 1) * k], wall) for i in range(len(entries))]
 
     def close(self, *, clean: bool) -> None:
         """End the workers: wait for them if ``clean``, else terminate them."""

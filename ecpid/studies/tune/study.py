@@ -3,7 +3,7 @@
 ``tune(scenario, controller)`` searches the controller's parameters (``space``) for the
 smallest objective (``objectives``) in a stored Optuna study (``storage``, ``optimize``)
 and writes the files of ``outputs`` into ``<out>/<study>/``. A trial runs a candidate at
-each seed (:func:`evaluate`, :class:`TrialEvaluator`; the median of ``evaluation``), with
+each seed (:func:`evaluate`, :class:`TrialRunner`; the median of ``evaluation``), with
 ``jobs`` > 1 in worker processes (own interpreters, so MuJoCo runs in parallel; Optuna's
 thread-based ``n_jobs`` would not). At the end the source controller as shipped and the
 tuned one loaded through the overlay run at the same seeds: :meth:`TuneResult.table`
@@ -27,11 +27,12 @@ from ecpid.errors import ConfigError, argument_error
 from ecpid.files import output_folder, write_atomic, write_json
 from ecpid.resources import __version__, mujoco_version
 from ecpid.sim.loading import override_texts
-from ecpid.experiment.runner import run_scenario
+from ecpid.experiment.runner import run_batch, with_seed
+from ecpid.studies.backends import default_jobs
 from ecpid.sim.scenario import load_scenario
 from ecpid.sim.schema import ControllerEntry, Scenario
 from ecpid.studies.tune.defaults import DEFAULT_OBJECTIVE, DEFAULT_OUT, DEFAULT_SEEDS, DEFAULT_TRIALS
-from ecpid.studies.tune.evaluation import Evaluation, Workers
+from ecpid.studies.tune.evaluation import Evaluation, Scored, Workers, collect
 from ecpid.studies.tune.objectives import ERROR_SCORE, check_objective, score
 from ecpid.studies.tune.optimize import open_study, optimize
 from ecpid.studies.tune.outputs import COMPARISON_METRICS, evaluation_summary, overlay_text
@@ -80,54 +81,50 @@ class TuneResult:
 
 
 def evaluate(scenario: Scenario, controller: str, seeds: Sequence[int], objective: str) -> Evaluation:
-    """Run ``controller`` of ``scenario`` at each seed (in memory) and score the runs.
-
-    A run that raises scores ``ERROR_SCORE`` with its error kept; a Ctrl-C raises
-    KeyboardInterrupt (a partial run is not a result).
-    """
-    evaluation = Evaluation(seeds=list(seeds))
+    """Run ``controller`` of ``scenario`` at each seed (in memory, in lockstep) and score
+    the runs. A run that raises scores ``ERROR_SCORE`` with its error kept; a Ctrl-C
+    raises KeyboardInterrupt (a partial run is not a result)."""
     started = time.perf_counter()
-    for seed in seeds:
-        try:
-            result = run_scenario(scenario, [controller], seed=int(seed))
-        except Exception as error:  # a bad trial must not end the study
-            evaluation.scores.append(ERROR_SCORE)
-            evaluation.diverged.append(False)
-            evaluation.errors.append(f"{type(error).__name__}: {error}")
-            evaluation.metrics.append({})
+    scored = score_runs([(scenario, controller, int(seed)) for seed in seeds], objective)
+    return collect(list(seeds), scored, time.perf_counter() - started)
+
+
+def score_runs(runs: Sequence[tuple[Scenario, str, int]], objective: str) -> list[Scored]:
+    """``(scenario, controller, seed)`` runs in lockstep (``experiment.runner.run_batch``),
+    each scored; a run that raised scores ``ERROR_SCORE`` with its error."""
+    results = run_batch([(with_seed(scenario, seed), controller) for scenario, controller, seed in runs])
+    scored = []
+    for (scenario, controller, _), result in zip(runs, results):
+        if isinstance(result, Exception):  # a bad trial must not end the study
+            scored.append(Scored(ERROR_SCORE, False, f"{type(result).__name__}: {result}", {}))
             continue
-        if result.interrupted:
-            raise KeyboardInterrupt
         run = result.runs[controller]
         try:
-            value = score(result.scenario, run, objective)
-            error_text = None
+            value, error_text = score(result.scenario, run, objective), None
         except Exception as error:
             value, error_text = ERROR_SCORE, f"{type(error).__name__}: {error}"
-        evaluation.scores.append(value)
-        evaluation.diverged.append(run.diverged)
-        evaluation.errors.append(error_text)
-        evaluation.metrics.append(run.metrics)
-    evaluation.wall_s = time.perf_counter() - started
-    return evaluation
+        scored.append(Scored(value, run.diverged, error_text, run.metrics))
+    return scored
 
 
 @dataclass(frozen=True)
-class TrialEvaluator:
-    """Evaluates a candidate table (``[controllers.<name>]`` as a dict) as controller
-    ``name`` of ``scenario`` at ``seeds``; picklable, for worker processes."""
+class TrialRunner:
+    """Runs candidate tables (``[controllers.<name>]`` as dicts) as controller ``name`` of
+    ``scenario``, each at a seed, and scores them; picklable, for worker processes."""
 
     scenario: Scenario
     name: str
-    seeds: tuple[int, ...]
     objective: str
 
-    def __call__(self, entry: dict) -> Evaluation:
-        """The candidate's evaluation; a bad value fails its runs, not the call."""
-        candidate = ControllerEntry.model_validate(entry)  # values are checked when the run builds it
-        scenario = self.scenario.model_copy(
-            update={"controllers": {**self.scenario.controllers, self.name: candidate}})
-        return evaluate(scenario, self.name, self.seeds, self.objective)
+    def __call__(self, pairs: list[tuple[dict, int]]) -> list[Scored]:
+        """The pairs' scores, in order; a bad value fails its runs, not the call."""
+        runs = []
+        for entry, seed in pairs:
+            candidate = ControllerEntry.model_validate(entry)  # values are checked when the run builds it
+            scenario = self.scenario.model_copy(
+                update={"controllers": {**self.scenario.controllers, self.name: candidate}})
+            runs.append((scenario, self.name, seed))
+        return score_runs(runs, self.objective)
 
 
 def tune(
@@ -141,6 +138,7 @@ def tune(
     storage: str | None = None,
     study: str | None = None,
     jobs: int = 1,
+    workers: int | None = None,
     out: str | Path = DEFAULT_OUT,
     sampler_seed: int = 0,
     overrides: Mapping[str, Any] | Sequence[str] = (),
@@ -154,7 +152,9 @@ def tune(
 
     The scenario is loaded like ``ecpid run`` loads it, with ``overrides`` (``key.path=value``
     texts or a mapping) and ``overlays``. Each trial is the median of the ``objective`` over
-    seeds ``0..seeds-1``; ``jobs`` trials are evaluated at a time; ``sampler_seed`` seeds TPE.
+    seeds ``0..seeds-1``; ``jobs`` trials are asked of TPE at a time (it sets what the study
+    finds), their runs shared out among ``workers`` processes (default: every core; it
+    changes only how fast); ``sampler_seed`` seeds TPE.
     The study is ``study`` (default ``<scenario>-<name>-<objective>``) in ``storage`` (an
     SQLAlchemy URL, default ``sqlite:///<out>/<study>/study.db``); the tuned controller is
     ``name`` (default ``<controller>_tuned``). The overlay's header records ``command``, by
@@ -166,7 +166,8 @@ def tune(
     """
     import optuna  # slow to import: only a study loads it
 
-    for argument, value in (("trials", trials), ("seeds", seeds), ("jobs", jobs)):
+    for argument, value in (("trials", trials), ("seeds", seeds), ("jobs", jobs),
+                            *((("workers", workers),) if workers is not None else ())):
         try:
             check_positive_int(argument, value)
         except ValueError as error:
@@ -193,10 +194,10 @@ def tune(
                 "controller": controller, "name": name, "objective": objective, "seeds": seed_list,
                 "space": space.describe()}
     optuna_study = open_study(rdb, study_name, settings, sampler_seed)
-    evaluator = TrialEvaluator(base, name, tuple(seed_list), objective)
+    runner = TrialRunner(base, name, objective)
     history_path = folder / "trials.csv"
-    with Workers(jobs, evaluator) as workers:
-        optimize(optuna_study, rdb, space, workers.map, trials=trials, jobs=jobs, sampler_seed=sampler_seed,
+    with Workers(workers or default_jobs(), runner, seed_list) as pool:
+        optimize(optuna_study, rdb, space, pool.map, trials=trials, jobs=jobs, sampler_seed=sampler_seed,
                  seeds=seed_list, history_path=history_path, progress=progress)
 
     best = optuna_study.best_trial
