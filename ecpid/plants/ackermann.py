@@ -316,6 +316,32 @@ def _apply_suspension(root, p: dict[str, float], mp: dict) -> None:
         root.find("site", f"load_{c}").size = [1.2 * r]
 
 
+#: Resting poses found so far, by (parameters, timestep): ``CarPlant._settle``.
+_RESTS: dict[tuple, tuple[float, float, np.ndarray, float]] = {}
+
+
+def _rest(model: mujoco.MjModel, free_q: int, free_v: int, tyres: bool) -> tuple[float, float, np.ndarray, float]:
+    """``(rest height, rest yaw, rest attitude without the yaw, rolling radius)`` of the car
+    let to settle on flat ground from its model's initial pose."""
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    settle = SETTLE_TIME if tyres else 1.5  # s; the sprung car rings longer
+    for _ in range(int(round(settle / model.opt.timestep))):
+        mujoco.mj_step(model, data)
+    q = free_q
+    if not (abs(data.qvel[free_v + 2]) < 1e-4 and np.isfinite(data.qpos).all()):
+        raise RuntimeError(f"the car did not come to rest on the ground within {settle} s")
+    # Attitude at rest with the yaw removed (it is ~0 anyway).
+    qw, qx, qy, qz = data.qpos[q + 3 : q + 7]
+    rest_yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    unyaw = np.array([math.cos(-0.5 * rest_yaw), 0.0, 0.0, math.sin(-0.5 * rest_yaw)])
+    rest_quat = np.empty(4)
+    mujoco.mju_mulQuat(rest_quat, unyaw, data.qpos[q + 3 : q + 7])
+    # Rolling radius: height of the rear wheel centres above the ground.
+    wheel = model.body("wheel_rear_left").id
+    return float(data.qpos[q + 2]), rest_yaw, rest_quat, float(data.xpos[wheel, 2])
+
+
 class CarPlant(Plant):
     """Adapter for the Ackermann car.
 
@@ -422,25 +448,15 @@ class CarPlant(Plant):
             self._loads[:] = values[4:]
 
     def _settle(self) -> None:
-        """Find the resting height, attitude and wheel-centre height on flat ground."""
-        data = mujoco.MjData(self.model)
-        mujoco.mj_forward(self.model, data)
-        settle = SETTLE_TIME if self._tyres else 1.5  # s; the sprung car rings longer
-        for _ in range(int(round(settle / self.model.opt.timestep))):
-            mujoco.mj_step(self.model, data)
-        q = self._free_q
-        if not (abs(data.qvel[self._free_v + 2]) < 1e-4 and np.isfinite(data.qpos).all()):
-            raise RuntimeError(f"the car did not come to rest on the ground within {settle} s")
-        self.rest_height = float(data.qpos[q + 2])
-        # Attitude at rest with the yaw removed (it is ~0 anyway).
-        qw, qx, qy, qz = data.qpos[q + 3 : q + 7]
-        self._rest_yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-        unyaw = np.array([math.cos(-0.5 * self._rest_yaw), 0.0, 0.0, math.sin(-0.5 * self._rest_yaw)])
-        self._rest_quat = np.empty(4)
-        mujoco.mju_mulQuat(self._rest_quat, unyaw, data.qpos[q + 3 : q + 7])
-        # Rolling radius: height of the rear wheel centres above the ground.
-        wheel = self.model.body("wheel_rear_left").id
-        self.rolling_radius = float(data.xpos[wheel, 2])
+        """Find the resting height, attitude and wheel-centre height on flat ground (kept
+        per process for each parameter set and timestep: every run of a sweep's car
+        settles alike, in tens of milliseconds that a run of a second would feel)."""
+        key = (tuple(sorted(self.params.items())), float(self.model.opt.timestep))
+        rest = _RESTS.get(key)
+        if rest is None:
+            rest = _RESTS[key] = _rest(self.model, self._free_q, self._free_v, self._tyres)
+        self.rest_height, self._rest_yaw, rest_quat, self.rolling_radius = rest
+        self._rest_quat = rest_quat.copy()
         self._yaw_quat = np.empty(4)
 
     def _apply_initial(self, state: dict[str, float]) -> None:
