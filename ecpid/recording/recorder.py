@@ -36,6 +36,12 @@ LOOP_SERIES = ("setpoint", "measured", "error", "command", "applied")
 
 FRAME_RATE = 30.0   # Hz, at least: 3D scene frames
 CAMERA_RATE = 10.0  # Hz, at least: rendered camera images
+# What an interrupted run's scene may still cost, so that the program ends within 2 s of
+# one Ctrl-C whatever the camera and the run's length (benchmarks/bench_interrupt.py):
+# camera images for this many wall seconds, an event saying from when the rest are
+# missing, and about this many 3D frames (a frame is about 5 us to replay and send).
+INTERRUPTED_RENDER_BUDGET = 0.25   # s
+INTERRUPTED_SCENE_FRAMES = 50_000
 JPEG_QUALITY = 80   # a 640x480 frame of the pan-tilt scene is about 10 kB at 80
 SPAWN = "spawn"     # ``view``: start a Rerun viewer on this machine and stream to it
 _GRPC_URL = re.compile(r"^rerun(\+https?)?://[^/\s]+/proxy$")
@@ -65,7 +71,10 @@ class Recorder:
     whose car the 3D view follows (default the first). ``cameras`` (default:
     ``camera.DEFAULT_CAMERAS`` for the model) are rendered offscreen at ``camera_rate``
     Hz or faster as JPEG of ``jpeg_quality``; where rendering is not available the rest
-    is recorded and one line on stderr says so.
+    is recorded and one line on stderr says so. An interrupted run's images are rendered
+    for at most ``interrupted_render_budget`` wall seconds, and a Ctrl-C while a run's
+    images render stops that rendering (then :meth:`log_run` raises KeyboardInterrupt,
+    its run logged); either way an event says from when that run's images are missing.
     """
 
     def __init__(
@@ -84,6 +93,7 @@ class Recorder:
         jpeg_quality: int = JPEG_QUALITY,
         follow: str | None = None,
         view: str | None = None,
+        interrupted_render_budget: float = INTERRUPTED_RENDER_BUDGET,
     ):
         if not frame_rate > 0:
             raise ValueError(f"frame_rate must be > 0 Hz, got {frame_rate}")
@@ -91,6 +101,10 @@ class Recorder:
             raise ValueError(f"camera_rate must be > 0 Hz, got {camera_rate}")
         if not 1 <= jpeg_quality <= 100:
             raise ValueError(f"jpeg_quality must be in [1, 100], got {jpeg_quality}")
+        if not interrupted_render_budget >= 0:
+            raise ValueError(f"interrupted_render_budget must be >= 0 s, got {interrupted_render_budget}")
+        self.interrupted_render_budget = interrupted_render_budget
+        self.scene_cuts: dict[str, _scene.SceneCut] = {}  # what each controller's scene left out
         self.controllers = list(controllers)
         if follow is not None and follow not in self.controllers:
             raise ConfigError(f"unknown controller '{follow}'; allowed: "
@@ -291,26 +305,38 @@ class Recorder:
         self._runs[run.name] = run
         self.stream.log(RESULTS, rr.TextDocument(_summary.results_markdown(self.scenario, self._runs, self.units),
                                                  media_type=rr.MediaType.MARKDOWN), static=True)
+        cut = None
         if self.scene is not None and run.frames is not None and run.frames.count:
             qpos = self._plant.scene_qpos(run.frames.qpos, self._scene_plant)
             if qpos is not run.frames.qpos:
                 run = dataclasses.replace(run, frames=dataclasses.replace(run.frames, qpos=qpos))
-            self.scene.log_run(self.stream, run, self._color(run.name), follow=run.name == self.follow)
+            short = run.interrupted
+            cut = self.scene.log_run(self.stream, run, self._color(run.name), follow=run.name == self.follow,
+                                     render_budget=self.interrupted_render_budget if short else None,
+                                     max_frames=INTERRUPTED_SCENE_FRAMES if short else None)
+        if cut is not None:
+            self.scene_cuts[run.name] = cut
+            at = cut.images_from if cut.images_from is not None else float(run.time[0])
+            self._event(at, _summary.scene_cut_event(run.name, cut), rr.TextLogLevel.WARN)
         if self.view is not None:  # ranges and legends as they stand now
             self.stream.send_blueprint(self._blueprint(), make_active=True, make_default=True)
+        if cut is not None and cut.cause == "ctrl-c" and not run.interrupted:
+            raise KeyboardInterrupt  # the Ctrl-C that stopped the rendering, for the runner
 
     def camera_report(self) -> str | None:
-        """One line on what the camera images cost (frames, seconds, the OpenGL renderer),
-        or None when none were rendered."""
+        """One line on what the camera images cost (frames, seconds, the OpenGL renderer)
+        and from when a run's images are missing, or None when none were rendered."""
         renderers = self.scene.renderers if self.scene is not None else []
         frames = sum(r.frames for r in renderers)
-        if not frames:
+        missing = "".join(f"; {name}: {_summary.images_cut_text(cut)}" for name, cut in self.scene_cuts.items()
+                          if cut.images_from is not None)
+        if not frames and not missing:
             return None
         seconds = sum(r.seconds for r in renderers)
         software = any(r.software for r in renderers)
         kind = "software OpenGL" if software else "OpenGL"
         return (f"camera: {frames} frames rendered in {seconds:.1f} s on {kind} "
-                f"({renderers[0].gl_renderer}, MUJOCO_GL={renderers[0].backend})"
+                f"({renderers[0].gl_renderer}, MUJOCO_GL={renderers[0].backend})" + missing
                 + ("; --camera off skips them, --camera RATE sets their rate (Hz)" if software else ""))
 
     def close(self) -> None:

@@ -6,7 +6,9 @@ Design notes and definitions: ``docs/design.md`` (section ``ecpid.recording.scen
 from __future__ import annotations
 
 import math
+from time import perf_counter
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
@@ -120,12 +122,44 @@ def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return normals / np.where(length > 0, length, 1.0)
 
 
-def _quat_rows(matrices: np.ndarray) -> np.ndarray:
-    """xyzw quaternions of (n, 9) row-major rotation matrices."""
-    quats = np.empty((len(matrices), 4))
-    for row, mat in zip(quats, matrices):
-        mujoco.mju_mat2Quat(row, mat)
-    return _xyzw(quats)
+def quat_rows(matrices: np.ndarray) -> np.ndarray:
+    """xyzw unit quaternions of (n, 9) row-major rotation matrices, all rows at once
+    (Shepperd's method: each row from the largest of w, x, y, z, so no division by a
+    small number; the same rotations as ``mju_mat2Quat``, up to the sign)."""
+    m = np.asarray(matrices, dtype=float).reshape(-1, 3, 3)
+    m00, m11, m22 = m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]
+    # 4 w^2, 4 x^2, 4 y^2, 4 z^2
+    squares = np.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], axis=1)
+    largest = squares.argmax(axis=1)
+    four = 2.0 * np.sqrt(np.maximum(squares[np.arange(len(m)), largest], 1e-300))  # 4 |largest component|
+    wx, wy, wz = m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0], m[:, 1, 0] - m[:, 0, 1]  # 4 w x, 4 w y, 4 w z
+    xy, xz, yz = m[:, 0, 1] + m[:, 1, 0], m[:, 0, 2] + m[:, 2, 0], m[:, 1, 2] + m[:, 2, 1]  # 4 x y, ...
+    big = 0.25 * four * four  # 4 c^2 of the largest component c: big / four = c
+    rows = {0: (big, wx, wy, wz), 1: (wx, big, xy, xz), 2: (wy, xy, big, yz), 3: (wz, xz, yz, big)}
+    wxyz = np.zeros((len(m), 4))
+    for k, parts in rows.items():
+        chosen = largest == k
+        wxyz[chosen] = np.stack([p[chosen] for p in parts], axis=1) / four[chosen, None]
+    wxyz /= np.linalg.norm(wxyz, axis=1, keepdims=True)
+    return _xyzw(wxyz)
+
+
+@dataclass(frozen=True)
+class SceneCut:
+    """What a run's scene left out so as to end promptly: the camera images from
+    ``images_from`` (s of simulated time; None: none left out) on, ``images_left`` of
+    them, because the run was interrupted and its render budget ran out (``cause``
+    ``"interrupted"``) or a Ctrl-C stopped their rendering (``"ctrl-c"``); and of the
+    3D frames without an image only every ``every``-th one (1: all)."""
+
+    images_from: float | None = None
+    images_left: int = 0
+    cause: str = "interrupted"
+    every: int = 1
+
+    @property
+    def why(self) -> str:
+        return "the run was interrupted" if self.cause == "interrupted" else "Ctrl-C stopped their rendering"
 
 
 class SceneRecorder:
@@ -181,38 +215,48 @@ class SceneRecorder:
 
     # ------------------------------------------------------------------ replay
 
-    def _replay(self, frames, rows: np.ndarray, render: np.ndarray):
+    def _replay(self, frames, rows: np.ndarray, render: np.ndarray, deadline: float | None):
         """World poses of the moving bodies and cameras at frames ``rows``, and the JPEGs
-        of the rows where ``render`` is true."""
+        of the rows where ``render`` is true, in time order, until ``deadline``
+        (``perf_counter()``; None: no limit) or a Ctrl-C stops the rendering: then
+        ``render`` is cleared from there on, in place, and the poses go on. The last
+        value returned is ``(first time not rendered, images left, cause)`` or None."""
         m, d = self.model, self.data
         n = len(rows)
         mujoco.mj_resetData(m, d)
-        body_pos = np.empty((n, len(self.moving), 3))
-        body_quat = np.empty((n, len(self.moving), 4))
-        path_pos = np.empty((n, len(self.path_bodies), 3))
-        shared_pos = np.empty((n, len(self.shared), 3))
-        shared_quat = np.empty((n, len(self.shared), 4))
-        shared_path = np.empty((n, len(self.shared_paths), 3))
-        cam_pos = np.empty((n, len(self.cameras), 3))
-        cam_mat = np.empty((n, len(self.cameras), 9))
+        # Whole arrays copied per frame, selected after the loop: a fancy index per frame
+        # and array costs more than the kinematics (22 against 3.5 us a frame, pan-tilt).
+        xpos, xquat = np.empty((n, m.nbody, 3)), np.empty((n, m.nbody, 4))
+        cam_pos, cam_mat = np.empty((n, m.ncam, 3)), np.empty((n, m.ncam, 9))
+        qpos, mocap_pos = d.qpos, d.mocap_pos  # views into d, valid as long as d
+        d_xpos, d_xquat, d_cam_xpos, d_cam_xmat = d.xpos, d.xquat, d.cam_xpos, d.cam_xmat
+        kinematics, camlight = mujoco.mj_kinematics, mujoco.mj_camlight
         images: list[list[bytes]] = [[] for _ in self.renderers]
-        for i, j in enumerate(rows):
-            d.qpos[:] = frames.qpos[j]
-            d.mocap_pos[:] = frames.mocap_pos[j]
-            mujoco.mj_kinematics(m, d)
-            mujoco.mj_camlight(m, d)
-            body_pos[i] = d.xpos[self.moving]
-            body_quat[i] = d.xquat[self.moving]
-            path_pos[i] = d.xpos[self.path_bodies]
-            shared_pos[i] = d.xpos[self.shared]
-            shared_quat[i] = d.xquat[self.shared]
-            shared_path[i] = d.xpos[self.shared_paths]
-            cam_pos[i] = d.cam_xpos[self.cameras]
-            cam_mat[i] = d.cam_xmat[self.cameras]
-            if render[i]:
-                for out, renderer in zip(images, self.renderers):
-                    out.append(_camera.encode_jpeg(renderer.render(d), self.jpeg_quality))
-        return body_pos, body_quat, path_pos, cam_pos, cam_mat, images, (shared_pos, shared_quat, shared_path)
+        missing = None
+        rendering = bool(self.renderers)
+        for i, j in enumerate(rows.tolist()):
+            qpos[:] = frames.qpos[j]
+            mocap_pos[:] = frames.mocap_pos[j]
+            kinematics(m, d)
+            camlight(m, d)
+            xpos[i], xquat[i], cam_pos[i], cam_mat[i] = d_xpos, d_xquat, d_cam_xpos, d_cam_xmat
+            if rendering and render[i]:
+                stop = "interrupted" if deadline is not None and perf_counter() > deadline else None
+                if stop is None:
+                    try:
+                        rendered = [_camera.encode_jpeg(r.render(d), self.jpeg_quality) for r in self.renderers]
+                    except KeyboardInterrupt:
+                        stop = "ctrl-c"
+                if stop is not None:
+                    missing = (float(frames.time[j]), int(render[i:].sum()), stop)
+                    render[i:] = False
+                    rendering = False
+                else:
+                    for out, image in zip(images, rendered):
+                        out.append(image)
+        shared = (xpos[:, self.shared], xquat[:, self.shared], xpos[:, self.shared_paths])
+        return (xpos[:, self.moving], xquat[:, self.moving], xpos[:, self.path_bodies], cam_pos[:, self.cameras],
+                cam_mat[:, self.cameras], images, shared, missing)
 
     def _render_mask(self, frames, rows: np.ndarray) -> np.ndarray:
         """Which of ``rows`` to render: every k-th frame, k the most that keeps ``camera_rate``."""
@@ -228,12 +272,18 @@ class SceneRecorder:
         """The scene's axes convention, once per recording."""
         stream.log(SCENE_ROOT, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
 
-    def log_run(self, stream: rr.RecordingStream, run, color: Sequence[int], *, follow: bool = False) -> None:
+    def log_run(self, stream: rr.RecordingStream, run, color: Sequence[int], *, follow: bool = False,
+                render_budget: float | None = None, max_frames: int | None = None) -> SceneCut | None:
         """Send ``run``'s scene (``run.frames`` must hold at least one frame); with ``follow``
         its car's position also moves ``paths.FOLLOW``, the origin of the following 3D view.
 
         A diverged run's copy and camera image end at its divergence time (cleared there),
-        where a label says so."""
+        where a label says so. For an interrupted run, camera images are rendered for at
+        most ``render_budget`` wall seconds (None: all of them) and the 3D scene keeps
+        about ``max_frames`` frames (None: all); a Ctrl-C while images render stops that
+        rendering. The rest of the scene is sent all the same, the camera shows a dark
+        frame and a label from the first image missing, and what was left out is
+        returned (None when nothing was)."""
         frames, m = run.frames, self.model
         n = frames.count
         # A run that blew up may end on a non-finite state: nothing to draw there.
@@ -245,9 +295,17 @@ class SceneRecorder:
         if len(rows) == 0:
             if run.diverged:
                 self._log_divergence(stream, run, color, None)
-            return
+            return None
         render = self._render_mask(frames, rows)
-        body_pos, body_quat, path_pos, cam_pos, cam_mat, images, shared = self._replay(frames, rows, render)
+        every = 1
+        if max_frames is not None and len(rows) > max_frames:  # every k-th frame, and those with images
+            every = -(-len(rows) // max_frames)
+            kept = (np.arange(len(rows)) % every == 0) | render
+            rows, render = rows[kept], render[kept]
+        deadline = None if render_budget is None else perf_counter() + render_budget
+        body_pos, body_quat, path_pos, cam_pos, cam_mat, images, shared, missing = self._replay(
+            frames, rows, render, deadline)
+        cut = SceneCut(*missing, every=every) if missing is not None else SceneCut(every=every) if every > 1 else None
         time = frames.time[rows]
         index = [rr.TimeColumn(TIMELINE, duration=time)]
 
@@ -286,9 +344,12 @@ class SceneRecorder:
         self._log_heading(stream, run, color, index, time, path_pos)
         self._log_cameras(stream, run, color, index, time, cam_pos, cam_mat, render, images,
                           frames.mocap_pos[rows])
+        if cut is not None and cut.images_from is not None:
+            self._log_missing_images(stream, run, color, cut)
         if run.diverged:
             last = path_pos[-1, 0] if path_pos.size else body_pos[-1].max(axis=0) if body_pos.size else np.zeros(3)
             self._log_divergence(stream, run, color, last)
+        return cut
 
     def _log_world(self, stream, plane_half: float) -> None:
         """The world body's geoms (the ground), shared; again only where a run reached further."""
@@ -351,16 +412,7 @@ class SceneRecorder:
         stream.log(scene_entity(name, "heading_setpoint"), rr.Arrows3D.from_fields(vectors=[], origins=[]))
         stream.log(scene_entity(name, "aim_ray"), rr.Arrows3D.from_fields(vectors=[], origins=[]))
         stream.log(scene_entity(name, "aim_point"), rr.Points3D.from_fields(positions=[]))
-        for cam in self.cameras:
-            entity = camera_entity(m, name, cam)
-            width, height = _camera.camera_resolution(m, cam)
-            if self.renderers:
-                dark = np.full((height, width, 3), _DARK, dtype=np.uint8)
-                stream.log(f"{entity}/image", rr.EncodedImage(contents=_camera.encode_jpeg(dark, self.jpeg_quality),
-                                                              media_type="image/jpeg"))
-            stream.log(f"{entity}/diverged", rr.Points2D([[0.5 * width, 0.35 * height]], colors=[color],
-                                                         radii=[1.0], labels=[f"{name}: diverged"],
-                                                         show_labels=True))
+        self._log_dark_frames(stream, name, color, "diverged", f"{name}: diverged")
         if position is None:
             mujoco.mj_resetData(m, self.data)
             mujoco.mj_kinematics(m, self.data)
@@ -368,6 +420,27 @@ class SceneRecorder:
         stream.log(scene_entity(name, "diverged"),
                    rr.Points3D([np.asarray(position) + [0.0, 0.0, _LABEL_LIFT]], colors=[color], radii=[0.1],
                                labels=[f"{name}: diverged at {run.diverged_at:.4g} s"], show_labels=True))
+        stream.reset_time()
+
+    def _log_dark_frames(self, stream, name: str, color, part: str, label: str) -> None:
+        """At the stream's current time: each camera of controller ``name`` shows a dark
+        frame (where images are rendered at all) with ``label`` on ``<camera>/<part>``."""
+        m = self.model
+        for cam in self.cameras:
+            entity = camera_entity(m, name, cam)
+            width, height = _camera.camera_resolution(m, cam)
+            if self.renderers:
+                dark = np.full((height, width, 3), _DARK, dtype=np.uint8)
+                stream.log(f"{entity}/image", rr.EncodedImage(contents=_camera.encode_jpeg(dark, self.jpeg_quality),
+                                                              media_type="image/jpeg"))
+            stream.log(f"{entity}/{part}", rr.Points2D([[0.5 * width, 0.35 * height]], colors=[color],
+                                                       radii=[1.0], labels=[label], show_labels=True))
+
+    def _log_missing_images(self, stream, run, color, cut: SceneCut) -> None:
+        """From the first missing image on, a dark camera frame says that images stop there."""
+        stream.set_time(TIMELINE, duration=cut.images_from)
+        self._log_dark_frames(stream, run.name, color, "images_missing",
+                              f"{run.name}: no images from {cut.images_from:.4g} s ({cut.why})")
         stream.reset_time()
 
     def _log_heading(self, stream, run, color, index, time, path_pos) -> None:
@@ -397,7 +470,7 @@ class SceneRecorder:
                                                               colors=[_CROSSHAIR], radii=[1.0]), static=True)
             stream.send_columns(entity, indexes=index,
                                 columns=rr.Transform3D.columns(translation=cam_pos[:, c],
-                                                               quaternion=_quat_rows(cam_mat[:, c])))
+                                                               quaternion=quat_rows(cam_mat[:, c])))
             if c < len(images) and images[c]:
                 stream.send_columns(
                     f"{entity}/image", indexes=[rr.TimeColumn(TIMELINE, duration=time[render])],

@@ -42,6 +42,25 @@ def cut_event(name: str, cuts: Sequence[tuple[str, float]], factor: float) -> st
             f"x the actuator limit: {where}")
 
 
+def images_cut_text(cut) -> str:
+    """The camera images a :class:`~ecpid.recording.scene.SceneCut` left out, in words."""
+    return f"{cut.images_left} camera images from {time_text(cut.images_from)} on were not rendered ({cut.why})"
+
+
+def scene_cut_text(cut) -> str:
+    """What a :class:`~ecpid.recording.scene.SceneCut` left out, in words."""
+    parts = [images_cut_text(cut)] if cut.images_from is not None else []
+    if cut.every > 1:
+        parts.append(f"the 3D scene keeps every {cut.every}th frame besides those with an image "
+                     "(the run was interrupted)")
+    return "; ".join(parts)
+
+
+def scene_cut_event(name: str, cut) -> str:
+    """The event line of what controller ``name``'s scene left out."""
+    return f"{name}: {scene_cut_text(cut)}"
+
+
 def _cell(text: str) -> str:
     return text.replace("|", "\\|")
 

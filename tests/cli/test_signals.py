@@ -1,5 +1,5 @@
-"""Ctrl-C, SIGTERM and SIGHUP, with real subprocesses: results first, recording skippable,
-nothing left running."""
+"""Ctrl-C, SIGTERM and SIGHUP, with real subprocesses: results first, one Ctrl-C ends the
+program, nothing left running."""
 
 import json
 import os
@@ -28,7 +28,7 @@ def _wait_for(predicate, timeout: float, step: float = 0.05) -> float:
 
 
 @pytest.mark.slow
-def test_ctrl_c_saves_results_first_and_a_second_ctrl_c_skips_only_the_recording(tmp_path):
+def test_one_ctrl_c_saves_results_first_and_ends_the_program(tmp_path):
     out = tmp_path / "out"
     proc = subprocess.Popen([*ECPID, "run", "pan_tilt_step", "--duration", "3600", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -40,14 +40,12 @@ def test_ctrl_c_saves_results_first_and_a_second_ctrl_c_skips_only_the_recording
     # steps included); 3 s leaves room for a loaded CI machine and still fails the old
     # behaviour (146-225 s of rendering before anything was saved).
     assert _wait_for(lambda: (folder / "results.json").exists(), 10) < 3.0
-    time.sleep(0.5)
-    proc.send_signal(signal.SIGINT)  # skip the recording of the interrupted controller
-    started = time.monotonic()
+    # No second Ctrl-C: the program ends by itself (benchmarks/bench_interrupt.py measures
+    # how soon; before, the deferred camera images took minutes here).
     stdout, stderr = proc.communicate(timeout=30)
-    assert time.monotonic() - started < 5
     assert proc.returncode == 130, stderr
-    assert "saving the recording of what ran... (Ctrl-C again to skip)" in stderr
-    assert "part was skipped" in stderr and "Traceback" not in stderr
+    assert "saving the recording of what ran..." in stderr and "Traceback" not in stderr
+    assert "camera images from" in stderr and "were not rendered (the run was interrupted)" in stderr
     results = json.loads((folder / "results.json").read_text())
     assert results["interrupted"] and results["controllers"]["pid"]["interrupted"]
     assert 0 < results["controllers"]["pid"]["steps"] < 360000

@@ -1,0 +1,123 @@
+"""One Ctrl-C ends the recording promptly: the images rendered so far, an event and a dark
+frame saying from when the rest are missing, and the rest of the run recorded.
+
+Behaviour only (the 2 s bound is measured by ``benchmarks/bench_interrupt.py``): the
+interrupt is raised in-process, from the progress callback or from the renderer.
+"""
+
+from __future__ import annotations
+
+import json
+
+import mujoco
+import numpy as np
+import pytest
+
+from ecpid.experiment.runner import run_scenario
+from ecpid.recording import camera, recorder
+from ecpid.recording.scene import quat_rows
+from ecpid.sim.scenario import load_scenario
+
+from tests.recording.test_recorder import Recording, camera_problem
+
+IMAGE = "/scene/{}/cameras/head_cam/image"
+
+needs_rendering = pytest.mark.skipif(camera_problem() is not None, reason=f"no rendering: {camera_problem()}")
+
+
+def _interrupt_after(steps: int):
+    """A progress callback that raises Ctrl-C once ``steps`` control steps have run."""
+    done = [0]
+
+    def progress(n: int) -> None:
+        done[0] += n
+        if done[0] >= steps:
+            raise KeyboardInterrupt
+
+    return progress
+
+
+def _events(rec: Recording) -> list[str]:
+    return [text[0] for text in rec.temporal("/events", "TextLog:text")[1]]
+
+
+@needs_rendering
+def test_an_interrupted_run_keeps_its_scene_and_says_from_when_images_are_missing(tmp_path):
+    scenario = load_scenario("pan_tilt_paper", ["duration=2.0"])
+    said = []
+    # A budget of 0 s: not one image of the interrupted run is rendered (as when a long
+    # run is interrupted: its images would take minutes).
+    result = run_scenario(scenario, ["pid", "pid_aw"], out=tmp_path, recording=True, notify=said.append,
+                          recording_options={"interrupted_render_budget": 0.0},
+                          progress=_interrupt_after(100))
+    run = result.runs["pid"]
+    assert result.interrupted and run.interrupted and list(result.runs) == ["pid"]
+    assert json.loads((tmp_path / "pan_tilt_paper" / "results.json").read_text())["interrupted"] is True
+    rec = Recording(tmp_path / "pan_tilt_paper" / "recording.rrd")
+    # The 3D scene is all there, frame by frame, up to where the run stopped.
+    pose_times, _ = rec.temporal("/scene/pid/bodies/tilt_link", "Transform3D:quaternion")
+    assert pose_times[-1] == pytest.approx(run.frames.time[run.frames.count - 1])
+    # The camera: one dark frame at 0 s, labelled, and no rendered image.
+    image_times, _ = rec.temporal(IMAGE.format("pid"), "EncodedImage:blob")
+    assert list(image_times) == [0.0]
+    labels = rec.temporal("/scene/pid/cameras/head_cam/images_missing", "Points2D:labels")[1]
+    assert labels == [["pid: no images from 0 s (the run was interrupted)"]]
+    assert any(e.startswith("pid: ") and "camera images from 0 s on were not rendered (the run was interrupted)"
+               in e for e in _events(rec))
+    assert any("camera images from 0 s on were not rendered" in line for line in said)
+    assert "saving the recording of what ran..." in said
+
+
+@needs_rendering
+def test_ctrl_c_while_a_finished_run_renders_stops_the_rendering_and_the_run(tmp_path, monkeypatch):
+    scenario = load_scenario("pan_tilt_paper", ["duration=1.0"])
+    real, calls = camera.CameraRenderer.render, [0]
+
+    def render(self, data):
+        calls[0] += 1
+        if calls[0] == 4:  # the user presses Ctrl-C while the 4th image renders
+            raise KeyboardInterrupt
+        return real(self, data)
+
+    monkeypatch.setattr(camera.CameraRenderer, "render", render)
+    result = run_scenario(scenario, ["pid", "pid_aw"], out=tmp_path, recording=True)
+    # pid had finished: its results are whole; pid_aw never ran.
+    assert result.interrupted and not result.runs["pid"].interrupted and list(result.runs) == ["pid"]
+    doc = json.loads((tmp_path / "pan_tilt_paper" / "results.json").read_text())
+    assert doc["interrupted"] is True and doc["controllers"]["pid"]["steps"] == 100
+    rec = Recording(tmp_path / "pan_tilt_paper" / "recording.rrd")
+    image_times, _ = rec.temporal(IMAGE.format("pid"), "EncodedImage:blob")
+    # Three images (0, 0.1, 0.2 s), then the dark frame where the 4th would be.
+    np.testing.assert_allclose(image_times, [0.0, 0.1, 0.2, 0.3], atol=1e-9)
+    assert any("camera images from 0.3 s on were not rendered (Ctrl-C stopped their rendering)" in e
+               for e in _events(rec))
+    pose_times, _ = rec.temporal("/scene/pid/bodies/tilt_link", "Transform3D:quaternion")
+    assert pose_times[-1] == pytest.approx(1.0)  # the poses go on to the end
+
+
+def test_a_long_interrupted_run_keeps_a_thinned_3d_scene(tmp_path, monkeypatch):
+    monkeypatch.setattr(recorder, "INTERRUPTED_SCENE_FRAMES", 10)
+    scenario = load_scenario("pan_tilt_paper", ["duration=2.0"])
+    result = run_scenario(scenario, ["pid"], out=tmp_path, recording=True, progress=_interrupt_after(100),
+                          recording_options={"cameras": ()})
+    frames = result.runs["pid"].frames
+    rec = Recording(tmp_path / "pan_tilt_paper" / "recording.rrd")
+    pose_times, _ = rec.temporal("/scene/pid/bodies/tilt_link", "Transform3D:quaternion")
+    every = -(-frames.count // 10)
+    np.testing.assert_allclose(pose_times, frames.time[:frames.count:every], atol=1e-9)
+    assert f"pid: the 3D scene keeps every {every}th frame besides those with an image (the run was " \
+           "interrupted)" in _events(rec)
+
+
+def test_quaternions_of_rotation_matrices_match_mujoco():
+    rng = np.random.default_rng(0)
+    quats = rng.normal(size=(2000, 4))
+    quats[:4] = np.eye(4)  # the four branches' extremes: w, x, y, z alone
+    quats[4:8] = -np.eye(4)
+    quats /= np.linalg.norm(quats, axis=1, keepdims=True)
+    matrices = np.empty((len(quats), 9))
+    for matrix, quat in zip(matrices, quats):
+        mujoco.mju_quat2Mat(matrix, quat)
+    ours = quat_rows(matrices)  # xyzw
+    same = np.abs(np.sum(ours * quats[:, [1, 2, 3, 0]], axis=1))  # |cos| of the half angle between them
+    np.testing.assert_allclose(same, 1.0, atol=1e-12)
