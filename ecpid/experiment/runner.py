@@ -61,8 +61,10 @@ def run_scenario(
     the plant state is captured at least that often (``run.frames``) even without a
     recording. A Ctrl-C stops the run: the controller in progress keeps its partial
     traces, the rest do not run, the result says ``interrupted`` and is written at once;
-    the interrupted controller's recording is saved after that, and a second Ctrl-C
-    skips it (``notify`` is told each step, one line). A Ctrl-C before any simulation
+    the interrupted controller's recording is saved after that, its camera images
+    within the recorder's ``interrupted_render_budget`` (an event says from when the
+    rest are missing), and a second Ctrl-C skips it (``notify`` is told each step, one
+    line). A Ctrl-C before any simulation
     raises KeyboardInterrupt and leaves no folder. A run whose estimated memory
     (:func:`estimate_memory`) exceeds ``memory_limit`` bytes (default
     :func:`ecpid.resources.memory_limit`) is refused before anything is allocated.
@@ -133,7 +135,7 @@ def run_scenario(
             if result.interrupted:
                 say(f"interrupted: results saved to {folder / 'results.json'}")
         if recorder is not None and unrecorded:
-            say("saving the recording of what ran... (Ctrl-C again to skip)")
+            say("saving the recording of what ran...")
             try:
                 for run in unrecorded:
                     recorder.log_run(run)

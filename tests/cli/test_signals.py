@@ -44,7 +44,7 @@ def test_one_ctrl_c_saves_results_first_and_ends_the_program(tmp_path):
     # how soon; before, the deferred camera images took minutes here).
     stdout, stderr = proc.communicate(timeout=30)
     assert proc.returncode == 130, stderr
-    assert "saving the recording of what ran..." in stderr and "Traceback" not in stderr
+    assert "saving the recording of what ran...\n" in stderr and "Traceback" not in stderr  # no "Ctrl-C again"
     assert "camera images from" in stderr and "were not rendered (the run was interrupted)" in stderr
     results = json.loads((folder / "results.json").read_text())
     assert results["interrupted"] and results["controllers"]["pid"]["interrupted"]
