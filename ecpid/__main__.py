@@ -1,13 +1,29 @@
-"""The ``ecpid`` program (``ecpid ...`` or ``python -m ecpid ...``): its commands, in help order."""
+"""The ``ecpid`` program (``ecpid ...`` or ``python -m ecpid ...``): its commands, in help order.
 
-from ecpid.cli import analyze, check, reproduce, run, scenarios, sweep, tune, view
-from ecpid.cli.parser import run_commands
+The command modules are imported by :func:`main`, inside its handling of Ctrl-C, so that
+a Ctrl-C at any moment of the start is a clean ``ecpid: interrupted`` (exit 130), never
+a traceback.
+"""
 
-COMMANDS = (scenarios, run, check, sweep, view, reproduce, tune, analyze)
+import sys
+
+
+def commands() -> tuple:
+    """The command modules, in help order."""
+    from ecpid.cli import analyze, check, reproduce, run, scenarios, sweep, tune, view
+
+    return (scenarios, run, check, sweep, view, reproduce, tune, analyze)
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_commands(COMMANDS, argv)
+    try:
+        from ecpid.cli.parser import run_commands
+
+        found = commands()
+    except KeyboardInterrupt:
+        print("ecpid: interrupted", file=sys.stderr)
+        return 130
+    return run_commands(found, argv)
 
 
 if __name__ == "__main__":

@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from ecpid.__main__ import COMMANDS
+from ecpid.__main__ import commands
 from ecpid.cli.parser import build_parser, flag, run_commands
 from ecpid.errors import ConfigError
 
@@ -195,7 +195,7 @@ def test_library_arguments_are_shown_as_their_flags(capsys):
     for argument, shown in (("seed_list", "--seed-list"), ("--name", "--name")):
         assert run_commands([Fails], ["fail", f"--argument={argument}"]) == 2
         assert capsys.readouterr().err == f"ecpid: error: {shown}: must be at least 1\n"
-    parser = build_parser(COMMANDS)
+    parser = build_parser(commands())
     assert isinstance(parser, argparse.ArgumentParser) and parser.prog == "ecpid"
 
 

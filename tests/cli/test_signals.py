@@ -133,3 +133,43 @@ def test_view_refuses_a_file_that_is_not_a_recording(tmp_path, capsys):
     assert main(["view", str(readme)]) == 2
     err = capsys.readouterr().err
     assert "not a Rerun recording" in err and len(err.strip().splitlines()) == 1
+
+
+# A Ctrl-C while the program is still loading: emulated by an import hook that raises
+# KeyboardInterrupt when the named module is first imported, in a fresh interpreter
+# started the way the `ecpid` console script starts it.
+_START = """
+import sys
+
+class CtrlC:
+    def find_spec(self, name, path=None, target=None):
+        if name == {module!r}:
+            raise KeyboardInterrupt
+
+sys.meta_path.insert(0, CtrlC())
+sys.argv = ["ecpid", *{argv!r}]
+from ecpid.__main__ import main
+sys.exit(main())
+"""
+
+
+@pytest.mark.parametrize("module", ["ecpid.cli.run", "mujoco"])  # loading the commands, the library
+def test_ctrl_c_while_loading_is_a_clean_exit(tmp_path, module):
+    argv = ["run", "pan_tilt_step", "--duration", "0.1", "--no-record", "--out", str(tmp_path)]
+    done = subprocess.run([sys.executable, "-c", _START.format(module=module, argv=argv)],
+                          capture_output=True, text=True, timeout=120)
+    assert (done.returncode, done.stderr) == (130, "ecpid: interrupted\n")
+
+
+@pytest.mark.parametrize("argv", [["list"], ["sweep", "pan_tilt_step", "--controllers", "pid", "--duration",
+                                             "0.1", "--jobs", "1"]])
+def test_a_reader_gone_away_ends_it_quietly(tmp_path, argv):
+    # `ecpid ... | head` once head has exited: every write to stdout is a broken pipe.
+    read, write = os.pipe()
+    os.close(read)
+    try:
+        done = subprocess.run([*ECPID, *argv, *(["--out", str(tmp_path)] if argv[0] == "sweep" else [])],
+                              stdout=write, stderr=subprocess.PIPE, text=True, timeout=120)
+    finally:
+        os.close(write)
+    assert (done.returncode, done.stderr) == (141, "")  # as a Unix tool ended by SIGPIPE, silent
