@@ -34,6 +34,15 @@ SYMBOLS = {
 }
 
 
+def metric_text(value, *, step: bool, unit: str = "") -> str:
+    """A metric's value as a table shows it: four digits with ``unit``, or for no value
+    (None or NaN) ``never`` if it is a step metric (``step``: it never rose or settled),
+    ``-`` otherwise."""
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return NEVER if step else format_number(None)
+    return format_number(value, unit)
+
+
 def legend(rows: Sequence[Sequence[str]]) -> str:
     """One line explaining the symbols (``SYMBOLS``) that ``rows`` use, in the form
     ``never: ...; div: ...``; empty when they use none."""

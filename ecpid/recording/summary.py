@@ -1,7 +1,8 @@
 """The text a recording carries: its results table (markdown) and its event lines.
 
 The table holds the numbers of ``results.json`` in the one number format
-(``text.format_number``, four significant digits) with their units.
+(``text.format_number``, four significant digits) with their units, and says why a
+number is missing in the words of the CLI's table (``sim.results.metric_cell``).
 """
 
 from __future__ import annotations
@@ -9,7 +10,8 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 from ecpid.analysis.units import metric_unit
-from ecpid.text import format_number
+from ecpid.sim.results import metric_cell
+from ecpid.text import format_number, legend
 
 #: Metrics in the table, with their column titles.
 TABLE_METRICS = (("rise_time", "rise"), ("settling_time", "settling"), ("overshoot_pct", "overshoot"),
@@ -66,18 +68,21 @@ def _cell(text: str) -> str:
 
 
 def results_markdown(scenario, runs: Mapping[str, object], units: Mapping[str, tuple[str, str]]) -> str:
-    """The results table of ``runs`` (``ControllerRun``\\ s with metrics) as markdown;
+    """The results table of ``runs`` (``ControllerRun``\\ s with metrics) as markdown, in the
+    words of the CLI's table (``never``, ``div``, ``n/a``, explained under it);
     ``units[loop]`` is ``(signal unit, control unit)``."""
     header = ["controller", "loop", *(title for _, title in TABLE_METRICS), "diverged"]
     lines = [f"## {_cell(scenario.name)} (seed {scenario.seed}, plant {scenario.plant})", "",
              _cell(scenario.description), "",
              "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    rows = []
     for name, run in runs.items():
-        for loop, metrics in run.metrics.items():
+        for loop in run.metrics:
             signal_unit, control_unit = units.get(loop, ("", ""))
-            cells = [format_number(metrics.get(m), metric_unit(m, signal_unit, control_unit))
-                     for m, _ in TABLE_METRICS]
-            lines.append("| " + " | ".join(_cell(c) for c in [name, loop, *cells, status(run)]) + " |")
-    lines += ["", "The numbers of results.json, four significant digits; `-` no value "
-              "(diverged, or no step), `NaN` never rose or never settled."]
+            cells = [metric_cell(run, loop, m, metric_unit(m, signal_unit, control_unit)) for m, _ in TABLE_METRICS]
+            rows.append([name, loop, *cells, status(run)])
+            lines.append("| " + " | ".join(_cell(c) for c in rows[-1]) + " |")
+    explained = legend(rows)
+    lines += ["", "The numbers of results.json, four significant digits; `-` no value"
+              + (f"; {explained}" if explained else "") + "."]
     return "\n".join(lines)

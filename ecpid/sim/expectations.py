@@ -10,9 +10,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from ecpid.analysis.metrics import STEP_METRICS
 from ecpid.sim.results import ScenarioResult
 from ecpid.sim.schema import Bound, Scenario
-from ecpid.text import format_number, layout_table
+from ecpid.text import layout_table, metric_text
 
 
 def expectation_bounds(s: Scenario, controller: str) -> dict[str, dict[str, Bound]]:
@@ -70,5 +71,6 @@ def _evaluate(result: ScenarioResult) -> tuple[list[Failure], int, int]:
 
 def format_failures(failures: list[Failure]) -> str:
     """Table of unmet expectations."""
-    rows = [[f.controller, f.loop, f.metric, format_number(f.value), f.expected] for f in failures]
+    rows = [[f.controller, f.loop, f.metric, metric_text(f.value, step=f.metric in STEP_METRICS), f.expected]
+            for f in failures]
     return layout_table(["controller", "loop", "metric", "value", "expected"], rows, rule=False)

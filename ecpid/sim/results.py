@@ -20,7 +20,7 @@ from ecpid.files import json_safe, write_json
 from ecpid.resources import __version__, mujoco_version
 from ecpid.sim.schema import Scenario
 from ecpid.analysis.units import metric_unit
-from ecpid.text import DIVERGED, NEVER, NOT_APPLICABLE, format_number, layout_table, legend, with_unit
+from ecpid.text import DIVERGED, NOT_APPLICABLE, format_number, layout_table, legend, metric_text, with_unit
 
 @dataclass
 class LoopTrace:
@@ -226,17 +226,14 @@ class ScenarioResult:
         return "\n".join(["\n\n".join(blocks), *notes, *([explained] if explained else [])])
 
 
-def metric_cell(run: ControllerRun, loop: str, metric: str) -> str:
-    """One metric of one loop as a table cell: its number, or the symbol saying why there
-    is none (``ecpid.text.SYMBOLS``)."""
+def metric_cell(run: ControllerRun, loop: str, metric: str, unit: str = "") -> str:
+    """One metric of one loop as a table cell: its number (with ``unit``), or the symbol
+    saying why there is none (``ecpid.text.SYMBOLS``); the CLI's and the recording's."""
     if run.diverged:
         return DIVERGED
     if metric in STEP_METRICS and not run.segments.get(loop):
         return NOT_APPLICABLE
-    value = run.metrics.get(loop, {}).get(metric)
-    if value is None or value != value:
-        return NEVER if metric in STEP_METRICS else format_number(None)
-    return format_number(value)
+    return metric_text(run.metrics.get(loop, {}).get(metric), step=metric in STEP_METRICS, unit=unit)
 
 
 def on_grid(time: float | None, period: float) -> float | None:

@@ -230,7 +230,7 @@ class Bound(_Strict):
 
     def describe(self) -> str:
         if self.nan:
-            return "NaN"
+            return "never (nan = true)"
         parts = []
         if self.min is not None:
             parts.append(f">= {self.min:g}")

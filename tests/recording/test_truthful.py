@@ -88,13 +88,30 @@ def test_results_table_holds_the_numbers_of_results_json(diverged):
             rows[(cells[0], cells[1])] = cells
     assert set(rows) == {(c, loop) for c in CONTROLLERS for loop in ("pan", "tilt")}
     units = {"pan": ("rad", "N m"), "tilt": ("rad", "N m")}  # pan_tilt.xml: hinges and motors
+    step_metrics = {"rise_time", "settling_time", "overshoot_pct"}
     for (controller, loop), cells in rows.items():
         entry = document["controllers"][controller]
         for (metric, _), cell in zip(TABLE_METRICS, cells[2:]):
-            assert cell == format_number(entry["loops"][loop][metric], metric_unit(metric, *units[loop]))
+            value = entry["loops"][loop][metric]
+            # The CLI's words for a missing number: div (diverged), n/a (no step), never
+            # (never rose or settled: null in results.json), - (no value).
+            expected = ("div" if entry["diverged"] else
+                        "n/a" if metric in step_metrics and not entry["segments"][loop] else
+                        ("never" if metric in step_metrics else "-") if value is None else
+                        format_number(value, metric_unit(metric, *units[loop])))
+            assert cell == expected, (controller, loop, metric)
         assert cells[-1] == ("no" if not entry["diverged"] else
                              f"diverged at {format_number(entry['diverged_at'])} s: {entry['reason']}")
     assert rows[("pid", "pan")][5].endswith(" rad")  # RMS error, with its unit
+    assert rows[("ecpidunn", "pan")][2:-1] == ["div"] * len(TABLE_METRICS)
+    assert rows[("pid", "pan")][2] == "n/a" and "NaN" not in text  # a tracking run: no step
+    assert "n/a: no setpoint step in this loop" in text and "div: the controller diverged" in text
+    # The same words as the CLI's table, cell for cell (that one has units in its header).
+    cli = {tuple(line.split()[:2]): line.split() for line in result.table().splitlines()[2:6]}
+    for key, cells in rows.items():
+        shown = dict(zip(TABLE_METRICS, cells[2:]))
+        for i, metric in enumerate(("rise_time", "settling_time", "overshoot_pct")):
+            assert shown[next(m for m in TABLE_METRICS if m[0] == metric)].split(" ")[0] == cli[key][2 + i]
 
 
 def test_plot_ranges_come_from_the_finite_controllers(diverged):
@@ -170,3 +187,14 @@ def test_setpoint_is_drawn_once_in_black_and_applied_only_where_it_is_not_the_co
     logged = sum(len(c.to_record_batch()) for c in applied if not c.is_static)
     assert logged == int(differs.sum())
     assert "SeriesPoints:markers" in {n for c in applied for n in c.to_record_batch().schema.names}
+
+
+def test_results_table_says_never_where_the_cli_does(short_scenario):
+    from ecpid.recording.summary import results_markdown
+
+    result = run_scenario(short_scenario(overrides=["seed=5"]), ["pid_aw"])  # does not settle in 1 s
+    assert result.table().splitlines()[2].split()[3] == "never"
+    text = results_markdown(result.scenario, result.runs, {"pan": ("rad", "N m"), "tilt": ("rad", "N m")})
+    pan = [c.strip() for c in text.splitlines()[6].strip().strip("|").split("|")]
+    assert pan[:2] == ["pid_aw", "pan"] and pan[3] == "never" and "NaN" not in text
+    assert "never: did not reach 90 % of the step (rise_time) or stay within 2 % of it" in text
