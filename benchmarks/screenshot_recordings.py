@@ -2,7 +2,7 @@
 
     python benchmarks/screenshot_recordings.py [--out docs/recordings] [--at 0.5] [RECORDING.rrd ...]
 
-Without recordings it records the two shipped scenarios the README shows
+Without recordings it records the two shipped scenarios docs/recordings.md shows
 (``ackermann_step``, ``pan_tilt_paper``) into a temporary folder first. Each recording
 is served by the web viewer of the installed rerun-sdk on 127.0.0.1 only
 (``ecpid.recording.viewer.web_command``), opened in Chromium through Playwright

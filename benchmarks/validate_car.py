@@ -1,4 +1,4 @@
-"""The car's handling against CommonRoad's vehicle models: the README's validation table
+"""The car's handling against CommonRoad's vehicle models: the validation table of docs/validation.md
 and figure.
 
 Usage: ``python benchmarks/validate_car.py [--out docs/validation]`` (needs the test

@@ -1,17 +1,19 @@
-"""The README's examples run as written."""
+"""The README's and the docs' examples run as written, and their links lead somewhere."""
 
 import re
 from pathlib import Path
 
 import matplotlib
+import pytest
 
 import ecpid
 
-README = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+ROOT = Path(__file__).resolve().parents[1]
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 
 
-def _block(after_heading: str) -> str:
-    section = README.split(after_heading, 1)[1]
+def _block(page: str, after_heading: str) -> str:
+    section = (ROOT / page).read_text().split(after_heading, 1)[1]
     return re.search(r"```python\n(.*?)```", section, re.S).group(1)
 
 
@@ -20,15 +22,49 @@ def test_the_traces_plot_example_runs(tmp_path, monkeypatch):
     sc = ecpid.load_scenario("pan_tilt_step", overrides={"duration": 1.0})
     ecpid.run(sc, controllers=["pid", "pid_aw"], out=tmp_path / "runs")
     monkeypatch.chdir(tmp_path)
-    code = _block("## Every trace as a table")
+    code = _block("docs/results.md", "## Every trace as a table")
     namespace: dict = {}
-    exec(compile(code.replace("plt.show()", "plt.savefig('step.png')"), "README", "exec"), namespace)
+    exec(compile(code.replace("plt.show()", "plt.savefig('step.png')"), "docs/results.md", "exec"), namespace)
     assert (tmp_path / "step.png").stat().st_size > 0
     assert len(namespace["rows"]) == sc.n_control_steps  # pan rows of the last controller
 
 
 def test_the_python_api_example_runs():
-    code = _block("## Python API")
+    code = _block("README.md", "## Python API")
     namespace: dict = {}
     exec(compile(code, "README", "exec"), namespace)
     assert namespace["res"].metrics["pid"]["pan"]["overshoot_pct"] is not None
+
+
+def _anchor(heading: str) -> str:
+    """GitHub's anchor of a markdown heading."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def _headings(path: Path) -> set[str]:
+    text = re.sub(r"```.*?```", "", path.read_text(), flags=re.S)
+    return {_anchor(line.lstrip("#")) for line in text.splitlines() if line.startswith("#")}
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_relative_link_leads_to_a_file_and_heading(page):
+    text = re.sub(r"```.*?```", "", page.read_text(), flags=re.S)
+    for target in re.findall(r"\]\(([^)\s]+)\)", text):
+        if re.match(r"[a-z]+://", target):
+            continue
+        path, _, anchor = target.partition("#")
+        file = (page.parent / path).resolve() if path else page
+        assert file.exists(), f"{page.name}: link to {target}: no such file"
+        if anchor:
+            assert anchor in _headings(file), f"{page.name}: link to {target}: no such heading"
+
+
+def test_the_readme_is_what_a_newcomer_reads_first():
+    readme = (ROOT / "README.md").read_text()
+    assert len(readme.splitlines()) <= 260
+    for page in (ROOT / "docs").glob("*.md"):
+        assert f"(docs/{page.name}" in readme, f"the README's map of the docs misses {page.name}"
+    # .ci/run runs exactly the README's install-and-test command.
+    ci = (ROOT / ".ci" / "run").read_text().strip().splitlines()[-1]
+    assert f"```bash\n{ci}\n```" in readme
+

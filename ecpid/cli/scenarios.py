@@ -32,7 +32,7 @@ def _list_controllers() -> int:
                           for name, default in options.items())
         print(f"{kind}  {where}\n    options: {shown}")
     print("\nor kind = \"module:Class\" in a scenario: a class in a module beside the scenario file "
-          "(see the README, 'Your own controller')")
+          "(see docs/scenarios.md, 'Your own controller')")
     return 0
 
 
