@@ -68,3 +68,40 @@ def test_the_readme_is_what_a_newcomer_reads_first():
     ci = (ROOT / ".ci" / "run").read_text().strip().splitlines()[-1]
     assert f"```bash\n{ci}\n```" in readme
 
+
+def _regenerate_docs():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("regenerate_docs", ROOT / "benchmarks" / "regenerate_docs.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_figure_says_the_versions_that_made_it(page):
+    docs = _regenerate_docs()
+    lines = page.read_text().splitlines()
+    for i, line in enumerate(lines):
+        match = docs.FIGURE.match(line)
+        if match and docs.figure_step(page, match["path"]) is not None:
+            caption = docs.CAPTION.match(lines[i + 1]) if i + 1 < len(lines) else None
+            assert caption, f"{page.name}: no versions under {line}"
+            assert caption["step"] == docs.figure_step(page, match["path"])
+    if page.name == "reproduce.md":  # the report's figures: the versions the report says made them
+        produced = docs.report_versions(ROOT / "docs" / "reproduce" / "report.md")
+        assert docs.caption(*produced, "reproduce") in lines
+
+
+def test_captions_are_written_once_and_replaced_in_place(tmp_path, monkeypatch):
+    docs = _regenerate_docs()
+    monkeypatch.setattr(docs, "DOCS", tmp_path)
+    page = tmp_path / "page.md"
+    page.write_text("# page\n\n![a figure](recordings/a.png)\n\ntext\n")
+    assert docs.write_captions([page], {"recordings": ("1.0", "4.1.0")}) == ["page.md"]
+    assert page.read_text().splitlines()[3] == docs.caption("1.0", "4.1.0", "recordings")
+    docs.write_captions([page], {"recordings": ("1.1", "4.2.0")})
+    lines = page.read_text().splitlines()
+    assert lines[3] == docs.caption("1.1", "4.2.0", "recordings") and lines[4:] == ["", "text"]
+    docs.write_captions([page], {"validation": ("9", "9")})  # another step's versions: left alone
+    assert page.read_text().splitlines()[3] == docs.caption("1.1", "4.2.0", "recordings")
