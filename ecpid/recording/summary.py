@@ -44,6 +44,12 @@ def cut_event(name: str, cuts: Sequence[tuple[str, float]], factor: float) -> st
             f"x the actuator limit: {where}")
 
 
+def ordinal(n: int) -> str:
+    """``2nd``, ``3rd``, ``11th``, ``21st``."""
+    suffix = "th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
+    return f"{n}{suffix}"
+
+
 def images_cut_text(cut) -> str:
     """The camera images a :class:`~ecpid.recording.scene.SceneCut` left out, in words."""
     return f"{cut.images_left} camera images from {time_text(cut.images_from)} on were not rendered ({cut.why})"
@@ -53,7 +59,7 @@ def scene_cut_text(cut) -> str:
     """What a :class:`~ecpid.recording.scene.SceneCut` left out, in words."""
     parts = [images_cut_text(cut)] if cut.images_from is not None else []
     if cut.every > 1:
-        parts.append(f"the 3D scene keeps every {cut.every}th frame besides those with an image "
+        parts.append(f"the 3D scene keeps every {ordinal(cut.every)} frame besides those with an image "
                      "(the run was interrupted)")
     return "; ".join(parts)
 

@@ -16,6 +16,7 @@ import pytest
 from ecpid.experiment.runner import run_scenario
 from ecpid.recording import camera, recorder
 from ecpid.recording.scene import quat_rows
+from ecpid.recording.summary import ordinal
 from ecpid.sim.scenario import load_scenario
 
 from tests.recording.test_recorder import Recording, camera_problem
@@ -105,8 +106,10 @@ def test_a_long_interrupted_run_keeps_a_thinned_3d_scene(tmp_path, monkeypatch):
     pose_times, _ = rec.temporal("/scene/pid/bodies/tilt_link", "Transform3D:quaternion")
     every = -(-frames.count // 10)
     np.testing.assert_allclose(pose_times, frames.time[:frames.count:every], atol=1e-9)
-    assert f"pid: the 3D scene keeps every {every}th frame besides those with an image (the run was " \
+    assert f"pid: the 3D scene keeps every {ordinal(every)} frame besides those with an image (the run was " \
            "interrupted)" in _events(rec)
+    assert [ordinal(n) for n in (1, 2, 3, 4, 11, 12, 13, 21, 22, 111)] == [
+        "1st", "2nd", "3rd", "4th", "11th", "12th", "13th", "21st", "22nd", "111th"]
 
 
 def test_quaternions_of_rotation_matrices_match_mujoco():
