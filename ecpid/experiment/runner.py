@@ -65,8 +65,11 @@ def run_scenario(
     the plant state is captured at least that often (``run.frames``) even without a
     recording. A Ctrl-C stops the run: every controller keeps its traces up to the same
     step, the result says ``interrupted`` and is written at once; the recording of what
-    ran is saved after that, and a second Ctrl-C skips the rest of it (``notify`` is told
-    each step, one line). A Ctrl-C before any simulation
+    ran is saved after that, its camera images within the recorder's
+    ``interrupted_render_budget`` (shared by the interrupted controllers; an event says
+    from when the rest are missing). A Ctrl-C while a finished run's recording renders
+    its images stops that rendering, saves the other controllers without theirs and
+    raises KeyboardInterrupt (``notify`` is told each step, one line). A Ctrl-C before any simulation
     raises KeyboardInterrupt and leaves no folder. A run whose estimated memory
     (:func:`estimate_memory`) exceeds ``memory_limit`` bytes (default
     :func:`ecpid.resources.memory_limit`) is refused before anything is allocated.
@@ -135,15 +138,25 @@ def run_scenario(
             if result.interrupted:
                 say(f"interrupted: results saved to {folder / 'results.json'}")
         if recorder is not None:
-            if result.interrupted:
-                say("saving the recording of what ran... (Ctrl-C again to skip)")
-            try:
-                for run in loop.runs:
-                    recorder.log_run(run)
-            except KeyboardInterrupt:
-                if not result.interrupted:
-                    raise
-                say("recording: the rest was skipped; the file holds what was recorded before")
+            interrupted = [run for run in loop.runs if run.interrupted]
+            if interrupted:  # one budget for their images, shared: the program ends within 2 s
+                recorder.interrupted_render_budget /= len(interrupted)
+                say("saving the recording of what ran...")
+            cut_short = False
+            for run in loop.runs:
+                try:
+                    recorder.log_run(run, short=cut_short or run.interrupted)
+                except KeyboardInterrupt:
+                    if cut_short or result.interrupted:
+                        say("recording: the rest was skipped; the file holds what was recorded before")
+                        if result.interrupted:
+                            break
+                        raise
+                    cut_short = True  # a Ctrl-C while a run's images rendered: the rest without them
+                    recorder.interrupted_render_budget = 0.0
+                    say("recording: Ctrl-C; the controllers not yet recorded are saved without their images")
+            if cut_short:
+                raise KeyboardInterrupt
     except Exception:
         if folder is not None:  # keep the controllers that finished; the failing one has no metrics
             result.runs = {n: r for n, r in result.runs.items() if r.metrics}

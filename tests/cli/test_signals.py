@@ -1,5 +1,5 @@
-"""Ctrl-C, SIGTERM and SIGHUP, with real subprocesses: results first, recording skippable,
-nothing left running."""
+"""Ctrl-C, SIGTERM and SIGHUP, with real subprocesses: results first, one Ctrl-C ends the
+program, nothing left running."""
 
 import json
 import os
@@ -28,7 +28,7 @@ def _wait_for(predicate, timeout: float, step: float = 0.05) -> float:
 
 
 @pytest.mark.slow
-def test_ctrl_c_saves_results_first_and_a_second_ctrl_c_skips_only_the_recording(tmp_path):
+def test_one_ctrl_c_saves_results_first_and_ends_the_program(tmp_path):
     out = tmp_path / "out"
     proc = subprocess.Popen([*ECPID, "run", "pan_tilt_step", "--duration", "3600", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -40,20 +40,18 @@ def test_ctrl_c_saves_results_first_and_a_second_ctrl_c_skips_only_the_recording
     # steps included); 3 s leaves room for a loaded CI machine and still fails the old
     # behaviour (146-225 s of rendering before anything was saved).
     assert _wait_for(lambda: (folder / "results.json").exists(), 10) < 3.0
-    time.sleep(0.5)
-    proc.send_signal(signal.SIGINT)  # skip the rest of the recording
-    started = time.monotonic()
+    # No second Ctrl-C: the program ends by itself (benchmarks/bench_interrupt.py measures
+    # how soon; before, the deferred camera images took minutes here).
     stdout, stderr = proc.communicate(timeout=30)
-    assert time.monotonic() - started < 5
     assert proc.returncode == 130, stderr
-    assert "saving the recording of what ran... (Ctrl-C again to skip)" in stderr
-    assert "the rest was skipped" in stderr and "Traceback" not in stderr
+    assert "saving the recording of what ran...\n" in stderr and "Traceback" not in stderr  # no "Ctrl-C again"
+    assert "camera images from" in stderr and "were not rendered (the run was interrupted)" in stderr
     results = json.loads((folder / "results.json").read_text())
     # The controllers run in lockstep: each one still running stopped at the same step
     # (Algorithm 1 diverged long before, and says so).
     runs = results["controllers"]
     running = [r for r in runs.values() if not r["diverged"]]
-    assert results["interrupted"] and all(r["interrupted"] for r in running) and len(running) == 5
+    assert results["interrupted"] and all(r["interrupted"] for r in running) and len(running) == len(runs) - 1
     assert len({r["steps"] for r in running}) == 1 and 0 < runs["pid"]["steps"] < 360000
     assert runs["ecpidunn"]["diverged"] and not runs["ecpidunn"]["interrupted"]
     assert (folder / "recording.rrd").read_bytes()[:4] == b"RRF2"
@@ -139,3 +137,43 @@ def test_view_refuses_a_file_that_is_not_a_recording(tmp_path, capsys):
     assert main(["view", str(readme)]) == 2
     err = capsys.readouterr().err
     assert "not a Rerun recording" in err and len(err.strip().splitlines()) == 1
+
+
+# A Ctrl-C while the program is still loading: emulated by an import hook that raises
+# KeyboardInterrupt when the named module is first imported, in a fresh interpreter
+# started the way the `ecpid` console script starts it.
+_START = """
+import sys
+
+class CtrlC:
+    def find_spec(self, name, path=None, target=None):
+        if name == {module!r}:
+            raise KeyboardInterrupt
+
+sys.meta_path.insert(0, CtrlC())
+sys.argv = ["ecpid", *{argv!r}]
+from ecpid.__main__ import main
+sys.exit(main())
+"""
+
+
+@pytest.mark.parametrize("module", ["ecpid.cli.run", "mujoco"])  # loading the commands, the library
+def test_ctrl_c_while_loading_is_a_clean_exit(tmp_path, module):
+    argv = ["run", "pan_tilt_step", "--duration", "0.1", "--no-record", "--out", str(tmp_path)]
+    done = subprocess.run([sys.executable, "-c", _START.format(module=module, argv=argv)],
+                          capture_output=True, text=True, timeout=120)
+    assert (done.returncode, done.stderr) == (130, "ecpid: interrupted\n")
+
+
+@pytest.mark.parametrize("argv", [["list"], ["sweep", "pan_tilt_step", "--controllers", "pid", "--duration",
+                                             "0.1", "--jobs", "1"]])
+def test_a_reader_gone_away_ends_it_quietly(tmp_path, argv):
+    # `ecpid ... | head` once head has exited: every write to stdout is a broken pipe.
+    read, write = os.pipe()
+    os.close(read)
+    try:
+        done = subprocess.run([*ECPID, *argv, *(["--out", str(tmp_path)] if argv[0] == "sweep" else [])],
+                              stdout=write, stderr=subprocess.PIPE, text=True, timeout=120)
+    finally:
+        os.close(write)
+    assert (done.returncode, done.stderr) == (141, "")  # as a Unix tool ended by SIGPIPE, silent

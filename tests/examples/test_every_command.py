@@ -10,7 +10,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
-from ecpid.__main__ import COMMANDS, main
+from ecpid.__main__ import commands, main
 
 EXAMPLE = str(Path(__file__).resolve().parents[2] / "examples" / "two_link_arm" / "arm_step.toml")
 
@@ -30,8 +30,8 @@ def ecpid(capsys, *args) -> tuple[int, str, str]:
 
 
 def test_every_command_that_takes_a_scenario_is_run_on_the_example():
-    commands = {module.__name__.rsplit(".", 1)[1] for module in COMMANDS} - NOT_ON_A_USER_SCENARIO
-    missing = sorted(commands - set(TESTED))
+    names = {module.__name__.rsplit(".", 1)[1] for module in commands()} - NOT_ON_A_USER_SCENARIO
+    missing = sorted(names - set(TESTED))
     assert not missing, (f"ecpid {', '.join(missing)}: not run on the example arm; add a test to "
                          f"{Path(__file__).name} (and to TESTED)")
     assert all(name in globals() for name in TESTED.values())
