@@ -20,7 +20,7 @@ from ecpid.controllers import registry as _controllers
 from ecpid.errors import ConfigError, one_of, suggest
 from ecpid.plants import registry as _plants
 from ecpid.sim.loading import read_scenario, shipped_scenarios
-from ecpid.sim.schema import (PROVENANCE, Bound, Force, JointTorque, LoopDisturbance, Randomize, Scenario,
+from ecpid.sim.schema import (PROVENANCE, Bound, Env, Force, JointTorque, LoopDisturbance, Randomize, Scenario,
                               TargetSetpoint, Torque, Wind)
 from ecpid.sim.schema_errors import config_error
 
@@ -178,6 +178,8 @@ def _check_references(s: Scenario) -> None:
             except (ValueError, TypeError) as error:
                 fail(f"controllers.{cname}", f"loop '{loop_name}': {error}")
 
+    check_env_table(s, s.env, plant, lambda key, message: fail(f"env.{key}", message))
+
     metric_names = set(_metrics.STEP_METRICS) | set(_metrics.TRACKING_METRICS)
     for cname, expectation in s.expect.items():
         if cname not in s.controllers:
@@ -200,6 +202,30 @@ def _check_references(s: Scenario) -> None:
                     fail(f"expect.{cname}.{loop_name}.{metric}" + (f".{inner.key}" if inner.key else ""),
                          inner.message)
 
+
+
+def check_env_table(s: Scenario, env: Env, plant, fail) -> None:
+    """The names of an ``[env]`` table (or of ``make_env``'s arguments, given as one)
+    against the scenario and its plant; ``fail(key, message)`` with ``key`` inside the
+    table (``observe.0``, ``controllers.speed``)."""
+    for i, signal in enumerate(env.observe):
+        if signal not in plant.signals:
+            fail(f"observe.{i}", f"unknown signal '{signal}'{suggest(signal, plant.signals)}; "
+                                 f"the plant's signals: {one_of(plant.signals)}")
+    for loop, entry in env.controllers.items():
+        if loop not in s.loops:
+            fail(f"controllers.{loop}", f"unknown loop{suggest(loop, s.loops)}; allowed: {one_of(s.loops)}")
+        if entry not in s.controllers:
+            fail(f"controllers.{loop}", f"unknown controller '{entry}'{suggest(entry, s.controllers)}; "
+                                        f"allowed: {one_of(s.controllers)}")
+        drives = s.controllers[entry].drives
+        if drives is not None:
+            missing = [d for d in drives if env.controllers.get(d) != entry]
+            if missing:
+                fail(f"controllers.{loop}", f"'{entry}' drives {', '.join(map(repr, drives))} together: "
+                                            f"leave {', '.join(map(repr, missing))} to it as well")
+    if env.controllers and all(loop in env.controllers for loop in s.loops):
+        fail("controllers", "every loop is left to a controller: the agent would have no action")
 
 
 def _check_multi_loop(s: Scenario, cname: str, entry, options: dict, plant, fail) -> None:

@@ -223,6 +223,30 @@ class Metrics(_Strict):
     error_sampling: Literal["control", "after_step"] = "control"
 
 
+NonNegativeFloat = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+
+
+class EnvReward(_Strict):
+    """Weights of an environment's reward (``ecpid.envs``): per step, minus ``error``
+    times the sum over the agent's loops of the squared error over the loop's setpoint
+    range, minus ``effort`` times the sum of the squared applied command over the loop's
+    command limit (the larger of ``|low|`` and ``|high|``)."""
+
+    error: NonNegativeFloat = 1.0
+    effort: NonNegativeFloat = 0.01
+
+
+class Env(_Strict):
+    """What an agent gets of the scenario as an environment (``ecpid.make_env``): the
+    loops left to named controller entries (``controllers = { loop = "entry" }``; the
+    others are the agent's action), the plant signals it observes after the loops' own
+    ``[setpoint, measurement, error]`` (``observe``), and the reward's weights."""
+
+    observe: list[StrictStr] = Field(default_factory=list)
+    controllers: dict[str, StrictStr] = Field(default_factory=dict)
+    reward: EnvReward = Field(default_factory=EnvReward)
+
+
 class Bound(_Strict):
     """Expected range of one metric; ``nan = true`` expects NaN (never rose or settled)."""
 
@@ -285,6 +309,7 @@ class Scenario(_Strict):
     controllers: Annotated[dict[str, ControllerEntry], Field(min_length=1)]
     disturbances: list[Disturbance] = Field(default_factory=list)
     metrics: Metrics = Field(default_factory=Metrics)
+    env: Env = Field(default_factory=Env)
     expect: dict[str, ControllerExpectation] = Field(default_factory=dict)
 
     # Where it came from, for messages, results and recordings; not keys of the file
@@ -344,9 +369,13 @@ class Scenario(_Strict):
     def _dump(self, handler):
         # ``metrics`` at its default is left out of dumps, so the sweep cache and tuning
         # fingerprints of every scenario written before the table existed stay the same.
+        # ``env`` shapes environments only, never a run's numbers: it is left out too, so a
+        # scenario's [env] table changes neither (both are keyed by what a run depends on).
         dump = handler(self)
-        if isinstance(dump, dict) and self.metrics == Metrics():
-            dump.pop("metrics", None)
+        if isinstance(dump, dict):
+            if self.metrics == Metrics():
+                dump.pop("metrics", None)
+            dump.pop("env", None)
         return dump
 
     @property

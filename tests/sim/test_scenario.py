@@ -1,5 +1,6 @@
 """Scenario files: every shipped one loads, and bad input gives one clear line."""
 
+import re
 import textwrap
 
 import pytest
@@ -211,3 +212,46 @@ def test_metrics_error_sampling_is_validated_and_left_out_of_dumps_at_its_defaul
         load_scenario(path, ['metrics.error_sampling="later"'])
     with pytest.raises(ConfigError, match="unknown key 'sampling'"):
         load_scenario(path, ["metrics.sampling=1"])
+
+
+def test_env_table_is_validated_and_left_out_of_dumps(tmp_path):
+    path = str(_write(tmp_path, MINIMAL))
+    default = load_scenario(path)
+    assert default.env.observe == [] and default.env.controllers == {} and default.env.reward.error == 1.0
+    table = load_scenario(path, ['env.observe=["pan_rate"]', "env.reward.effort=0.5"])
+    assert table.env.observe == ["pan_rate"] and table.env.reward.effort == 0.5
+    # It shapes environments only: the dump a run's hash is taken of is the same.
+    assert table.model_dump(mode="json") == default.model_dump(mode="json")
+    assert load_scenario("pan_tilt_step").env.observe == ["pan_rate", "tilt_rate"]
+    assert load_scenario("ackermann_paper_disturbed").env.controllers == {"speed": "pid_aw"}
+
+
+@pytest.mark.parametrize("override, expected", [
+    ('env.observe=["pan_rat"]', r"env\.observe\.0: unknown signal 'pan_rat' \(did you mean 'pan_rate'\?\); "
+                                r"the plant's signals: 'pan', 'pan_rate', 'tilt' or 'tilt_rate'"),
+    ('env.controllers={ pann = "pid" }', r"env\.controllers\.pann: unknown loop \(did you mean 'pan'\?\)"),
+    ('env.controllers={ pan = "pdi" }', r"env\.controllers\.pan: unknown controller 'pdi' \(did you mean 'pid'\?\)"),
+    ('env.controllers={ pan = "pid" }', r"env\.controllers: every loop is left to a controller"),
+    ("env.reward.effort=-1", r"env\.reward\.effort: Input should be greater than or equal to 0"),
+    ("env.reward.speed=1", r"env\.reward\.speed: unknown key 'speed'; allowed keys: effort, error"),
+    ("env.observed=[]", r"env\.observed: unknown key 'observed' \(did you mean 'observe'\?\)"),
+])
+def test_env_table_bad_input_is_one_line(tmp_path, override, expected):
+    assert re.search(expected, _error(tmp_path, MINIMAL, [override]))
+
+
+def test_env_controllers_leave_a_multi_loop_entry_all_its_loops(tmp_path):
+    two = MINIMAL + """
+    [loops.tilt]
+    measure = "tilt"
+    actuator = "tilt_torque"
+    setpoint = { type = "constant", value = 0.1 }
+    gains = { kp = 2.9, ki = 1.5, kd = 3.5 }
+    [controllers.lqr]
+    kind = "lqr"
+    drives = ["pan", "tilt"]
+    q = [1.0, 1.0]
+    r = [1.0, 1.0]
+    """
+    assert re.search(r"env\.controllers\.pan: 'lqr' drives 'pan', 'tilt' together: leave 'tilt' to it",
+                     _error(tmp_path, two, ['env.controllers={ pan = "lqr" }']))
