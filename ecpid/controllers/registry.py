@@ -9,7 +9,6 @@ the runner passes). Problems are ``ValueError`` whose text starts with the key a
 
 from __future__ import annotations
 
-import importlib
 import importlib.metadata
 import inspect
 import sys
@@ -17,6 +16,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from ecpid.controllers.ecpidunn import ECPIDUNN
+from ecpid.controllers.imports import import_module_from, is_import_path
 from ecpid.controllers.lqr import LQR
 from ecpid.controllers.pid import PID
 from ecpid.errors import one_of, suggest
@@ -38,8 +38,10 @@ MULTI_LOOP_KEY = "drives"
 
 #: Options the runner passes, not a scenario: a multi-loop class whose signature takes
 #: ``linear_model`` gets the plant's linearisation at the scenario's initial operating
-#: point (``analysis.linearize.Linearization``), ``None`` when it is only checked.
-RUNNER_OPTIONS = ("drives", "observe", "linear_model")
+#: point (``analysis.linearize.Linearization``), ``None`` when it is only checked; one
+#: whose signature takes ``search_path`` gets the folder its files are found in (the
+#: scenario's, as for a ``module:Class`` kind).
+RUNNER_OPTIONS = ("drives", "observe", "linear_model", "search_path")
 
 
 def installed_kinds() -> dict[str, str]:
@@ -79,23 +81,12 @@ def controller_class(kind, search_path: str | Path | None = None) -> type:
 
 def _import_class(kind: str, search_path: str | Path | None) -> type:
     module_name, _, class_name = kind.partition(":")
-    if not module_name or not class_name or not all(p.isidentifier() for p in module_name.split(".")) \
-            or not class_name.isidentifier():
+    if not is_import_path(kind):
         raise ValueError(f"kind: '{kind}' is not 'module:Class'")
-    folder = str(Path(search_path).resolve()) if search_path is not None else None
-    if folder is not None:
-        sys.path.insert(0, folder)
     try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as error:
-        where = f" (looked in {folder} and on sys.path)" if folder else ""
-        raise ValueError(f"kind: cannot import module '{module_name}'{where}: {error}") from None
-    except Exception as error:  # the user's module raised while importing
-        raise ValueError(f"kind: importing module '{module_name}' raised "
-                         f"{type(error).__name__}: {error}") from None
-    finally:
-        if folder is not None:
-            sys.path.remove(folder)
+        module = import_module_from(module_name, search_path)
+    except ValueError as error:
+        raise ValueError(f"kind: {error}") from None
     cls = getattr(module, class_name, None)
     if not isinstance(cls, type):
         classes = sorted(n for n, v in vars(module).items() if isinstance(v, type) and not n.startswith("_"))
@@ -163,6 +154,8 @@ def make_controller(spec: Mapping, *, dt: float, search_path: str | Path | None 
     for gain in GAINS:  # a loop's gains reach only classes that take them
         if gain not in parameters:
             options.pop(gain, None)
+    if "search_path" in parameters and "search_path" not in options:  # files beside the scenario
+        options["search_path"] = None if search_path is None else str(search_path)
     for key in options:
         if key == "dt":
             raise ValueError(f"dt: not a controller option for kind '{kind}'; the control "
