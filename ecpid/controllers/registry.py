@@ -1,6 +1,6 @@
 """Controller kinds and building them from plain mappings (a scenario's ``[controllers.x]``).
 
-A kind is a built-in name (``pid``, ``ecpidunn``), a name an installed package registers
+A kind is a built-in name (``pid``, ``ecpidunn``, ``lqr``, ``policy``), a name an installed package registers
 in the entry-point group ``ecpid.controllers``, or ``module:Class``, imported with the
 scenario file's folder first on ``sys.path``. A spec is ``{"kind": <kind>, <option>:
 <value>, ...}``; the options are the class's keyword arguments (all but ``dt``, which
@@ -19,10 +19,11 @@ from ecpid.controllers.ecpidunn import ECPIDUNN
 from ecpid.controllers.imports import import_module_from, is_import_path
 from ecpid.controllers.lqr import LQR
 from ecpid.controllers.pid import PID
+from ecpid.controllers.policy import Policy
 from ecpid.errors import one_of, suggest
 
 #: The kinds ecpid ships, and their classes.
-CONTROLLER_KINDS: dict[str, type] = {"pid": PID, "ecpidunn": ECPIDUNN, "lqr": LQR}
+CONTROLLER_KINDS: dict[str, type] = {"pid": PID, "ecpidunn": ECPIDUNN, "lqr": LQR, "policy": Policy}
 
 #: Where installed packages register controller kinds (``name = "module:Class"``).
 ENTRY_POINT_GROUP = "ecpid.controllers"

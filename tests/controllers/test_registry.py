@@ -7,7 +7,7 @@ import tomllib
 import numpy as np
 import pytest
 
-from ecpid.controllers import ECPIDUNN, LQR, PID, Controller, MultiLoopController
+from ecpid.controllers import ECPIDUNN, LQR, PID, Controller, MultiLoopController, Policy
 from ecpid.controllers.registry import (CONTROLLER_KINDS, REQUIRED, controller_option_types,
                                        controller_options, make_controller)
 
@@ -69,9 +69,9 @@ def test_toml_specs_round_trip(name):
 
 
 def test_kinds():
-    assert CONTROLLER_KINDS == {"pid": PID, "ecpidunn": ECPIDUNN, "lqr": LQR}
+    assert CONTROLLER_KINDS == {"pid": PID, "ecpidunn": ECPIDUNN, "lqr": LQR, "policy": Policy}
     assert issubclass(PID, Controller) and issubclass(ECPIDUNN, Controller)
-    assert issubclass(LQR, MultiLoopController)
+    assert issubclass(LQR, MultiLoopController) and issubclass(Policy, MultiLoopController)
 
 
 @pytest.mark.parametrize("kind", ["ecpidunn", "pid"])
