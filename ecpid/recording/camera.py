@@ -105,7 +105,9 @@ def pinhole(model: mujoco.MjModel, camera: int, *, color=None, plane_distance: f
 
 
 class CameraRenderer:
-    """Renders one camera of ``model`` to RGB images of :func:`camera_resolution`.
+    """Renders one camera of ``model`` to RGB images of :func:`camera_resolution`
+    (``camera=None``: MuJoCo's default free camera, framing the whole model, at the
+    offscreen size).
 
     ``data`` passed to :meth:`render` must have its kinematics and camera poses up to
     date (``mj_kinematics`` + ``mj_camlight``). On a software OpenGL (llvmpipe) shadows
@@ -114,11 +116,12 @@ class CameraRenderer:
     ``vis.quality.offsamples``), so pass a model of your own.
     """
 
-    def __init__(self, model: mujoco.MjModel, camera: str):
+    def __init__(self, model: mujoco.MjModel, camera: str | None):
         context, self.backend, self.gl_renderer = gl_context()
         self._gl = context
-        self.camera_id = model.camera(camera).id
-        self.width, self.height = camera_resolution(model, self.camera_id)
+        self.camera_id = model.camera(camera).id if camera is not None else -1
+        self.width, self.height = (camera_resolution(model, self.camera_id) if camera is not None
+                                   else (model.vis.global_.offwidth, model.vis.global_.offheight))
         glob = model.vis.global_
         glob.offwidth, glob.offheight = max(glob.offwidth, self.width), max(glob.offheight, self.height)
         software = any(word in self.gl_renderer.lower() for word in _SOFTWARE_GL)
@@ -137,8 +140,11 @@ class CameraRenderer:
         self._option = mujoco.MjvOption()
         self._perturb = mujoco.MjvPerturb()
         self._camera = mujoco.MjvCamera()
-        self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
-        self._camera.fixedcamid = self.camera_id
+        if camera is None:
+            mujoco.mjv_defaultFreeCamera(model, self._camera)
+        else:
+            self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+            self._camera.fixedcamid = self.camera_id
         self._viewport = mujoco.MjrRect(0, 0, self.width, self.height)
         self._pixels = np.empty((self.height, self.width, 3), dtype=np.uint8)
 
