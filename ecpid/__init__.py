@@ -7,7 +7,9 @@ The Python API is what the ``ecpid`` command runs::
     res = ecpid.run(sc, controllers=["pid", "ecpidunn_ref"], seed=0)
     res.metrics["pid"]["pan"]["overshoot_pct"]
 
-``sweep``, ``tune`` and ``reproduce`` take typed keyword options likewise.
+``sweep``, ``tune`` and ``reproduce`` take typed keyword options likewise; ``make_env``
+and ``make_dm_env`` give any scenario as a Gymnasium or dm_env environment, and the
+shipped ones are the Gymnasium ids ``ecpid/<scenario>-v0``.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING
 
+from ecpid.envs import registration as _registration
 from ecpid.errors import ConfigError
 from ecpid.resources import __version__
 
@@ -29,6 +32,8 @@ _API = {
     "ScenarioResult": ("ecpid.sim.results", "ScenarioResult"),
     "run": ("ecpid.experiment.runner", "run_scenario"),
     "load_scenario": ("ecpid.sim.scenario", "load_scenario"),
+    "make_dm_env": ("ecpid.envs.dm", "make_dm_env"),
+    "make_env": ("ecpid.envs.gym", "make_env"),
     "Scenario": ("ecpid.sim.schema", "Scenario"),
     "reproduce": ("ecpid.studies.reproduce.plan", "reproduce"),
     "SweepResult": ("ecpid.studies.sweep", "SweepResult"),
@@ -38,6 +43,8 @@ _API = {
 }
 
 if TYPE_CHECKING:  # what the names are, for type checkers and editors
+    from ecpid.envs.dm import make_dm_env
+    from ecpid.envs.gym import make_env
     from ecpid.experiment.runner import run_scenario as run
     from ecpid.sim.results import ControllerRun, LoopTrace, ScenarioResult
     from ecpid.sim.scenario import load_scenario
@@ -62,4 +69,8 @@ def __dir__() -> list[str]:
 
 
 __all__ = ["ConfigError", "ControllerRun", "LoopTrace", "Scenario", "ScenarioResult", "SweepResult",
-           "TuneResult", "__version__", "load_scenario", "reproduce", "run", "sweep", "tune"]
+           "TuneResult", "__version__", "load_scenario", "make_dm_env", "make_env", "reproduce", "run", "sweep",
+           "tune"]
+
+# The shipped scenarios' Gymnasium ids, registered when Gymnasium is imported (or now, if it is).
+_registration.install()
