@@ -58,10 +58,13 @@ class Episode:
         self._acting = np.array([names.index(loop) for loop in layout.loops], dtype=np.int64)
         self._angle = [i for i, loop in enumerate(layout.loops) if scenario.loops[loop].angle]
         m, s = len(layout.loops), len(layout.observe)
-        self._setpoints, self._seen = np.zeros(m), np.zeros(m)
-        self._error, self._applied = np.zeros(m), np.zeros(m)
+        # The agent's loops are every loop in order (the common case): the loop's own
+        # step buffers are read in place; otherwise gathered into these.
+        self._in_place = layout.loops == tuple(names)
+        self._gathered = [np.zeros(m) for _ in range(4)]  # setpoints, seen, error, applied
         self._observed = np.zeros(s)
         self._observation = np.zeros(3 * m + s)
+        self._scaled = np.zeros(m)
         self.loop: ClosedLoop | None = None
         self.seed: int | None = None
 
@@ -78,24 +81,27 @@ class Episode:
             self._plant_key = key
         plant = self.plant
         plan = Plan(s, plant)
-        drivers: list = [None] * len(s.loops)
+        names = list(s.loops)
+        drivers: list = [None] * len(names)
         built: dict[str, list] = {}
         for loop, entry in self.layout.held.items():
             if entry not in built:
                 built[entry] = build_controllers(s, entry)
-            drivers[list(s.loops).index(loop)] = built[entry][list(s.loops).index(loop)]
+            drivers[names.index(loop)] = built[entry][names.index(loop)]
         self.loop = loop = ClosedLoop([RunSetup(RUN_NAME, s, plant, plan, drivers)])
         self.seed = seed
+        acting = self._acting
         self._readers = [plant.reader(signal) for signal in self.layout.observe]
         self._measures = [plant.reader(s.loops[name].measure) for name in self.layout.loops]
-        self._last_setpoint = plan.setpoint[self._acting, -1].copy()
-        spread = np.ptp(plan.setpoint[self._acting], axis=1) if plan.n else np.zeros(len(self._acting))
+        self._last_setpoint = plan.setpoint[acting, -1].copy()
+        spread = np.ptp(plan.setpoint[acting], axis=1)
         self._inv_range = 1.0 / np.where(spread > 0.0, spread, 1.0)
-        limit = np.maximum(np.abs(loop.low[self._acting, 0]), np.abs(loop.high[self._acting, 0]))
+        limit = np.maximum(np.abs(loop.low[acting, 0]), np.abs(loop.high[acting, 0]))
         self._inv_limit = 1.0 / np.where(limit > 0.0, limit, 1.0)
         self._w_error, self._w_effort = self.layout.reward.error, self.layout.reward.effort
-        self._setpoint_now, self._seen_now = loop.setpoint[:, 0], loop.seen[:, 0]
-        self._error_now, self._applied_now = loop.error[:, 0], loop.applied[:, 0]
+        # The loop's step buffers, (loops, 1): their column views, and what is read of them.
+        self._now = [loop.setpoint[:, 0], loop.seen[:, 0], loop.error[:, 0], loop.applied[:, 0]]
+        self._setpoints, self._seen, self._error, self._applied = self._now if self._in_place else self._gathered
         loop.observe()
         return self._observe().copy()
 
@@ -108,21 +114,21 @@ class Episode:
         loop.decide(commands)
         loop.act()
         loop.advance()
-        np.take(self._applied_now, self._acting, out=self._applied)
+        if not self._in_place:
+            self._now[3].take(self._acting, out=self._applied)
         if loop.done:
-            obs = self._final()
+            obs, error = self._final()
             loop.finish()
         else:
             loop.observe()
-            obs = self._observe()
-            np.take(self._error_now, self._acting, out=self._error)
-        e = self._error
-        e *= self._inv_range
-        u = self._applied
-        u *= self._inv_limit
-        reward = -(self._w_error * float(e @ e) + self._w_effort * float(u @ u))
-        run = loop.runs[0]
-        return obs.copy(), reward, run.diverged, not run.diverged and loop.k >= loop.n
+            obs, error = self._observe(), self._error
+        scaled = self._scaled
+        np.multiply(error, self._inv_range, out=scaled)
+        reward = self._w_error * float(scaled @ scaled)
+        np.multiply(self._applied, self._inv_limit, out=scaled)
+        reward = -(reward + self._w_effort * float(scaled @ scaled))
+        diverged = loop.runs[0].diverged
+        return obs.copy(), reward, diverged, not diverged and loop.k >= loop.n
 
     @property
     def run(self) -> ControllerRun:
@@ -144,24 +150,25 @@ class Episode:
     # -- observations --------------------------------------------------------------
 
     def _observe(self) -> np.ndarray:
-        """The observation of the step the loop has just observed (what its controllers see)."""
-        np.take(self._setpoint_now, self._acting, out=self._setpoints)
-        np.take(self._seen_now, self._acting, out=self._seen)
+        """The observation of the step the loop has just observed (what its controllers
+        see); the true errors of the agent's loops into ``_error``."""
+        if not self._in_place:
+            for now, gathered in zip(self._now[:3], self._gathered[:3]):
+                now.take(self._acting, out=gathered)
         if self._readers:
             self._observed[:] = [read() for read in self._readers]
         return observation(self._setpoints, self._seen, self._observed, self._observation)
 
-    def _final(self) -> np.ndarray:
-        """The observation of the plant's state at the end of the run (module docstring);
-        ``_error`` is left holding the error the reward is taken of."""
+    def _final(self) -> tuple[np.ndarray, np.ndarray]:
+        """The observation of the plant's state at the end of the run (module docstring),
+        and the error the reward is taken of."""
         y = np.array([read() for read in self._measures])
         e = self._last_setpoint - y
         for i in self._angle:
             e[i] = wrap_angle(e[i])
-        self._error[:] = e
         if self._readers:
             self._observed[:] = [read() for read in self._readers]
-        return observation(y + e, y, self._observed, self._observation)
+        return observation(y + e, y, self._observed, self._observation), e
 
 
 def make_episode(scenario: str | Path | Scenario, overrides=None, *, controllers=None, observe=None,

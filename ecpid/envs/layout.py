@@ -5,6 +5,7 @@ its action and the reward's weights (the scenario's ``[env]`` table, or the argu
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -50,7 +51,8 @@ class Layout:
         if commands.shape != self.low.shape:
             raise ValueError(f"action has shape {commands.shape}, expected {self.low.shape}: one command per "
                              f"loop ({', '.join(self.loops)})")
-        if not np.isfinite(commands).all():
+        # One product for the common case (finite unless a command is not, or it overflows).
+        if not math.isfinite(commands @ commands) and not np.isfinite(commands).all():
             i = int(np.flatnonzero(~np.isfinite(commands))[0])
             raise ValueError(f"action for loop '{self.loops[i]}' is not finite ({commands[i]})")
         return commands
