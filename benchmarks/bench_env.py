@@ -1,19 +1,19 @@
 """Cost of an environment step against the plant's physics.
 
 Usage: ``python benchmarks/bench_env.py [SCENARIO] [--repeats R]`` (default
-``pan_tilt_step``). One episode of ``ecpid.make_env(SCENARIO)`` is stepped with
+``pan_tilt_step``). One episode of ``ecpid.make_env(SCENARIO)``, the agent driving every loop, is stepped with
 precomputed actions (uniform in the action space, seeded: no agent cost), then its
 applied controls are replayed open loop through bare ``mj_step(nstep)`` calls from the
 same initial state (the physics alone, as ``bench_runner.py``). Prints, per control
 step, the env step, the shared closed loop alone (``ClosedLoop`` driven directly with
 the same commands: what the env adds is the difference), the bare physics, and the
-ratio env step / physics (target <= 1.5), each the median of R episodes.
+ratio env step / physics (target <= 1.5), each the best of R episodes (the machine is
+shared: the best is the one least disturbed; timeit's convention).
 """
 
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
 
 import mujoco
@@ -38,8 +38,6 @@ def env_episode(env, actions) -> float:
 
 def loop_episode(scenario, env, actions) -> float:
     """Wall seconds of the closed loop alone, with the env's loops external, same commands."""
-    if env.layout.loops != tuple(scenario.loops):
-        raise SystemExit("the closed-loop figure needs an env whose action drives every loop")
     plant = env.unwrapped._episode.plant
     loop = ClosedLoop([RunSetup("bare", scenario, plant, Plan(scenario, plant), [None] * len(scenario.loops))])
     start = time.perf_counter()
@@ -72,7 +70,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=7)
     args = parser.parse_args()
     scenario = ecpid.load_scenario(args.scenario)
-    env = ecpid.make_env(scenario)
+    env = ecpid.make_env(scenario, controllers={})  # every loop in the action (none held)
     rng = np.random.default_rng(0)
     actions = [rng.uniform(env.action_space.low, env.action_space.high) for _ in range(scenario.n_control_steps)]
     envs, loops, bares = [], [], []
@@ -83,9 +81,9 @@ def main() -> None:
         loops.append(loop_episode(scenario, env, actions))
         bares.append(bare_replay(scenario, env.run))
     n = scenario.n_control_steps
-    e, c, b = (statistics.median(x) / n * 1e6 for x in (envs, loops, bares))
+    e, c, b = (min(x) / n * 1e6 for x in (envs, loops, bares))
     print(f"{scenario.name}: {n} control steps x {scenario.control_substeps} physics steps, "
-          f"median of {args.repeats} episodes, us per control step")
+          f"best of {args.repeats} episodes, us per control step")
     print(f"env step {e:.1f}  closed loop alone {c:.1f}  bare physics {b:.1f}")
     print(f"env step / physics: {e / b:.2f} (target <= 1.5); closed loop / physics: {c / b:.2f}; "
           f"the env's own share: {e - c:.1f} us per step")

@@ -32,3 +32,10 @@ def test_the_python_api_example_runs():
     namespace: dict = {}
     exec(compile(code, "README", "exec"), namespace)
     assert namespace["res"].metrics["pid"]["pan"]["overshoot_pct"] is not None
+
+
+def test_the_environments_example_runs():
+    namespace: dict = {}
+    exec(compile(_block("## Environments and trained policies"), "README", "exec"), namespace)
+    assert namespace["info"]["seed"] == 0 and namespace["obs"].shape == (8,)
+    assert namespace["dm"].action_spec().shape == (1,)  # the car: the speed is held by pid_aw

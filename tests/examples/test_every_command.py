@@ -7,9 +7,13 @@ import json
 import subprocess
 from pathlib import Path
 
+import dm_env
+import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from gymnasium.utils.env_checker import check_env
 
+import ecpid as ecpid_api
 from ecpid.__main__ import COMMANDS, main
 
 EXAMPLE = str(Path(__file__).resolve().parents[2] / "examples" / "two_link_arm" / "arm_step.toml")
@@ -20,6 +24,8 @@ NOT_ON_A_USER_SCENARIO = {"scenarios", "reproduce"}
 #: Each command here (its ``ecpid.cli`` module) and the test that runs it on the arm.
 TESTED = {"run": "test_run_then_view_checks_the_recording", "view": "test_run_then_view_checks_the_recording",
           "check": "test_check", "sweep": "test_sweep", "tune": "test_tune", "analyze": "test_analyze"}
+#: The environment interfaces of the API (``ecpid.make_*``) and the test that builds them on the arm.
+INTERFACES = {"make_env": "test_environments", "make_dm_env": "test_environments"}
 
 
 def ecpid(capsys, *args) -> tuple[int, str, str]:
@@ -35,6 +41,9 @@ def test_every_command_that_takes_a_scenario_is_run_on_the_example():
     assert not missing, (f"ecpid {', '.join(missing)}: not run on the example arm; add a test to "
                          f"{Path(__file__).name} (and to TESTED)")
     assert all(name in globals() for name in TESTED.values())
+    interfaces = {name for name in ecpid_api.__all__ if name.startswith("make_")}
+    assert interfaces == set(INTERFACES), f"ecpid.{', '.join(sorted(interfaces - set(INTERFACES)))}: not on the arm"
+    assert all(name in globals() for name in INTERFACES.values())
 
 
 def test_run_then_view_checks_the_recording(tmp_path, capsys, monkeypatch):
@@ -103,3 +112,30 @@ def test_analyze(tmp_path, capsys):
     assert code == 0 and "left out" not in out and "no model" in out
     code, _, err = ecpid(capsys, "analyze", EXAMPLE, "--plant", "ideal", "--out", tmp_path)
     assert code == 2 and len(err.strip().splitlines()) == 1 and "ideal twin exists" in err
+
+
+def test_environments():
+    # Gymnasium: the arm's two joints are the action, Gymnasium's own checker passes
+    # (the warnings it gives by design: unbounded observations, actions in N m).
+    env = ecpid_api.make_env(EXAMPLE, {"duration": 0.3})
+    assert env.layout.loops == ("shoulder", "elbow") and env.action_space.high.tolist() == [30.0, 30.0]
+    with pytest.warns(UserWarning):
+        check_env(env, skip_render_check=True)
+    obs, info = env.reset(seed=1)
+    assert obs.shape == (6,) and info["seed"] == 1
+    total, steps = 0.0, 0
+    while True:
+        obs, reward, terminated, truncated, _ = env.step(np.array([5.0, -5.0]))
+        total, steps = total + reward, steps + 1
+        if terminated or truncated:
+            break
+    assert truncated and steps == 30 and total < 0.0
+    assert env.run.loops["shoulder"].applied[0] == 5.0  # the command reached the motor
+    # dm_env: the same episode (scenario seed 1: the same forearm mass), TimeSteps to the end.
+    dm = ecpid_api.make_dm_env(EXAMPLE, {"duration": 0.3}, seed=1)
+    step = dm.reset()
+    assert step.first() and dm.seed == 1
+    while not step.last():
+        step = dm.step(np.array([5.0, -5.0]))
+    assert step.step_type is dm_env.StepType.LAST and step.discount == 1.0
+    assert np.array_equal(dm.run.loops["elbow"].measured, env.run.loops["elbow"].measured)
