@@ -271,6 +271,21 @@ def load_policy(policy: str, search_path: str | Path | None, drives: Sequence[st
     return act, Path(file) if file else None
 
 
+def policy_file(policy: str, search_path: str | Path | None) -> Path | None:
+    """The file whose content a ``policy`` option is: the ``.npz`` file (relative to
+    ``search_path``), or the module of ``module:callable`` (imported); None if neither."""
+    if isinstance(policy, str) and policy.endswith(".npz"):
+        path = Path(policy)
+        return Path(search_path) / path if not path.is_absolute() and search_path is not None else path
+    if isinstance(policy, str) and is_import_path(policy):
+        try:
+            file = getattr(import_module_from(policy.partition(":")[0], search_path), "__file__", None)
+        except ValueError:
+            return None
+        return Path(file) if file else None
+    return None
+
+
 class Policy(MultiLoopController):
     """A saved policy driving several loops from the observation (module docstring).
 
@@ -293,6 +308,13 @@ class Policy(MultiLoopController):
         self.act, self.source = load_policy(policy, search_path, self.drives, self.observe)
         self._observation = np.zeros(3 * len(self.drives) + len(self.observe))
         self._reset = getattr(self.act, "reset", None)
+
+    @staticmethod
+    def sources(options, search_path=None) -> dict[str, Path]:
+        """The files a policy of these scenario options reads (a cache of its results
+        is keyed by their content): its ``.npz`` file or its module."""
+        file = policy_file(options.get("policy"), search_path)
+        return {"policy": file} if file is not None and file.is_file() else {}
 
     def update(self, setpoints, measurements, observed) -> np.ndarray:
         """One control step: the policy's commands for this observation."""

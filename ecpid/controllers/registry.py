@@ -106,6 +106,13 @@ def kind_source(kind: str, search_path: str | Path | None = None) -> Path | None
     return Path(file) if file else None
 
 
+def option_sources(kind: str, options: Mapping, search_path: str | Path | None = None) -> dict[str, Path]:
+    """Files a controller of ``kind`` reads because of its ``options`` (a policy's file),
+    by name: what its class's ``sources(options, search_path)`` says, none if it has none."""
+    sources = getattr(controller_class(kind, search_path), "sources", None)
+    return dict(sources(options, search_path)) if callable(sources) else {}
+
+
 def _check_controller_class(kind: str, cls: type) -> None:
     for method in ("update", "reset"):
         if not callable(getattr(cls, method, None)):
