@@ -22,7 +22,7 @@ from typing import Any
 from ecpid.analysis.metrics import METRICS
 from ecpid.analysis.summary import format_summary, summarize_points
 from ecpid.checks import check_positive_int
-from ecpid.controllers.registry import kind_source
+from ecpid.controllers.registry import kind_source, option_sources
 from ecpid.errors import ConfigError, argument_error, one_of
 from ecpid.files import output_folder, write_json, write_parquet
 from ecpid.resources import __version__, mujoco_version
@@ -71,9 +71,11 @@ def run_config(scenario, controller: str) -> dict:
     files = {}
     if scenario.model_ref != scenario.model:
         files["model"] = Path(scenario.model_ref)
-    source = kind_source(scenario.controllers[controller].kind, scenario.folder)
+    entry = scenario.controllers[controller]
+    source = kind_source(entry.kind, scenario.folder)
     if source is not None:
         files["controller"] = source
+    files.update(option_sources(entry.kind, entry.options, scenario.folder))  # a policy's file
     if files:
         config["files"] = {k: hashlib.sha256(p.read_bytes()).hexdigest() for k, p in files.items()}
     return config

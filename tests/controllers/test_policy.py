@@ -169,3 +169,16 @@ def test_a_broken_policy_file_stops_ecpid_run_with_one_line_and_exit_2(tmp_path,
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and "weights_0: shape (2, 6) takes 6 inputs" in err
     assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir())
+
+
+def test_a_stored_sweep_run_is_keyed_by_the_policy_files_content(tmp_path):
+    from ecpid.studies.sweep import run_config, run_hash
+
+    pd_policy().save(tmp_path / "pd.npz")
+    (tmp_path / "s.toml").write_text(SCENARIO)
+    scenario = ecpid.load_scenario(tmp_path / "s.toml")
+    before = run_hash(run_config(scenario, "pd"))
+    assert run_hash(run_config(scenario, "pd")) == before
+    pd_policy(action_scale=np.array([2.0, 1.0])).save(tmp_path / "pd.npz")  # retrained, same name
+    assert run_hash(run_config(scenario, "pd")) != before
+    assert "files" not in run_config(scenario, "pid_tuned")  # the built-in kinds read no file
