@@ -50,8 +50,6 @@ class ScenarioDmEnv(dm_env.Environment):
 
     @property
     def run(self) -> ControllerRun:
-        if self._episode.loop is None:
-            raise RuntimeError("no episode yet: call reset()")
         return self._episode.run
 
     def reset(self) -> dm_env.TimeStep:

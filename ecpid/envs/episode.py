@@ -132,6 +132,8 @@ class Episode:
 
     @property
     def run(self) -> ControllerRun:
+        if self.loop is None:
+            raise RuntimeError("no episode yet: call reset()")
         return self.loop.runs[0]
 
     @property

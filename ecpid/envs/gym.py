@@ -59,8 +59,6 @@ class ScenarioEnv(gymnasium.Env):
     @property
     def run(self) -> ControllerRun:
         """The traces of the current episode (every loop; NaN after its end)."""
-        if self._episode.loop is None:
-            raise RuntimeError("no episode yet: call reset()")
         return self._episode.run
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
