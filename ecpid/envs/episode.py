@@ -23,9 +23,9 @@ from pathlib import Path
 import numpy as np
 
 from ecpid.angles import wrap_angle
-from ecpid.errors import ConfigError
 from ecpid.controllers.policy import observation
 from ecpid.envs.layout import Layout, env_layout
+from ecpid.errors import ConfigError
 from ecpid.experiment.runner import build_controllers, resolved_model_params, with_seed
 from ecpid.plants import registry as _plants
 from ecpid.sim.loop import ClosedLoop, RunSetup
