@@ -105,3 +105,10 @@ def test_captions_are_written_once_and_replaced_in_place(tmp_path, monkeypatch):
     assert lines[3] == docs.caption("1.1", "4.2.0", "recordings") and lines[4:] == ["", "text"]
     docs.write_captions([page], {"validation": ("9", "9")})  # another step's versions: left alone
     assert page.read_text().splitlines()[3] == docs.caption("1.1", "4.2.0", "recordings")
+
+
+def test_the_environments_example_runs():
+    namespace: dict = {}
+    exec(compile(_block("README.md", "## Environments and trained policies"), "README", "exec"), namespace)
+    assert namespace["info"]["seed"] == 0 and namespace["obs"].shape == (8,)
+    assert namespace["dm"].action_spec().shape == (1,)  # the car: the speed is held by pid_aw

@@ -1,6 +1,6 @@
 """Controller kinds and building them from plain mappings (a scenario's ``[controllers.x]``).
 
-A kind is a built-in name (``pid``, ``ecpidunn``), a name an installed package registers
+A kind is a built-in name (``pid``, ``ecpidunn``, ``lqr``, ``policy``), a name an installed package registers
 in the entry-point group ``ecpid.controllers``, or ``module:Class``, imported with the
 scenario file's folder first on ``sys.path``. A spec is ``{"kind": <kind>, <option>:
 <value>, ...}``; the options are the class's keyword arguments (all but ``dt``, which
@@ -9,7 +9,6 @@ the runner passes). Problems are ``ValueError`` whose text starts with the key a
 
 from __future__ import annotations
 
-import importlib
 import importlib.metadata
 import inspect
 import sys
@@ -17,12 +16,14 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from ecpid.controllers.ecpidunn import ECPIDUNN
+from ecpid.controllers.imports import import_module_from, is_import_path
 from ecpid.controllers.lqr import LQR
 from ecpid.controllers.pid import PID
+from ecpid.controllers.policy import Policy
 from ecpid.errors import one_of, suggest
 
 #: The kinds ecpid ships, and their classes.
-CONTROLLER_KINDS: dict[str, type] = {"pid": PID, "ecpidunn": ECPIDUNN, "lqr": LQR}
+CONTROLLER_KINDS: dict[str, type] = {"pid": PID, "ecpidunn": ECPIDUNN, "lqr": LQR, "policy": Policy}
 
 #: Where installed packages register controller kinds (``name = "module:Class"``).
 ENTRY_POINT_GROUP = "ecpid.controllers"
@@ -38,8 +39,10 @@ MULTI_LOOP_KEY = "drives"
 
 #: Options the runner passes, not a scenario: a multi-loop class whose signature takes
 #: ``linear_model`` gets the plant's linearisation at the scenario's initial operating
-#: point (``analysis.linearize.Linearization``), ``None`` when it is only checked.
-RUNNER_OPTIONS = ("drives", "observe", "linear_model")
+#: point (``analysis.linearize.Linearization``), ``None`` when it is only checked; one
+#: whose signature takes ``search_path`` gets the folder its files are found in (the
+#: scenario's, as for a ``module:Class`` kind).
+RUNNER_OPTIONS = ("drives", "observe", "linear_model", "search_path")
 
 
 def installed_kinds() -> dict[str, str]:
@@ -79,23 +82,12 @@ def controller_class(kind, search_path: str | Path | None = None) -> type:
 
 def _import_class(kind: str, search_path: str | Path | None) -> type:
     module_name, _, class_name = kind.partition(":")
-    if not module_name or not class_name or not all(p.isidentifier() for p in module_name.split(".")) \
-            or not class_name.isidentifier():
+    if not is_import_path(kind):
         raise ValueError(f"kind: '{kind}' is not 'module:Class'")
-    folder = str(Path(search_path).resolve()) if search_path is not None else None
-    if folder is not None:
-        sys.path.insert(0, folder)
     try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as error:
-        where = f" (looked in {folder} and on sys.path)" if folder else ""
-        raise ValueError(f"kind: cannot import module '{module_name}'{where}: {error}") from None
-    except Exception as error:  # the user's module raised while importing
-        raise ValueError(f"kind: importing module '{module_name}' raised "
-                         f"{type(error).__name__}: {error}") from None
-    finally:
-        if folder is not None:
-            sys.path.remove(folder)
+        module = import_module_from(module_name, search_path)
+    except ValueError as error:
+        raise ValueError(f"kind: {error}") from None
     cls = getattr(module, class_name, None)
     if not isinstance(cls, type):
         classes = sorted(n for n, v in vars(module).items() if isinstance(v, type) and not n.startswith("_"))
@@ -112,6 +104,13 @@ def kind_source(kind: str, search_path: str | Path | None = None) -> Path | None
     module = sys.modules.get(controller_class(kind, search_path).__module__)
     file = getattr(module, "__file__", None)
     return Path(file) if file else None
+
+
+def option_sources(kind: str, options: Mapping, search_path: str | Path | None = None) -> dict[str, Path]:
+    """Files a controller of ``kind`` reads because of its ``options`` (a policy's file),
+    by name: what its class's ``sources(options, search_path)`` says, none if it has none."""
+    sources = getattr(controller_class(kind, search_path), "sources", None)
+    return dict(sources(options, search_path)) if callable(sources) else {}
 
 
 def _check_controller_class(kind: str, cls: type) -> None:
@@ -163,6 +162,8 @@ def make_controller(spec: Mapping, *, dt: float, search_path: str | Path | None 
     for gain in GAINS:  # a loop's gains reach only classes that take them
         if gain not in parameters:
             options.pop(gain, None)
+    if "search_path" in parameters and "search_path" not in options:  # files beside the scenario
+        options["search_path"] = None if search_path is None else str(search_path)
     for key in options:
         if key == "dt":
             raise ValueError(f"dt: not a controller option for kind '{kind}'; the control "

@@ -22,7 +22,7 @@ from typing import Any
 from ecpid.analysis.metrics import METRICS
 from ecpid.analysis.summary import format_summary, summarize_points
 from ecpid.checks import check_positive_int
-from ecpid.controllers.registry import kind_source
+from ecpid.controllers.registry import kind_source, option_sources
 from ecpid.errors import ConfigError, argument_error, one_of
 from ecpid.files import output_folder, write_json, write_parquet
 from ecpid.resources import __version__, mujoco_version, source_digest
@@ -76,9 +76,13 @@ def run_config(scenario, controller: str) -> dict:
     if scenario.model_ref != scenario.model:
         files["model"] = Path(scenario.model_ref)
     for name in used:
-        source = kind_source(scenario.controllers[name].kind, scenario.folder)
+        entry = scenario.controllers[name]
+        source = kind_source(entry.kind, scenario.folder)
+        suffix = "" if name == controller else f":{name}"
         if source is not None:
-            files["controller" if name == controller else f"controller:{name}"] = source
+            files["controller" + suffix] = source
+        files.update({key + suffix: path for key, path in  # a policy's file
+                      option_sources(entry.kind, entry.options, scenario.folder).items()})
     if files:
         config["files"] = {k: hashlib.sha256(p.read_bytes()).hexdigest() for k, p in files.items()}
     return config
