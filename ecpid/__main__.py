@@ -1,9 +1,9 @@
 """The ``ecpid`` program (``ecpid ...`` or ``python -m ecpid ...``): its commands, in help order."""
 
-from ecpid.cli import analyze, check, reproduce, run, scenarios, sweep, tune, view
+from ecpid.cli import analyze, audit, check, reproduce, run, scenarios, sweep, tune, view
 from ecpid.cli.parser import run_commands
 
-COMMANDS = (scenarios, run, check, sweep, view, reproduce, tune, analyze)
+COMMANDS = (scenarios, run, check, sweep, view, audit, reproduce, tune, analyze)
 
 
 def main(argv: list[str] | None = None) -> int:

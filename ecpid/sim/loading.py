@@ -129,7 +129,7 @@ def read_scenario(
         overlay_path = Path(overlay)
         if not overlay_path.is_file():
             raise ConfigError("no such overlay file", source=str(overlay_path))
-        extra, extra_text = _read_toml(overlay_path)
+        extra, extra_text = read_toml(overlay_path)
         if "extends" in extra:
             raise ConfigError("an overlay cannot extend a scenario", source=str(overlay_path),
                               key="extends")
@@ -161,7 +161,8 @@ def _check_named_entry(data: dict, key: list[str], source: str) -> None:
                           f"{key[0]}.{key[1]}={{...}})", source=source, key=".".join(key))
 
 
-def _read_toml(path: Path) -> tuple[dict, str]:
+def read_toml(path: Path) -> tuple[dict, str]:
+    """A TOML file's table and text; ConfigError naming the file if it cannot be read."""
     source = str(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -176,7 +177,7 @@ def _read_toml(path: Path) -> tuple[dict, str]:
 
 def _read_with_bases(path: Path, chain: tuple[Path, ...]) -> tuple[dict, str]:
     """Read a file and the scenario it ``extends`` (tables merged, the file winning)."""
-    data, text = _read_toml(path)
+    data, text = read_toml(path)
     base_name = data.pop("extends", None)
     if base_name is None:
         return data, text

@@ -12,13 +12,15 @@ from ecpid.errors import ConfigError, one_of, suggest
 from ecpid.sim.profiles import SIGNAL_TYPES
 from ecpid.sim.schema import PROVENANCE, Scenario
 
-def config_error(error: ValidationError, source: str) -> ConfigError:
+def config_error(error: ValidationError, source: str, root: type[BaseModel] = Scenario) -> ConfigError:
+    """The first error of ``error`` as a one-line ConfigError naming the key path in
+    ``source``; ``root`` is the model validated (for the allowed keys of a table)."""
     first = error.errors()[0]
     loc = [str(part) for part in first["loc"]]
     kind = first["type"]
     if kind == "extra_forbidden":
         parent, name = loc[:-1], loc[-1]
-        allowed = _allowed_keys(parent)
+        allowed = _allowed_keys(parent, root)
         hint = suggest(name, allowed) if allowed else ""
         listing = f"; allowed keys: {', '.join(sorted(allowed))}" if allowed else ""
         return ConfigError(f"unknown key '{name}'{hint}{listing}", source=source,
@@ -58,9 +60,9 @@ def _strip_tags(loc: list[str]) -> list[str]:
     return out
 
 
-def _allowed_keys(loc: list[str]) -> set[str]:
-    """Field names of the model found at ``loc`` in the Scenario schema (best effort)."""
-    node: Any = Scenario
+def _allowed_keys(loc: list[str], root: type[BaseModel]) -> set[str]:
+    """Field names of the model found at ``loc`` in the ``root`` schema (best effort)."""
+    node: Any = root
     for part in loc:
         node = _child(node, part)
         if node is None:
