@@ -15,7 +15,9 @@ from ecpid.sim.schema import PROVENANCE, Scenario
 def config_error(error: ValidationError, source: str, root: type[BaseModel] = Scenario) -> ConfigError:
     """The first error of ``error`` as a one-line ConfigError naming the key path in
     ``source``; ``root`` is the model validated (for the allowed keys of a table)."""
-    first = error.errors()[0]
+    errors = error.errors()
+    # An unknown key first: a misspelt key also makes the key it meant "missing".
+    first = next((e for e in errors if e["type"] == "extra_forbidden"), errors[0])
     loc = [str(part) for part in first["loc"]]
     kind = first["type"]
     if kind == "extra_forbidden":

@@ -108,3 +108,27 @@ def test_plant_and_verdict_over_plants():
     assert (combine({"ideal": HOLDS, "mujoco": FAILS, "contact": FAILS}) == "holds only on the ideal twin")
     assert (combine({"ideal": HOLDS, "mujoco": FAILS, "contact": HOLDS})
             == "holds only on the ideal twin and on contact")
+
+
+def test_samples_read_runs_and_combine_loops():
+    from ecpid.sim.results import ControllerRun
+    from ecpid.studies.audit.samples import sample
+
+    def run(diverged=False, pan=None, tilt=None, segments=None):
+        return ControllerRun("c", np.zeros(0), {}, diverged=diverged,
+                             metrics={"pan": {"rms_error": pan, "settling_time": None},
+                                      "tilt": {"rms_error": tilt}},
+                             segments=segments or {})
+
+    runs = [(0, run(pan=0.3, tilt=0.4)), (1, run(diverged=True)), (2, None), (3, run(pan=0.1, tilt=None))]
+    combined = sample(runs, ["pan", "tilt"], "rms_error", combine="rms")
+    assert combined.seeds == (0, 1, 2, 3)
+    assert combined.values[0] == pytest.approx(0.5)  # sqrt(0.3^2 + 0.4^2)
+    assert list(combined.status) == [OK, DIVERGED, FAILED, NEVER]  # a loop without a value: none
+    assert list(sample(runs, ["pan"], "rms_error").status) == [OK, DIVERGED, FAILED, OK]
+    steps = {"pan": [{"settling_time": 1.5}, {"settling_time": float("nan")}]}
+    stepped = sample([(0, run(pan=0.1, segments=steps))] * 3, ["pan"], "settling_time", segment=0)
+    assert list(stepped.values) == [1.5] * 3
+    later = sample([(0, run(pan=0.1, segments=steps))], ["pan"], "settling_time", segment=1)
+    assert list(later.status) == [NEVER]  # never settled after the second step
+    assert list(sample([(0, run(pan=0.1, segments=steps))], ["pan"], "settling_time", segment=5).status) == [NEVER]

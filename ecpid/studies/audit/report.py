@@ -14,7 +14,7 @@ from pathlib import Path
 from ecpid.files import write_atomic, write_json
 from ecpid.resources import __version__, mujoco_version
 from ecpid.studies.audit.evidence import sentence, table, unit_of
-from ecpid.studies.audit.figures import verdict_figure
+from ecpid.studies.audit.figures import claim_figures
 from ecpid.studies.audit.result import AuditResult, Verdict
 from ecpid.studies.audit.rules import plant_label
 from ecpid.studies.audit.samples import Sample
@@ -83,15 +83,12 @@ def evidence_lines(result: AuditResult, v: Verdict) -> list[str]:
     return lines
 
 
-def claim_sections(result: AuditResult, figures: dict[tuple[str, str], str], level: int = 2) -> list[str]:
+def claim_sections(result: AuditResult, figures: dict[str, str], level: int = 2) -> list[str]:
     """Per claim: what it says and its rule, then per controller the verdict, evidence,
     figure and why."""
     h = "#" * level
     lines: list[str] = []
-    by_claim: dict[str, list[Verdict]] = {}
-    for v in result.verdicts:
-        by_claim.setdefault(v.id, []).append(v)
-    for claim_id, verdicts in by_claim.items():
+    for claim_id, verdicts in by_claim(result).items():
         claim = verdicts[0].target.claim
         t = verdicts[0].target
         lines += [f"{h} {claim_id}: {claim.statement}", ""]
@@ -101,11 +98,10 @@ def claim_sections(result: AuditResult, figures: dict[tuple[str, str], str], lev
         if claim.source:
             about.insert(0, f"Source: {claim.source}")
         lines += ["; ".join(about) + ".", ""]
+        if claim_id in figures:
+            lines += [f"![{claim_id} per seed]({figures[claim_id]})", ""]
         for v in verdicts:
             lines += [f"{h}# `{v.target.controller}`: **{v.verdict}**", "", *evidence_lines(result, v), ""]
-            name = figures.get((v.id, v.target.controller))
-            if name:
-                lines += [f"![{v.id} {v.target.controller} per seed]({name})", ""]
             if v.why:
                 lines += ["Why (linear analysis at the scenario's seed):", ""]
                 lines += [f"- {plant_label(p)}: {text}" for p, text in v.why.items()] + [""]
@@ -125,13 +121,25 @@ RULES_TEXT = (
     "A plant holds when every loop holds and does not hold when any loop does not.")
 
 
-def figures_of(result: AuditResult, folder: Path) -> dict[tuple[str, str], str]:
-    """Draw every verdict's figure into ``folder``."""
-    return {(v.id, v.target.controller): verdict_figure(
-        v, result.claims.scenarios[v.target.scenario, v.target.plants[0]], folder) for v in result.verdicts}
+def by_claim(result: AuditResult) -> dict[str, list[Verdict]]:
+    """The verdicts grouped by claim, in file order."""
+    groups: dict[str, list[Verdict]] = {}
+    for v in result.verdicts:
+        groups.setdefault(v.id, []).append(v)
+    return groups
 
 
-def render(result: AuditResult, figures: dict[tuple[str, str], str]) -> str:
+def figures_of(result: AuditResult, folder: Path) -> dict[str, str]:
+    """Every claim's figure in ``folder`` (claim id -> file name)."""
+    groups = by_claim(result)
+    documents: dict[str, list] = {}
+    for entry in values_document(result)["claims"]:
+        documents.setdefault(entry["id"], []).append(entry)
+    scenarios = {i: result.claims.scenarios[vs[0].target.scenario, vs[0].target.plants[0]] for i, vs in groups.items()}
+    return claim_figures(groups, scenarios, {i: {"entries": d} for i, d in documents.items()}, folder)
+
+
+def render(result: AuditResult, figures: dict[str, str]) -> str:
     """The markdown of ``report.md``."""
     claims = result.claims
     plants = "; ".join(f"{plant_label(p)} (`{p}`: " + ", ".join(f"{k} = {val!r}" for k, val in
