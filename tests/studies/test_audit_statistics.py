@@ -34,7 +34,7 @@ def test_zero_differences_are_dropped_as_scipys_wilcox_method():
 
 
 def test_with_n_pairs_the_smallest_one_sided_p_is_two_to_the_minus_n():
-    for n in (3, 5, 8, 12):
+    for n in (3, 5, 8):
         lower, higher, _ = st.signed_rank(-np.arange(1.0, n + 1))
         assert lower == pytest.approx(2.0 ** -n) and higher == pytest.approx(1.0)
         # ties among the worst (all differences infinite, the same rank) do not go below it

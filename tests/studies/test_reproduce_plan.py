@@ -1,39 +1,98 @@
-"""The runs of ``ecpid reproduce``: grids of Python values, stored sweeps that resume."""
+"""The runs of ``ecpid reproduce`` from the paper's claims file: its studies as data,
+grids of Python values, bad input before any run."""
 
 from __future__ import annotations
 
-import numpy as np
+import textwrap
+
 import pytest
 
 from ecpid.errors import ConfigError
-from ecpid.sim.scenario import load_scenario
+from ecpid.studies.audit.loading import load_claims
 from ecpid.studies.reproduce import plan
-from ecpid.studies.reproduce.settings import (PAN_TILT_SCENARIO, PAN_TILT_STEP, PLANTS,
-                                              SENSITIVITY_SCENARIO, UNTRAINED, make_settings)
+from ecpid.studies.reproduce.settings import make_settings
+from ecpid.studies.reproduce.studies import studies_of
 
 
-def test_robustness_levels_scale_the_authors_disturbances():
-    settings = make_settings(quick=True)  # levels 0 and 3
-    by = {(kind, level): value for kind, level, value in plan.robustness_levels(settings, PAN_TILT_SCENARIO)}
+@pytest.fixture(scope="module")
+def paper():
+    """The shipped paper file with its quick studies (validated: claims and studies)."""
+    return plan.load_paper(make_settings(quick=True))
+
+
+def test_the_shipped_paper_file_validates_with_its_quick_set(paper):
+    full = studies_of(paper.claims)
+    assert paper.claims.seeds == paper.studies.quick.seeds < paper.claims.file.seeds == 50
+    assert len(paper.tau) == len(paper.rho0_scales) == len(paper.levels) == 2
+    assert 0.0 in paper.levels and 0.0 in full.levels  # level 0: the undisturbed scenario
+    assert set(paper.periods) == set(full.periods) and all(len(p) == 3 for p in paper.periods.values())
+    assert paper.variants == ["ideal", "ideal_euler", "mujoco"]
+
+
+def test_robustness_levels_scale_the_disturbances_of_the_named_scenario(paper):
+    by = {(kind, level): value for kind, level, value in plan.robustness_levels(paper, "pan_tilt_paper")}
     assert by["noise", 0.0] == [] and by["disturbance", 0.0] == []
     assert [d["std"] for d in by["noise", 3.0]] == pytest.approx([3e-3, 3e-3])
     # pan_tilt_disturbed: 0.1 sin 2t on pan, 0.05 cos 3t on tilt
     assert [d["signal"]["amplitude"] for d in by["disturbance", 3.0]] == pytest.approx([0.3, 0.15])
     assert [d["signal"]["omega"] for d in by["disturbance", 3.0]] == [2.0, 3.0]
     for value in by.values():  # each level is a valid scenario value
-        load_scenario(PAN_TILT_SCENARIO, {"disturbances": value})
+        paper.load("pan_tilt_paper", {"disturbances": value})
 
 
-def test_sensitivity_grid_scales_the_scenarios_rho0():
-    settings = make_settings(quick=True)
-    grid = plan.sensitivity_grid(settings, "ecpidunn_ref")
-    base = load_scenario(SENSITIVITY_SCENARIO).controllers["ecpidunn_ref"].options["rho0"]
-    assert grid["controllers.ecpidunn_ref.tau"] == list(settings.tau_values)
-    assert grid["controllers.ecpidunn_ref.rho0"] == [[s * r for r in base] for s in settings.rho0_scales]
+def test_sensitivity_grid_scales_the_scenarios_rho0(paper):
+    grid = plan.sensitivity_grid(paper, "ecpidunn_ref")
+    base = paper.load("pan_tilt_step").controllers["ecpidunn_ref"].options["rho0"]
+    assert grid["controllers.ecpidunn_ref.tau"] == list(paper.tau)
+    assert grid["controllers.ecpidunn_ref.rho0"] == [[s * r for r in base] for s in paper.rho0_scales]
 
 
-def test_both_plants_run_every_direct_scenario():
-    assert plan.plant_availability() == {plant: None for plant in PLANTS}
+def test_the_direct_runs_are_what_the_tables_and_figures_name(paper):
+    direct = plan.direct_scenarios(paper)
+    assert direct["ackermann_paper"] == ["ideal", "mujoco", "contact_tyres"]  # Table 2 with both tyre models
+    assert direct["pan_tilt_disturbed"] == ["ideal", "mujoco"]
+    assert set(direct) == {"ackermann_paper", "ackermann_step", "pan_tilt_paper", "pan_tilt_disturbed", "pan_tilt_step"}
+
+
+STUDIES = """
+name = "s"
+seeds = 5
+[[claims]]
+id = "c"
+statement = "x"
+scenario = "pan_tilt_step"
+controller = "ecpidunn_ref"
+rule = {{ metric = "rms_error", max = 1.0 }}
+[studies]
+{studies}
+"""
+
+
+@pytest.mark.parametrize("studies, key, words", [
+    ('[studies.seeds]\nscenarios = ["pan_tilt_paper"]\ncontrollers = ["ecpidunn_ref"]', "studies.seeds.scenarios",
+     "in no claim"),
+    ('[studies.sensitivity]\nscenario = "pan_tilt_step"\ncontrollers = ["pid"]\ntau = [1.0]\nrho0_scales = [1.0]',
+     "studies.sensitivity.controllers", "with tau and rho0"),
+    ('[studies.table2]\nscenario = "pan_tilt_step"\nloops = ["yaw"]', "studies.table2", "unknown loop 'yaw'"),
+    ('[studies.rms]\nscenarios = ["pan_tilt_paper"]\nloops = ["pan"]\nreportd = {}', "studies.rms.reportd",
+     "unknown key 'reportd'"),
+    ('plants = ["twin"]', "studies.plants", "unknown plant 'twin'"),
+    ('[studies.periods]\npan_tilt_step = [0.01]', "studies.periods", "needs [studies.analysis]"),
+])
+def test_bad_studies_name_the_key(tmp_path, studies, key, words):
+    path = tmp_path / "c.toml"
+    path.write_text(textwrap.dedent(STUDIES.format(studies=studies)))
+    with pytest.raises(ConfigError) as caught:
+        studies_of(load_claims(path))
+    assert caught.value.key == key and words in caught.value.message, str(caught.value)
+
+
+def test_quick_needs_its_table(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text(textwrap.dedent(STUDIES.format(studies="")))
+    with pytest.raises(ConfigError, match="--quick needs a") as caught:
+        studies_of(load_claims(path), quick=True)
+    assert caught.value.key == "studies.quick"
 
 
 def test_reproduce_checks_its_output_folder_before_running(tmp_path):
@@ -41,25 +100,6 @@ def test_reproduce_checks_its_output_folder_before_running(tmp_path):
     blocker.write_text("")
     with pytest.raises(ConfigError, match="not writable"):
         plan.reproduce(make_settings(out=blocker / "out", quick=True), progress=False)
-
-
-def test_a_repeated_sweep_reads_the_same_records_from_its_store(tmp_path):
-    settings = make_settings(out=tmp_path, seeds=2, jobs=2)
-    kwargs = dict(seeds=[0, 1], controllers=list(UNTRAINED), progress=False)
-    first = plan.sweep_plants(settings, PAN_TILT_STEP, "resume", PLANTS, **kwargs)
-    again = plan.sweep_plants(settings, PAN_TILT_STEP, "resume", PLANTS, **kwargs)
-    runs = 2 * len(UNTRAINED) * len(PLANTS)
-    assert (first.computed, first.cached) == (runs, 0)
-    assert (again.computed, again.cached) == (0, runs)
-    assert [(r.plant, r.seed, r.controller) for r in first.records] == [
-        (p, s, c) for p in PLANTS for s in (0, 1) for c in UNTRAINED]
-    for a, b in zip(again.records, first.records):
-        assert (a.seed, a.controller, a.plant, a.diverged, a.error) == (b.seed, b.controller, b.plant,
-                                                                        b.diverged, b.error)
-        assert a.metrics.keys() == b.metrics.keys()
-        for loop in a.metrics:  # bit for bit, NaN where the metric does not exist
-            np.testing.assert_array_equal(list(a.metrics[loop].values()), list(b.metrics[loop].values()))
-    assert (tmp_path / "sweeps" / "resume-mujoco" / "results.parquet").is_file()
 
 
 def test_reproduce_takes_settings_or_their_options_not_both(tmp_path):

@@ -1,4 +1,4 @@
-"""The settings of ``ecpid reproduce``: defaults, the quick set, bad arguments, the command line."""
+"""The settings of ``ecpid reproduce``: defaults, bad arguments, the command line."""
 
 from __future__ import annotations
 
@@ -7,17 +7,14 @@ from pathlib import Path
 import pytest
 
 from ecpid.errors import ConfigError
-from ecpid.studies.reproduce.settings import DEFAULT_SEEDS, QUICK_SEEDS, make_settings
+from ecpid.studies.reproduce.settings import DEFAULT_CLAIMS, make_settings
 
 
-def test_quick_and_full_settings():
-    quick, full = make_settings(quick=True), make_settings()
-    assert (quick.seeds, full.seeds) == (QUICK_SEEDS, DEFAULT_SEEDS)
-    assert len(quick.tau_values) == len(quick.rho0_scales) == len(quick.levels) == 2
-    assert 0.0 in quick.levels and 0.0 in full.levels  # level 0: the undisturbed scenario
-    assert full.command() == "ecpid reproduce"
-    assert (make_settings(out="x", quick=True, seeds=5).command()
-            == "ecpid reproduce --out x --quick --seeds 5")
+def test_settings_and_their_command_line():
+    full = make_settings()
+    assert full.command() == "ecpid reproduce" and full.claims == DEFAULT_CLAIMS and full.seeds is None
+    assert (make_settings(out="x", quick=True, seeds=5).command() == "ecpid reproduce --out x --quick --seeds 5")
+    assert make_settings(claims="c.toml").command() == "ecpid reproduce --claims c.toml"
     assert make_settings(out=Path("runs/reproduce")).out == Path("runs/reproduce")
 
 

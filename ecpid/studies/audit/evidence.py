@@ -11,7 +11,7 @@ import math
 
 from ecpid.analysis.units import metric_unit
 from ecpid.sim.schema import Scenario
-from ecpid.studies.audit.rules import FAILS, HOLDS, LoopOutcome, plant_label
+from ecpid.studies.audit.rules import FAILS, HOLDS, LoopOutcome
 from ecpid.studies.audit.schema import Rule
 
 #: What a seed without a value of a metric means.
@@ -72,8 +72,9 @@ def _p(p: float | None) -> str:
 
 def sentence(rule: Rule, outcome: LoopOutcome, *, plant: str, loop: str, unit: str, baseline: str | None,
              alpha: float) -> str:
-    """The evidence of one loop (or loops combined) on one plant, ending in its outcome."""
-    where = f"{plant_label(plant)}, {loop}" if rule.form != "divergence" else plant_label(plant)
+    """The evidence of one loop (or loops combined) on one plant (``plant``: its label),
+    ending in its outcome."""
+    where = f"{plant}, {loop}" if rule.form != "divergence" else plant
     metric = rule.metric
     n = outcome.n
     failed = f"; {outcome.failed} runs failed and are left out" if outcome.failed else ""

@@ -21,7 +21,6 @@ from ecpid.resources import __version__
 from ecpid.sim.schema import Scenario
 from ecpid.studies.audit.evidence import unit_of
 from ecpid.studies.audit.result import Verdict
-from ecpid.studies.audit.rules import plant_label
 from ecpid.studies.audit.samples import Sample
 from ecpid.studies.audit.statistics import DIVERGED, NEVER, OK
 
@@ -58,13 +57,13 @@ def _limits(values: list[np.ndarray], bounds: list[float]) -> tuple[float, float
 
 def _digest(verdicts: Sequence[Verdict], document: dict) -> str:
     text = json.dumps({"version": __version__, "claim": verdicts[0].target.claim.model_dump(mode="json"),
-                       "values": document}, sort_keys=True)
+                       "values": document, "outcomes": [v.verdict for v in verdicts]}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def claim_figure(verdicts: Sequence[Verdict], scenario: Scenario, folder: Path) -> str:
+def claim_figure(verdicts: Sequence[Verdict], scenario: Scenario, labels: dict[str, str], folder: Path) -> str:
     """Draw the figure of one claim's verdicts (``scenario``: what they were judged on,
-    for units) into ``folder``; returns the file name."""
+    for units; ``labels``: the plants' names) into ``folder``; returns the file name."""
     from matplotlib.figure import Figure  # heavy optional import: only a report draws figures
 
     claim = verdicts[0].target.claim
@@ -116,7 +115,7 @@ def claim_figure(verdicts: Sequence[Verdict], scenario: Scenario, folder: Path) 
             ax.tick_params(labelsize=5)
             ax.grid(alpha=0.3)
             outcomes = ", ".join(v.plants[plant].loops[key].outcome for v in verdicts if plant in v.plants)
-            ax.set_title(f"{plant_label(plant)}, {key}: {outcomes}", fontsize=6)
+            ax.set_title(f"{labels.get(plant, plant)}, {key}: {outcomes}", fontsize=6)
             if row == len(keys) - 1:
                 ax.set_xlabel("seed", fontsize=6)
     axes[0, 0].legend(fontsize=5, loc="upper left", framealpha=0.7)
@@ -128,7 +127,7 @@ def claim_figure(verdicts: Sequence[Verdict], scenario: Scenario, folder: Path) 
 
 
 def claim_figures(groups: dict[str, list[Verdict]], scenarios: dict[str, Scenario], documents: dict[str, dict],
-                  folder: Path) -> dict[str, str]:
+                  labels: dict[str, str], folder: Path) -> dict[str, str]:
     """Every claim's figure (``groups``: claim id -> its verdicts; ``documents``: claim
     id -> its ``values.json`` entries), redrawn only where its data changed."""
     path = folder / DIGESTS
@@ -141,7 +140,7 @@ def claim_figures(groups: dict[str, list[Verdict]], scenarios: dict[str, Scenari
         digest = _digest(verdicts, documents[claim_id])
         name = figure_name(claim_id)
         if drawn.get(name) != digest or not (folder / name).is_file():
-            claim_figure(verdicts, scenarios[claim_id], folder)
+            claim_figure(verdicts, scenarios[claim_id], labels, folder)
             drawn[name] = digest
         names[claim_id] = name
     write_json(path, drawn)

@@ -6,7 +6,7 @@ claim (by id) and the key: ``claims.toml: claims.lower-rms.rule.metric: unknown 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -21,8 +21,11 @@ from ecpid.sim.loading import read_toml, shipped_scenarios
 from ecpid.sim.scenario import load_scenario
 from ecpid.sim.schema import Scenario
 from ecpid.sim.schema_errors import config_error
+from ecpid.studies.audit.rules import plant_label, plant_phrase
 from ecpid.studies.audit.schema import Claim, ClaimsFile, min_seeds
 
+#: The key of a ``[plants]`` entry that names the plant in the report (not an override).
+PLANT_LABEL_KEY = "label"
 #: Where shipped claims files live (``ecpid audit NAME`` finds them by name).
 CLAIMS_FOLDER = "claims"
 
@@ -69,6 +72,16 @@ class ClaimSet:
         """The overrides that put a scenario on ``plant`` (key path -> value)."""
         return plant_overrides(self.file.plants[plant])
 
+    @property
+    def labels(self) -> dict[str, str]:
+        """How tables name each plant."""
+        return {p: plant_label(p, entry) for p, entry in self.file.plants.items()}
+
+    @property
+    def phrases(self) -> dict[str, str]:
+        """How verdicts name each plant ("under MuJoCo")."""
+        return {p: plant_phrase(p, entry) for p, entry in self.file.plants.items()}
+
     def runs(self) -> dict[tuple[str, str], list[str]]:
         """``(scenario, plant) -> controllers`` to run over the seeds (each claim's
         controller and baseline; shared by every claim on that scenario), in the
@@ -82,9 +95,12 @@ class ClaimSet:
 
 def plant_overrides(entry: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     """A ``[plants]`` entry as flat key paths: ``{model_params = {tyre_model = "contact"}}``
-    sets that one parameter, as ``"model_params.tyre_model" = "contact"`` does."""
+    sets that one parameter, as ``"model_params.tyre_model" = "contact"`` does; its
+    ``label`` (how the report names the plant) is no override."""
     out: dict[str, Any] = {}
     for key, value in entry.items():
+        if not prefix and key == PLANT_LABEL_KEY:
+            continue
         path = f"{prefix}{key}"
         if isinstance(value, Mapping):
             out.update(plant_overrides(value, f"{path}."))
@@ -142,6 +158,26 @@ def resolve(data: dict, path: Path, *, seeds: int | None = None) -> ClaimSet:
     return ClaimSet(model, path, seeds, scenarios, targets)
 
 
+def check_seeds(model: ClaimsFile, claim: Claim, seeds: int, source: str) -> None:
+    """ConfigError if a comparison claim cannot reach the file's alpha with ``seeds`` pairs."""
+    needed = min_seeds(model.alpha)
+    if claim.rule.form == "comparison" and seeds < needed:
+        raise ConfigError(f"a comparison at alpha = {model.alpha:g} needs at least {needed} seeds: with n pairs "
+                          f"the smallest one-sided p is 2^-n, {2.0 ** -seeds:.3g} with the {seeds} seeds given "
+                          f"(seeds = {seeds})", source=source, key=f"claims.{claim.id}.rule.better_than")
+
+
+def with_seeds(claims: ClaimSet, seeds: int) -> ClaimSet:
+    """``claims`` over seeds 0..seeds-1 instead (checked like :func:`load_claims`'s)."""
+    try:
+        seeds = check_positive_int("seeds", seeds)
+    except ValueError as error:
+        raise argument_error("seeds", error) from None
+    for claim in claims.file.claims:
+        check_seeds(claims.file, claim, seeds, str(claims.source))
+    return replace(claims, seeds=seeds)
+
+
 def _named(error: ConfigError, data: dict) -> ConfigError:
     """``claims.3.rule`` as ``claims.<id>.rule``, where the claim has a usable id."""
     parts = (error.key or "").split(".")
@@ -155,18 +191,18 @@ def _named(error: ConfigError, data: dict) -> ConfigError:
     return error
 
 
-def _scenario_ref(claim: Claim, path: Path) -> str:
-    """The claim's scenario as ``load_scenario`` takes it: a shipped name, or a path
-    relative to the claims file (made absolute)."""
-    if claim.scenario in shipped_scenarios():
-        return claim.scenario
-    beside = path.parent / claim.scenario
+def scenario_ref(name: str, path: Path, key: str) -> str:
+    """A scenario named in the claims file at ``path`` as ``load_scenario`` takes it: a
+    shipped name, or a path relative to the claims file (made absolute); ConfigError on
+    ``key`` if it is neither."""
+    shipped = shipped_scenarios()
+    if name in shipped:
+        return name
+    beside = path.parent / name
     if beside.is_file():
         return str(beside.resolve())
-    shipped = shipped_scenarios()
-    raise ConfigError(f"unknown scenario '{claim.scenario}'{suggest(claim.scenario, shipped)}: not a "
-                      f"shipped scenario ({one_of(shipped)}) nor a file at {beside}",
-                      source=str(path), key=f"claims.{claim.id}.scenario")
+    raise ConfigError(f"unknown scenario '{name}'{suggest(name, shipped)}: not a shipped scenario "
+                      f"({one_of(shipped)}) nor a file at {beside}", source=str(path), key=key)
 
 
 def _targets(model: ClaimsFile, claim: Claim, path: Path, seeds: int,
@@ -181,7 +217,7 @@ def _targets(model: ClaimsFile, claim: Claim, path: Path, seeds: int,
         if plant not in model.plants:
             fail("plants", f"unknown plant '{plant}'{suggest(plant, model.plants)}; the file's plants are "
                            f"{one_of(model.plants)}")
-    ref = _scenario_ref(claim, path)
+    ref = scenario_ref(claim.scenario, path, f"claims.{claim.id}.scenario")
     for plant in plants:
         if (ref, plant) not in scenarios:
             try:
@@ -203,11 +239,7 @@ def _targets(model: ClaimsFile, claim: Claim, path: Path, seeds: int,
                                      f"are {one_of(controllers)}")
         if rule.better_than in claim.targets:
             fail("rule.better_than", f"'{rule.better_than}' is compared with itself")
-        needed = min_seeds(model.alpha)
-        if seeds < needed:
-            fail("rule.better_than", f"a comparison at alpha = {model.alpha:g} needs at least {needed} seeds: "
-                                     f"with n pairs the smallest one-sided p is 2^-n, {2.0 ** -seeds:.3g} with "
-                                     f"the {seeds} seeds given (seeds = {seeds})")
+        check_seeds(model, claim, seeds, source)
     loops = list(claim.loops or scenario.loops)
     for loop in loops:
         if loop not in scenario.loops:

@@ -118,7 +118,7 @@ def judge_targets(claims: ClaimSet, sweeps: dict[tuple[str, str], SweepResult]) 
         for plant in target.plants:
             samples = target_samples(target, sweeps[target.scenario, plant])
             plants[plant] = judge_plant(target.claim.rule, claims.file.alpha, samples)
-        verdicts.append(Verdict(target, plants, combine({p: r.outcome for p, r in plants.items()})))
+        verdicts.append(Verdict(target, plants, combine({p: r.outcome for p, r in plants.items()}, claims.phrases)))
     return verdicts
 
 

@@ -16,7 +16,6 @@ from ecpid.resources import __version__, mujoco_version
 from ecpid.studies.audit.evidence import sentence, table, unit_of
 from ecpid.studies.audit.figures import claim_figures
 from ecpid.studies.audit.result import AuditResult, Verdict
-from ecpid.studies.audit.rules import plant_label
 from ecpid.studies.audit.samples import Sample
 from ecpid.studies.audit.statistics import DIVERGED, FAILED, NEVER, OK
 
@@ -67,7 +66,7 @@ def verdict_table(result: AuditResult) -> str:
     plants = list(dict.fromkeys(p for v in result.verdicts for p in v.plants))
     rows = [[v.id, v.target.claim.statement, f"`{v.target.controller}`", f"**{v.verdict}**",
              *(v.plants[p].outcome if p in v.plants else "" for p in plants)] for v in result.verdicts]
-    return table(["claim", "statement", "controller", "verdict", *(plant_label(p) for p in plants)], rows)
+    return table(["claim", "statement", "controller", "verdict", *(result.claims.labels[p] for p in plants)], rows)
 
 
 def evidence_lines(result: AuditResult, v: Verdict) -> list[str]:
@@ -77,7 +76,7 @@ def evidence_lines(result: AuditResult, v: Verdict) -> list[str]:
     lines = []
     for plant, r in v.plants.items():
         for key, outcome in r.loops.items():
-            lines.append("- " + sentence(t.claim.rule, outcome, plant=plant, loop=key,
+            lines.append("- " + sentence(t.claim.rule, outcome, plant=result.claims.labels[plant], loop=key,
                                          unit=unit_of(scenario, key, t.claim.rule.metric), baseline=t.baseline,
                                          alpha=result.claims.file.alpha))
     return lines
@@ -104,7 +103,7 @@ def claim_sections(result: AuditResult, figures: dict[str, str], level: int = 2)
             lines += [f"{h}# `{v.target.controller}`: **{v.verdict}**", "", *evidence_lines(result, v), ""]
             if v.why:
                 lines += ["Why (linear analysis at the scenario's seed):", ""]
-                lines += [f"- {plant_label(p)}: {text}" for p, text in v.why.items()] + [""]
+                lines += [f"- {result.claims.labels[p]}: {text}" for p, text in v.why.items()] + [""]
     return lines
 
 
@@ -136,14 +135,15 @@ def figures_of(result: AuditResult, folder: Path) -> dict[str, str]:
     for entry in values_document(result)["claims"]:
         documents.setdefault(entry["id"], []).append(entry)
     scenarios = {i: result.claims.scenarios[vs[0].target.scenario, vs[0].target.plants[0]] for i, vs in groups.items()}
-    return claim_figures(groups, scenarios, {i: {"entries": d} for i, d in documents.items()}, folder)
+    return claim_figures(groups, scenarios, {i: {"entries": d, "labels": result.claims.labels} for i, d in documents.items()},
+                         result.claims.labels, folder)
 
 
 def render(result: AuditResult, figures: dict[str, str]) -> str:
     """The markdown of ``report.md``."""
     claims = result.claims
-    plants = "; ".join(f"{plant_label(p)} (`{p}`: " + ", ".join(f"{k} = {val!r}" for k, val in
-                                                               claims.overrides(p).items()) + ")"
+    plants = "; ".join(f"{claims.labels[p]} (`{p}`: " + ", ".join(f"{k} = {val!r}" for k, val in
+                                                                 claims.overrides(p).items()) + ")"
                        for p in claims.file.plants)
     lines = [
         f"# Audit: {claims.name}",

@@ -22,17 +22,27 @@ from ecpid.studies.audit.statistics import (DIVERGED, FAILED, NEVER, bootstrap_i
 
 HOLDS, FAILS, UNCLEAR = "holds", "does not hold", "inconclusive"
 OUTCOMES = (HOLDS, FAILS, UNCLEAR)
-#: How a plant is named in a verdict ("holds only on the ideal twin"); other plants by name.
+#: How the default plants are named in tables and in a verdict ("holds only on the ideal
+#: twin"); another plant by its ``label``, else by its name.
 PLANT_LABELS = {"ideal": "ideal twin", "mujoco": "MuJoCo"}
 PLANT_PHRASES = {"ideal": "on the ideal twin", "mujoco": "under MuJoCo"}
 
 
-def plant_label(plant: str) -> str:
-    return PLANT_LABELS.get(plant, plant)
+def plant_label(plant: str, entry: Mapping | None = None) -> str:
+    """How tables name ``plant`` (``entry``: its ``[plants]`` table, for a ``label``)."""
+    label = (entry or {}).get("label")
+    return label if isinstance(label, str) else PLANT_LABELS.get(plant, plant)
 
 
-def plant_phrase(plant: str) -> str:
-    return PLANT_PHRASES.get(plant, f"on {plant}")
+def plant_phrase(plant: str, entry: Mapping | None = None) -> str:
+    """How a verdict names ``plant``: ``on the ideal twin``, ``under MuJoCo``, ``under
+    <label>`` for another MuJoCo plant, else ``on <label>``."""
+    entry = entry or {}
+    if not isinstance(entry.get("label"), str) and plant in PLANT_PHRASES:
+        return PLANT_PHRASES[plant]
+    label = plant_label(plant, entry)
+    backend = entry.get("plant")
+    return ("under " if backend == "mujoco" else "on the " if backend == "ideal" else "on ") + label
 
 
 @dataclass
@@ -129,13 +139,13 @@ def plant_outcome(loops: Mapping[str, LoopOutcome]) -> str:
     return UNCLEAR
 
 
-def _phrases(plants: list[str]) -> str:
-    phrases = [plant_phrase(p) for p in plants]
-    return phrases[0] if len(phrases) == 1 else ", ".join(phrases[:-1]) + " and " + phrases[-1]
+def combine(outcomes: Mapping[str, str], phrases: Mapping[str, str] | None = None) -> str:
+    """The verdict over plants from each plant's outcome (in the order given);
+    ``phrases``: how to name each plant (default :func:`plant_phrase`)."""
+    def _phrases(plants: list[str]) -> str:
+        said = [(phrases or {}).get(p) or plant_phrase(p) for p in plants]
+        return said[0] if len(said) == 1 else ", ".join(said[:-1]) + " and " + said[-1]
 
-
-def combine(outcomes: Mapping[str, str]) -> str:
-    """The verdict over plants from each plant's outcome (in the order given)."""
     holds = [p for p, o in outcomes.items() if o == HOLDS]
     fails = [p for p, o in outcomes.items() if o == FAILS]
     unclear = [p for p, o in outcomes.items() if o == UNCLEAR]

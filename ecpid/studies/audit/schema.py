@@ -169,7 +169,7 @@ class ClaimsFile(_Strict):
     alpha: Annotated[float, Field(gt=0.0, lt=1.0)] = DEFAULT_ALPHA
     plants: dict[Name, dict[StrictStr, Any]] = Field(default_factory=lambda: dict(DEFAULT_PLANTS))
     claims: Annotated[list[Claim], Field(min_length=1)]
-    studies: dict[StrictStr, dict[StrictStr, Any]] = Field(default_factory=dict)
+    studies: dict[StrictStr, Any] = Field(default_factory=dict)
 
     @model_validator(mode="after")
     def _unique(self) -> "ClaimsFile":

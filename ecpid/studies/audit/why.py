@@ -18,13 +18,15 @@ from ecpid.sim.schema import Scenario
 from ecpid.studies.sweep import run_config, run_hash
 
 
-def analysis_entries(scenario: Scenario, controllers: Sequence[str], store: Path | None = None) -> dict[str, dict]:
-    """``{controller: analyze entry}`` with margins, each read from ``store`` (a folder)
-    when it holds the entry of the same configuration, else computed and stored there."""
+def analysis_entries(scenario: Scenario, controllers: Sequence[str], store: Path | None = None, *,
+                     margins: bool = True) -> dict[str, dict]:
+    """``{controller: analyze entry}`` (with gain and phase margins unless not
+    ``margins``), each read from ``store`` (a folder) when it holds the entry of the same
+    configuration, else computed and stored there."""
     out: dict[str, dict] = {}
     keys = {}
     for name in controllers:
-        config = {"analysis": "linear", **run_config(scenario, name)}
+        config = {"analysis": "linear" if margins else "linear, no margins", **run_config(scenario, name)}
         keys[name] = (run_hash(config), config)
         if store is not None:
             try:
@@ -35,7 +37,7 @@ def analysis_entries(scenario: Scenario, controllers: Sequence[str], store: Path
                 out[name] = document["entry"]
     missing = [name for name in controllers if name not in out]
     if missing:
-        for name, entry in analyze(scenario, missing).items():
+        for name, entry in analyze(scenario, missing, margins=margins).items():
             entry = json.loads(json.dumps(json_safe(entry)))  # as it reads back from the store
             out[name] = entry
             if store is not None:
@@ -52,7 +54,12 @@ def worst_point(entry: dict) -> dict:
 
 
 def _number(value, unit: str = "") -> str:
-    return "inf" if value is None else f"{value:.3g}{unit}"
+    return "n/a" if value is None else f"{value:.3g}{unit}"
+
+
+def _margin(value, unit: str) -> str:
+    """A margin; None is an infinite one (the loop never crosses the critical point)."""
+    return "infinite" if value is None else f"{value:.3g}{unit}"
 
 
 def loop_phrase(entry: dict, loop: str) -> str | None:
@@ -69,8 +76,8 @@ def loop_phrase(entry: dict, loop: str) -> str | None:
     where = "the initial state" if label == "initial" else f"the target of the {label}"
     text = f"spectral radius {radius:.4g} ({'stable' if radius < 1.0 else 'unstable'}) at {where}"
     if "gain_margin_db" in mine:
-        text += (f", gain margin {_number(mine.get('gain_margin_db'), ' dB')}, phase margin "
-                 f"{_number(mine.get('phase_margin_deg'), ' deg')}")
+        text += (f", gain margin {_margin(mine.get('gain_margin_db'), ' dB')}, phase margin "
+                 f"{_margin(mine.get('phase_margin_deg'), ' deg')}")
     return text
 
 

@@ -1,6 +1,8 @@
-"""``ecpid reproduce``: the paper's experiments on the ideal twin and under MuJoCo, with verdicts.
+"""``ecpid reproduce``: the audit of the paper's claims file (``ecpid.studies.audit``) and its studies.
 
-``settings`` (what runs) -> ``plan.reproduce`` (the runs) -> ``evidence`` (their numbers)
--> ``claims`` (the verdicts) -> ``report`` and ``figures`` (``DIR/report.md`` and PNGs).
+``settings`` (how it runs) -> ``studies`` (the claims file's ``[studies]``, validated)
+-> ``plan.reproduce`` (the audit, then the study runs) -> ``evidence`` (their numbers)
+-> ``report``, ``figures`` and ``why`` (``DIR/report.md`` and PNGs). Nothing of the paper
+is in this code: its claims, reported figures and study grids are the claims file's.
 Modules import each other's submodules, never this package.
 """

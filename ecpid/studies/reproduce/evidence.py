@@ -1,8 +1,10 @@
-"""The evidence a reproduction report is written from: its runs, their numbers, its verdicts.
+"""The evidence a reproduction report is written from: the audit of the claims, the
+study runs and their numbers.
 
 A :class:`Record` is one controller's run of one scenario on one plant, read straight
 from the run's :class:`~ecpid.sim.results.ControllerRun`; a metric that does not exist
-(never rose or settled) is NaN, and :func:`cell` writes it as what it means, never "nan".
+(never rose or settled) is NaN, and :func:`~ecpid.studies.audit.evidence.cell` writes it
+as what it means, never "nan".
 """
 
 from __future__ import annotations
@@ -18,29 +20,21 @@ import numpy as np
 from ecpid.analysis.metrics import combined_rms as pointing_rms
 from ecpid.analysis.summary import SUMMARY_METRICS, spread
 from ecpid.sim.results import ControllerRun, ScenarioResult
-from ecpid.studies.reproduce.settings import PAN_TILT_SCENARIO, PLANTS, SENSITIVITY_SCENARIO, Settings
+from ecpid.studies.audit.evidence import cell, finite
+from ecpid.studies.audit.result import AuditResult
+from ecpid.studies.reproduce.settings import Settings
+from ecpid.studies.reproduce.studies import Paper
 
-#: Table 2 uses this segment of each loop: the first with a non-zero step.
+#: A record's step metrics come from this setpoint step of each loop (the first: the
+#: only one every controller starts from the same state), Table 2's as the paper's.
 TABLE_SEGMENT = 0
 #: The step metrics a record takes from that segment.
 STEP_KEYS = ("rise_time", "settling_time", "overshoot_pct")
 #: What a missing step metric means, in a report cell.
 MISSING = {"rise_time": "not reached", "settling_time": "not settled", "overshoot_pct": "n/a"}
 
-
-def finite(value) -> bool:
-    return value is not None and math.isfinite(value)
-
-
-def cell(value, unit: str = "", missing: str = "n/a") -> str:
-    """A metric for the report and the verdicts: 3 significant digits and unit, or ``missing``.
-
-    The report's own format (not :func:`ecpid.text.format_number`, which gives 4 digits
-    and "NaN"): every number of the markdown and of the verdicts' evidence goes through it.
-    """
-    if not finite(value):
-        return missing
-    return f"{value:.3g} {unit}".rstrip()
+__all__ = ["MISSING", "STEP_KEYS", "TABLE_SEGMENT", "Record", "Reproduction", "Sweep", "cell", "combined",
+           "combined_rms", "finite", "grid_cell", "headline", "robustness_values", "sensitivity_values"]
 
 
 def grid_cell(value: float, unit: str, missing: str) -> str:
@@ -50,11 +44,11 @@ def grid_cell(value: float, unit: str, missing: str) -> str:
     return cell(value, unit, missing)
 
 
-def combined_rms(pan: float | None, tilt: float | None) -> float | None:
-    """Pan-tilt pointing error: ``analysis.metrics.combined_rms`` of the two axes; None if missing."""
-    if not (finite(pan) and finite(tilt)):
+def combined_rms(*rms: float | None) -> float | None:
+    """The pointing error of several axes: ``analysis.metrics.combined_rms``; None if one is missing."""
+    if not all(finite(v) for v in rms):
         return None
-    return pointing_rms(pan, tilt)
+    return pointing_rms(*rms)
 
 
 def _nan(value) -> float:
@@ -113,11 +107,15 @@ def describe_divergence(record: Record) -> str:
     return f"diverged at {record.diverged_at:.3g} s ({record.reason})"
 
 
-def pan_tilt_rms(record: Record | None) -> float | None:
-    """RMS pointing error over both axes (rad); None for a diverged, failed or missing run."""
+def combined(record: Record | None, loops: Sequence[str]) -> float | None:
+    """The loops' RMS errors combined (the pointing error of several axes); None for a
+    diverged, failed or missing run."""
     if record is None or record.diverged or record.error:
         return None
-    return combined_rms(record.get("pan", "rms_error"), record.get("tilt", "rms_error"))
+    values = [record.get(loop, "rms_error") for loop in loops]
+    if not all(finite(v) for v in values):
+        return None
+    return pointing_rms(*values)
 
 
 @dataclass
@@ -152,46 +150,21 @@ class Sweep:
 
 
 @dataclass
-class Verdict:
-    """One claim for one controller: per-plant outcome (True/False/None: not run),
-    the evidence per plant, the combined verdict and the figure that shows it."""
-
-    claim: str
-    statement: str
-    controller: str
-    outcomes: dict[str, bool | None]
-    evidence: dict[str, str]
-    verdict: str
-    figure: str
-    #: Car claims: the verdict with the car's other tyre model in MuJoCo's place, else None.
-    tyre_variant: str | None = None
-
-    @property
-    def tyre_dependence(self) -> str:
-        """Whether the verdict depends on the car's tyre model, for the report."""
-        if self.tyre_variant is None:
-            return "n/a (no car)"
-        if self.tyre_variant == self.verdict:
-            return "no"
-        return f"yes: with contact tyres it {self.tyre_variant}"
-
-
-@dataclass
 class Reproduction:
-    """Everything the report is written from."""
+    """Everything the report is written from: the audit of the claims and the studies."""
 
     settings: Settings
-    plants: dict[str, str | None]  # plant -> None if available, else why not
-    controllers: list[str]  # every controller of the direct scenarios, in order
-    runs: dict[tuple[str, str], ScenarioResult]  # (scenario, plant) -> the run, with traces
-    records: dict[tuple[str, str, str], Record]  # (scenario, plant, controller)
-    paths: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]]  # (plant, controller) -> car x, y (m)
-    seeds: dict[str, Sweep] = field(default_factory=dict)  # by scenario
+    paper: Paper
+    audit: AuditResult
+    controllers: list[str]  # every controller of the studied scenarios, in order
+    runs: dict[tuple[str, str], ScenarioResult] = field(default_factory=dict)  # (scenario, plant), with traces
+    records: dict[tuple[str, str, str], Record] = field(default_factory=dict)  # (scenario, plant, controller)
+    paths: dict[tuple[str, str, str], tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    seeds: dict[str, Sweep] = field(default_factory=dict)  # by scenario: the audit's runs over the seeds
     sensitivity: dict[str, Sweep] = field(default_factory=dict)  # by controller
+    sensitivity_base: dict[str, float] = field(default_factory=dict)  # controller -> its rho0[0]
     robustness: dict[str, Sweep] = field(default_factory=dict)  # by scenario
-    verdicts: list[Verdict] = field(default_factory=list)
     wall_time_s: float = 0.0
-    variants: list[str] = field(default_factory=list)  # the car's other tyre model, if run
     # The authors' error sampling on the twin: (scenario, controller) -> record.
     after_step: dict[tuple[str, str], Record] = field(default_factory=dict)
     # ``ecpid analyze`` entries: (scenario, variant) -> {controller: entry} (experiment.linear).
@@ -202,8 +175,8 @@ class Reproduction:
     period_radius: dict[tuple[str, str, float, str], float | None] = field(default_factory=dict)
 
     @property
-    def available(self) -> list[str]:
-        return [p for p in PLANTS if self.plants.get(p) is None]
+    def verdicts(self):
+        return self.audit.verdicts
 
     def record(self, scenario: str, plant: str, controller: str) -> Record | None:
         return self.records.get((scenario, plant, controller))
@@ -225,25 +198,21 @@ def sensitivity_values(rep: Reproduction, controller: str, plant: str, metric: s
     does not exist; -inf marks a diverged or failed run."""
     sweep = rep.sensitivity[controller]
     tau_key, rho_key = f"controllers.{controller}.tau", f"controllers.{controller}.rho0"
-    taus = [float(t) for t in rep.settings.tau_values]
-    base = _sensitivity_base(rep, controller)
-    grid = np.full((len(taus), len(rep.settings.rho0_scales)), np.nan)
+    taus = [float(t) for t in rep.paper.tau]
+    scales = list(rep.paper.rho0_scales)
+    base = rep.sensitivity_base[controller]
+    grid = np.full((len(taus), len(scales)), np.nan)
     for r in sweep.records:
         if r.plant != plant:
             continue
         i = _nearest(taus, float(r.values[tau_key]))
-        j = _nearest(list(rep.settings.rho0_scales), float(r.values[rho_key][0]) / base)
+        j = _nearest(scales, float(r.values[rho_key][0]) / base)
         if r.diverged or r.error:
             grid[i, j] = -np.inf
             continue
         values = [r.get(loop, metric) for loop in r.metrics]
         grid[i, j] = max(values) if all(finite(v) for v in values) else np.nan
     return grid
-
-
-def _sensitivity_base(rep: Reproduction, controller: str) -> float:
-    result = next(res for (s, _), res in rep.runs.items() if s == SENSITIVITY_SCENARIO)
-    return float(result.scenario.controllers[controller].options["rho0"][0])
 
 
 def _nearest(options: list[float], value: float) -> int:
@@ -262,10 +231,12 @@ def robustness_values(rep: Reproduction, scenario: str) -> dict:
     return out
 
 
-def headline(record: Record | None, scenario: str, loop: str | None = None) -> float | None:
-    """The robustness metric: pan-tilt RMS over both axes (rad), a car loop's RMS."""
+def headline(rep: Reproduction, record: Record | None, scenario: str, loop: str | None = None) -> float | None:
+    """The robustness metric: the loops' RMS combined where the study says so, else one
+    loop's RMS; None for a diverged, failed or missing run."""
     if record is None or record.diverged or record.error:
         return None
-    if scenario == PAN_TILT_SCENARIO:
-        return pan_tilt_rms(record)
+    entry = rep.paper.studies.robustness.scenarios[scenario]
+    if entry.combine == "rms":
+        return combined(record, list(record.metrics))
     return record.get(loop, "rms_error")

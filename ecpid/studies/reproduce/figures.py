@@ -14,14 +14,15 @@ import numpy as np
 from ecpid.sim.results import ControllerRun
 from ecpid.studies.reproduce.evidence import (MISSING, Reproduction, finite, grid_cell, headline,
                                               robustness_values, sensitivity_values)
-from ecpid.studies.reproduce.settings import (CAR_STEP_SCENARIO, PAN_TILT_DISTURBED, PAN_TILT_SCENARIO,
-                                              PAN_TILT_STEP, PERIOD_SCENARIOS, PLANT_LABELS,
-                                              SENSITIVITY_SCENARIO, TABLE_SCENARIO, UNTRAINED, VARIANT_LABELS)
 
 FIGURE_DPI = 110
-#: The figure the README shows: step responses as in the paper's Figure 6(a).
-MAIN_FIGURE = "car_steps.png"
-_PLANT_STYLE = {"ideal": "-", "mujoco": "--", "ideal_euler": ":"}
+_STYLES = ("-", "--", ":", "-.")
+
+
+def _style(rep: Reproduction, plant: str) -> str:
+    """A line style per plant or variant, in the order the file names them."""
+    order = list(dict.fromkeys([*rep.paper.plants, *rep.paper.variants, *rep.paper.claims.file.plants]))
+    return _STYLES[order.index(plant) % len(_STYLES)] if plant in order else "-"
 
 
 def _figure(rows: int, cols: int, width: float = 6.0, height: float = 3.2):
@@ -63,22 +64,26 @@ def _trace_limits(setpoint: np.ndarray, curves: list[np.ndarray]) -> tuple[float
     return lo - pad, hi + pad
 
 
-def response_figure(rep: Reproduction, folder: Path, name: str, scenario: str,
-                    loops: list[tuple[str, str, float]], title: str, error: bool = False) -> str:
-    """Rows: ``(loop, y label, scale)``; columns: plants. Every controller overlaid on
-    the setpoint (or, with ``error``, the tracking error)."""
-    plants = rep.available
+def response_figure(rep: Reproduction, folder: Path, name: str, scenario: str, title: str,
+                    error: bool = False) -> str:
+    """Rows: the scenario's loops, in their units; columns: plants. Every controller
+    overlaid on the setpoint (or, with ``error``, the tracking error)."""
+    plants = [p for p in rep.paper.plants if (scenario, p) in rep.runs]
+    loaded = rep.runs[scenario, plants[0]].scenario
+    loops = [(loop, f"{'|' + loop + ' error|' if error else loop}"
+                    + (f" ({loaded.units.get(spec.measure)})" if loaded.units.get(spec.measure) else ""))
+             for loop, spec in loaded.loops.items()]
     fig, axes = _figure(len(loops), len(plants))
     colors = _colors(rep)
     for col, plant in enumerate(plants):
         result = rep.runs[scenario, plant]
-        for row, (loop, ylabel, scale) in enumerate(loops):
+        for row, (loop, ylabel) in enumerate(loops):
             ax = axes[row, col]
             curves = []
             for run in result.runs.values():
                 n = run.steps_done
                 trace = run.trimmed(loop)
-                y = (np.abs(trace.error) if error else trace.measured) * scale
+                y = np.abs(trace.error) if error else trace.measured
                 curves.append(y)
                 ax.plot(run.time[:n], y, color=colors[run.name], lw=0.9, label=_label(run))
                 if run.diverged and n:
@@ -88,7 +93,7 @@ def response_figure(rep: Reproduction, folder: Path, name: str, scenario: str,
                 # The setpoint is the same for every controller (angle loops: up to whole
                 # turns); take it from the longest run.
                 longest = max(result.runs.values(), key=lambda r: r.steps_done)
-                setpoint = longest.trimmed(loop).setpoint * scale
+                setpoint = longest.trimmed(loop).setpoint
                 ax.plot(longest.time[:longest.steps_done], setpoint, "k--", lw=1.0, label="setpoint")
                 ax.set_ylim(*_trace_limits(setpoint, curves))
             else:  # |error| spans decades between controllers: log scale, bounded runs' range
@@ -102,7 +107,7 @@ def response_figure(rep: Reproduction, folder: Path, name: str, scenario: str,
             ax.set_ylabel(ylabel)
             ax.grid(alpha=0.3)
             if row == 0:
-                ax.set_title(f"{PLANT_LABELS[plant]}: {scenario}")
+                ax.set_title(f"{rep.paper.label(plant)}: {scenario}")
             if row == len(loops) - 1:
                 ax.set_xlabel("time (s)")
         axes[0, col].legend(fontsize=7, loc="best")
@@ -110,9 +115,9 @@ def response_figure(rep: Reproduction, folder: Path, name: str, scenario: str,
     return _save(fig, folder, name)
 
 
-def path_figure(rep: Reproduction, folder: Path) -> str | None:
-    """The car's (x, y) path (m) of each controller on ackermann_paper; None without frames."""
-    plants = [p for p in rep.available if any(k[0] == p for k in rep.paths)]
+def path_figure(rep: Reproduction, folder: Path, name: str, scenario: str) -> str | None:
+    """The car's (x, y) path (m) of each controller on ``scenario``; None without frames."""
+    plants = [p for p in rep.paper.plants if any(k[:2] == (scenario, p) for k in rep.paths)]
     if not plants:
         return None
     fig, axes = _figure(1, len(plants), 5.5, 5.0)
@@ -120,10 +125,10 @@ def path_figure(rep: Reproduction, folder: Path) -> str | None:
     for col, plant in enumerate(plants):
         ax = axes[0, col]
         for controller in rep.controllers:
-            if (plant, controller) not in rep.paths:
+            if (scenario, plant, controller) not in rep.paths:
                 continue
-            x, y = rep.paths[plant, controller]
-            run = rep.runs[TABLE_SCENARIO, plant].runs[controller]
+            x, y = rep.paths[scenario, plant, controller]
+            run = rep.runs[scenario, plant].runs[controller]
             ax.plot(x, y, color=colors[controller], lw=1.3, label=_label(run))
             ax.plot(x[-1], y[-1], "o", color=colors[controller], ms=4)
         ax.plot(0.0, 0.0, "ks", ms=5, label="start")
@@ -131,9 +136,9 @@ def path_figure(rep: Reproduction, folder: Path) -> str | None:
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.grid(alpha=0.3)
-        ax.set_title(f"{PLANT_LABELS[plant]}: car path, {TABLE_SCENARIO}")
+        ax.set_title(f"{rep.paper.label(plant)}: path, {scenario}")
         ax.legend(fontsize=7)
-    return _save(fig, folder, "car_path.png")
+    return _save(fig, folder, name)
 
 
 def seed_figure(rep: Reproduction, folder: Path, scenario: str) -> str:
@@ -141,12 +146,13 @@ def seed_figure(rep: Reproduction, folder: Path, scenario: str) -> str:
     sweep = rep.seeds[scenario]
     loops = list(dict.fromkeys(loop for r in sweep.records for loop in r.metrics))
     if not loops:
-        loops = list(rep.runs[scenario, rep.available[0]].scenario.loops)
+        loops = list(next(sc for sc in rep.paper.claims.scenarios.values() if sc.name == scenario).loops)
     has_step = any("overshoot_pct" in r.metrics.get(loop, {}) for r in sweep.records for loop in loops)
     metrics = [("overshoot_pct", "overshoot (%)"), ("settling_time", "settling time (s)")] if has_step else []
     metrics.append(("rms_error", "RMS error"))
     fig, axes = _figure(len(loops), len(metrics), 4.6, 3.0)
-    groups = [(c, p) for c in UNTRAINED for p in rep.available]
+    plants = list(dict.fromkeys(r.plant for r in sweep.records))
+    groups = [(c, p) for c in rep.paper.studies.seeds.controllers for p in plants]
     for row, loop in enumerate(loops):
         for col, (metric, label) in enumerate(metrics):
             ax = axes[row, col]
@@ -160,7 +166,7 @@ def seed_figure(rep: Reproduction, folder: Path, scenario: str) -> str:
                 empty.append("all diverged" if mine and diverged == len(mine) else
                              MISSING.get(metric, "no value") if mine else "not run")
                 data.append(values if values else [np.nan])
-                names.append(f"{controller}\n{PLANT_LABELS[plant]}\n"
+                names.append(f"{controller}\n{rep.paper.label(plant)}\n"
                              f"n={len(values)}" + (f", {diverged} div." if diverged else ""))
             ax.boxplot(data, whis=(5, 95), showfliers=True)
             ax.set_xticks(range(1, len(names) + 1), names, fontsize=7)
@@ -171,17 +177,17 @@ def seed_figure(rep: Reproduction, folder: Path, scenario: str) -> str:
                             fontsize=7, color="0.4")
             ax.set_ylabel(f"{loop} {label}")
             ax.grid(alpha=0.3, axis="y")
-    fig.suptitle(f"Seed robustness over {rep.settings.seeds} seeds: {scenario} (whiskers 5-95 %)")
+    fig.suptitle(f"Seed robustness over {rep.paper.claims.seeds} seeds: {scenario} (whiskers 5-95 %)")
     return _save(fig, folder, f"seeds_{scenario}.png")
 
 
 def sensitivity_figure(rep: Reproduction, folder: Path, controller: str) -> str:
     """Heat maps over tau x rho0 scale of the worse axis's settling time and overshoot."""
-    plants = rep.available
+    plants = rep.paper.plants
     metrics = [("settling_time", "settling time (s)", "s", "not settled"),
                ("overshoot_pct", "overshoot (%)", "%", "n/a")]
     fig, axes = _figure(len(metrics), len(plants), 5.2, 4.2)
-    taus, scales = rep.settings.tau_values, rep.settings.rho0_scales
+    taus, scales = rep.paper.tau, rep.paper.rho0_scales
     for col, plant in enumerate(plants):
         for row, (metric, label, unit, missing) in enumerate(metrics):
             ax = axes[row, col]
@@ -199,12 +205,12 @@ def sensitivity_figure(rep: Reproduction, folder: Path, controller: str) -> str:
                             color="black" if not np.isfinite(grid[i, j]) else "white")
             ax.set_xticks(range(len(scales)), [f"{s:g}" for s in scales])
             ax.set_yticks(range(len(taus)), [f"{t:g}" for t in taus])
-            ax.set_xlabel("rho0 scale (x authors' [0.1, 0.3, 0.4])")
+            ax.set_xlabel(f"rho0 scale (x the scenario's, rho0[0] = {rep.sensitivity_base[controller]:g})")
             ax.set_ylabel("tau")
-            ax.set_title(f"{PLANT_LABELS[plant]}: {label}, worse axis")
+            ax.set_title(f"{rep.paper.label(plant)}: {label}, worse loop")
             if finite_values.size:
                 fig.colorbar(image, ax=ax, shrink=0.8)
-    fig.suptitle(f"{controller} on {SENSITIVITY_SCENARIO}: sensitivity to tau and rho0 "
+    fig.suptitle(f"{controller} on {rep.paper.studies.sensitivity.scenario}: sensitivity to tau and rho0 "
                  "(grey: diverged or not settled)")
     return _save(fig, folder, f"sensitivity_{controller}.png")
 
@@ -217,33 +223,36 @@ def _cmap():
 
 def robustness_figure(rep: Reproduction, folder: Path) -> str:
     """RMS error against the noise level and the disturbance scale, per controller and plant."""
-    rows = [(PAN_TILT_SCENARIO, None, "pan-tilt RMS, both axes (rad)"),
-            (CAR_STEP_SCENARIO, "speed", "car speed RMS (m/s)"),
-            (CAR_STEP_SCENARIO, "yaw", "car yaw RMS (rad)")]
+    rows = []
+    for scenario, entry in rep.paper.studies.robustness.scenarios.items():
+        if entry.combine:
+            rows.append((scenario, None, f"{scenario}: RMS, loops combined"))
+        else:
+            rows += [(scenario, loop, f"{scenario}: {loop} RMS") for loop in entry.noise]
     kinds = [("noise", "sensor noise level"), ("disturbance", "disturbance scale")]
     fig, axes = _figure(len(rows), len(kinds), 5.5, 3.2)
     colors = _colors(rep)
-    levels = rep.settings.levels
+    levels = rep.paper.levels
     for row, (scenario, loop, label) in enumerate(rows):
         values = robustness_values(rep, scenario)
         for col, (kind, xlabel) in enumerate(kinds):
             ax = axes[row, col]
             for controller in rep.controllers:
-                for plant in rep.available:
-                    ys = [headline(values.get((kind, lv), {}).get((controller, plant)), scenario, loop)
+                for plant in rep.paper.plants:
+                    ys = [headline(rep, values.get((kind, lv), {}).get((controller, plant)), scenario, loop)
                           for lv in levels]
                     ys = [y if finite(y) else np.nan for y in ys]
                     if np.isfinite(ys).any():
-                        ax.plot(range(len(levels)), ys, _PLANT_STYLE[plant], marker="o", ms=3,
-                                color=colors[controller], label=f"{controller}, {PLANT_LABELS[plant]}")
+                        ax.plot(range(len(levels)), ys, _style(rep, plant), marker="o", ms=3,
+                                color=colors[controller], label=f"{controller}, {rep.paper.label(plant)}")
             ax.set_xticks(range(len(levels)), [f"{lv:g}" for lv in levels])
             ax.set_yscale("log")
             ax.set_xlabel(xlabel)
-            ax.set_ylabel(label)
+            ax.set_ylabel(label, fontsize=8)
             ax.grid(alpha=0.3)
             ax.set_title(f"{kind}: {scenario}", fontsize=9)
     axes[0, 0].legend(fontsize=6)
-    fig.suptitle("Robustness: levels of sensor noise and of the authors' disturbances "
+    fig.suptitle("Robustness: levels of sensor noise and of the scaled disturbances "
                  "(diverged runs are not drawn)")
     return _save(fig, folder, "robustness.png")
 
@@ -251,11 +260,11 @@ def robustness_figure(rep: Reproduction, folder: Path) -> str:
 def period_figure(rep: Reproduction, folder: Path) -> str:
     """Per step scenario: spectral radius and simulated overshoot (worse loop) against the
     control period, per controller and plant variant."""
-    scenarios = [s for s in PERIOD_SCENARIOS if s in rep.periods]
+    scenarios = [s for s in rep.paper.periods if s in rep.periods]
     fig, axes = _figure(len(scenarios), 2, 5.8, 3.4)
     colors = _colors(rep)
     for row, scenario in enumerate(scenarios):
-        periods = list(rep.settings.periods[scenario])
+        periods = list(rep.paper.periods[scenario])
         records = rep.periods[scenario].records
         for controller in dict.fromkeys(r.controller for r in records):
             for variant in dict.fromkeys(r.plant for r in records):
@@ -267,8 +276,8 @@ def period_figure(rep: Reproduction, folder: Path) -> str:
                     values = [] if r is None or r.error or r.diverged else \
                         [r.get(loop, "overshoot_pct") for loop in r.metrics]
                     over.append(max(values) if values and all(finite(v) for v in values) else np.nan)
-                style = dict(color=colors.get(controller, "k"), ls=_PLANT_STYLE[variant], marker="o", ms=3)
-                label = f"{controller}, {VARIANT_LABELS[variant]}"
+                style = dict(color=colors.get(controller, "k"), ls=_style(rep, variant), marker="o", ms=3)
+                label = f"{controller}, {rep.paper.variant_label(variant)}"
                 if any(r is not None for r in radii):
                     axes[row, 0].plot(periods, [np.nan if r is None else r for r in radii], label=label, **style)
                 axes[row, 1].plot(periods, over, label=label, **style)
@@ -282,39 +291,19 @@ def period_figure(rep: Reproduction, folder: Path) -> str:
             ax.grid(alpha=0.3)
             ax.set_title(scenario, fontsize=9)
     axes[0, 0].legend(fontsize=5, ncol=2)
-    fig.suptitle("Control-period study: linear stability and simulated overshoot "
-                 "(solid: twin semi-implicit, dotted: twin explicit Euler, dashed: MuJoCo)")
+    fig.suptitle("Control-period study: linear stability and simulated overshoot (line style: plant)")
     return _save(fig, folder, "periods.png")
 
 
 def make_figures(rep: Reproduction, folder: Path) -> dict[str, str]:
-    """Draw every figure into ``folder``; returns key -> file name."""
-    deg = 180.0 / math.pi
-    figures = {
-        "car_steps": response_figure(
-            rep, folder, MAIN_FIGURE, TABLE_SCENARIO,
-            [("speed", "speed (m/s)", 1.0), ("yaw", "yaw (deg)", deg)],
-            "Car step responses (as the paper's Figure 6a): speed 0 -> 42 m/s, six yaw targets"),
-        "car_step_small": response_figure(
-            rep, folder, "car_step_small.png", CAR_STEP_SCENARIO,
-            [("speed", "speed (m/s)", 1.0), ("yaw", "yaw (deg)", deg)],
-            "Car steps the tyres can follow: speed 10 -> 15 m/s at 1 s, yaw 0 -> 5 deg at 15 s"),
-        "pan_tilt_tracking": response_figure(
-            rep, folder, "pan_tilt_tracking.png", PAN_TILT_SCENARIO,
-            [("pan", "pan (rad)", 1.0), ("tilt", "tilt (rad)", 1.0)],
-            "Pan-tilt tracking (as the paper's Figure 6b): target (2 sin t, cos t) at 10 m"),
-        "pan_tilt_error": response_figure(
-            rep, folder, "pan_tilt_error.png", PAN_TILT_DISTURBED,
-            [("pan", "|pan error| (rad)", 1.0), ("tilt", "|tilt error| (rad)", 1.0)],
-            "Pan-tilt tracking error with the authors' disturbance torques (log scale)", error=True),
-        "pan_tilt_step": response_figure(
-            rep, folder, "pan_tilt_step.png", PAN_TILT_STEP,
-            [("pan", "pan (rad)", 1.0), ("tilt", "tilt (rad)", 1.0)],
-            "Pan-tilt steps: pan 0 -> 0.5 rad, tilt 0 -> 0.3 rad at 0.5 s"),
-    }
-    path = path_figure(rep, folder)
-    if path is not None:
-        figures["car_path"] = path
+    """Draw every figure of the studies into ``folder``; returns key -> file name."""
+    figures = {}
+    for key, figure in rep.paper.studies.figures.items():
+        figures[key] = response_figure(rep, folder, f"{key}.png", figure.scenario, figure.title, error=figure.error)
+        if figure.path:
+            path = path_figure(rep, folder, f"{key}_path.png", figure.scenario)
+            if path is not None:
+                figures[f"{key}_path"] = path
     for scenario in rep.seeds:
         figures[f"seeds_{scenario}"] = seed_figure(rep, folder, scenario)
     for controller in rep.sensitivity:

@@ -1,60 +1,76 @@
-"""The runs of a reproduction: direct runs (traces kept, for figures) and stored sweeps.
+"""The runs of a reproduction: the audit of the claims file, then its study sections.
 
-The direct runs take seconds and are recomputed each time; the seed, sensitivity and
-robustness sweeps (:func:`ecpid.studies.sweep.sweep`) are stored under ``DIR/sweeps/``,
-so an interrupted or repeated reproduction only computes the runs it has not stored yet.
+The audit's sweeps (one per scenario and plant over the seeds) and the study sweeps
+(sensitivity, robustness, control periods) are stored under ``DIR/sweeps/`` and the
+linear analysis under ``DIR/analysis/``, so an interrupted or repeated reproduction only
+computes what it has not stored yet; the direct runs (traces, for the figures) take
+seconds and are recomputed each time.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ecpid.experiment.linear import analyze, worst_radius
 from ecpid.errors import ConfigError
+from ecpid.experiment.linear import worst_radius
+from ecpid.experiment.runner import run_scenario
 from ecpid.plants import registry as _plants
 from ecpid.sim.results import ScenarioResult
-from ecpid.experiment.runner import run_scenario
-from ecpid.sim.scenario import load_scenario
-from ecpid.studies.reproduce.claims import evaluate_claims
+from ecpid.studies.audit.loading import load_claims, with_seeds
+from ecpid.studies.audit.plan import run_audit
+from ecpid.studies.audit.why import analysis_entries
 from ecpid.studies.reproduce.evidence import Record, Reproduction, Sweep
-from ecpid.studies.reproduce.settings import (ANALYSIS_SCENARIOS, CAR_SCENARIOS, DIRECT_SCENARIOS,
-                                              PAN_TILT_DISTURBED, PAN_TILT_SCENARIO, PERIOD_SCENARIOS,
-                                              PLANT_LABELS, PLANTS, ROBUSTNESS, SEED_SCENARIOS,
-                                              SENSITIVITY_SCENARIO, TABLE_SCENARIO, TYRE_VARIANT, UNTRAINED,
-                                              VARIANTS, Settings, make_settings, plant_overrides,
-                                              prepare_output)
+from ecpid.studies.reproduce.settings import Settings, make_settings, prepare_output
+from ecpid.studies.reproduce.studies import Paper, studies_of
 from ecpid.studies.sweep import sweep
 from ecpid.text import progress_bar
 
-
-def plant_availability() -> dict[str, str | None]:
-    """Per plant: None if every direct scenario loads with it, else the reason."""
-    status: dict[str, str | None] = {}
-    for plant in PLANTS:
-        try:
-            for name in DIRECT_SCENARIOS:
-                load_scenario(name, plant_overrides(plant))
-            status[plant] = None
-        except ConfigError as error:
-            status[plant] = str(error)
-    return status
+#: Frames per second kept by a direct run whose figure draws the car's path.
+PATH_FRAME_RATE = 10.0  # Hz
 
 
-def run_direct(name: str, plant: str) -> ScenarioResult:
-    """Run every controller of scenario ``name`` on ``plant`` in memory; frames for cars."""
-    scenario = load_scenario(name, plant_overrides(plant))
-    frame_rate = 10.0 if scenario.model == "ackermann_car" else None  # Hz: path figure
-    return run_scenario(scenario, frame_rate=frame_rate)
+def load_paper(settings: Settings) -> Paper:
+    """The claims file and its studies as ``settings`` run them (``--quick``: its quick
+    seeds unless ``--seeds``); ConfigError before any run."""
+    claims = load_claims(settings.claims, seeds=settings.seeds)
+    paper = studies_of(claims, quick=settings.quick)
+    if settings.quick and settings.seeds is None:
+        paper = replace(paper, claims=with_seeds(claims, paper.studies.quick.seeds))
+    return paper
 
 
-def variants(available: Sequence[str]) -> list[str]:
-    """The plant variants (:data:`VARIANTS`) whose plant is available."""
-    return [v for v, o in VARIANTS.items() if o["plant"] in available]
+def direct_scenarios(paper: Paper) -> dict[str, list[str]]:
+    """Scenario -> plants of the direct runs (traces at the scenario's seed) the study
+    tables and figures need."""
+    s = paper.studies
+    out: dict[str, list[str]] = {}
+
+    def add(name: str, plants: Sequence[str]):
+        have = out.setdefault(name, [])
+        have += [p for p in plants if p not in have]
+
+    if s.table2 is not None:
+        for name in [s.table2.scenario, *s.table2.also]:
+            add(name, s.table2.plants or paper.plants)
+    if s.rms is not None:
+        for name in s.rms.scenarios:
+            add(name, paper.plants)
+    for figure in s.figures.values():
+        add(figure.scenario, paper.plants)
+    return out
+
+
+def run_direct(paper: Paper, name: str, plant: str, frames: bool = False) -> ScenarioResult:
+    """Run every controller of scenario ``name`` on ``plant`` in memory (with frames for
+    a path figure)."""
+    scenario = paper.load(name, paper.overrides(plant))
+    return run_scenario(scenario, frame_rate=PATH_FRAME_RATE if frames else None)
 
 
 def lti_controllers(scenario) -> list[str]:
@@ -63,12 +79,14 @@ def lti_controllers(scenario) -> list[str]:
             if not (c.kind == "ecpidunn" and c.options.get("mode", "paper") == "paper")]
 
 
-def period_radii(scenario_name: str, variant: str, periods: Sequence[float]) -> dict:
+def period_radii(paper: Paper, scenario_name: str, variant: str, periods: Sequence[float],
+                 store: Path | None) -> dict:
     """``(period, controller) -> worst spectral radius`` over the scenario's operating points."""
     out = {}
     for period in periods:
-        scenario = load_scenario(scenario_name, {**VARIANTS[variant], "physics.control_period": period})
-        for controller, entry in analyze(scenario, lti_controllers(scenario), margins=False).items():
+        scenario = paper.load(scenario_name, {**paper.variant_overrides(variant), "physics.control_period": period})
+        entries = analysis_entries(scenario, lti_controllers(scenario), store, margins=False)
+        for controller, entry in entries.items():
             out[period, controller] = worst_radius(entry)
     return out
 
@@ -90,69 +108,97 @@ def car_paths(result: ScenarioResult) -> dict[str, tuple[np.ndarray, np.ndarray]
     return paths
 
 
-def sweep_plants(settings: Settings, scenario: str, name: str, plants: Sequence[str], *,
+def records_of(result, scenario: str, plant: str) -> list[Record]:
+    """A sweep's rows as records (failed runs as failed records)."""
+    records = []
+    for entry in result.runs:
+        run = entry.run
+        if entry.error is not None or run is None:
+            records.append(Record.failed(scenario, plant, entry.controller, seed=entry.seed,
+                                         error=entry.error or "no result", values=entry.values))
+        else:
+            records.append(Record.of(scenario, plant, run, seed=entry.seed, values=entry.values))
+    return records
+
+
+def sweep_plants(settings: Settings, paper: Paper, scenario: str, name: str, plants: Sequence[str], *,
                  grid: Mapping[str, Sequence[Any]] | None = None, seeds: Sequence[int] | None = None,
-                 controllers: Sequence[str] | None = None, progress: bool = True) -> Sweep:
-    """One stored sweep per plant (``DIR/sweeps/<name>-<plant>``) over ``grid`` (key
-    path -> Python values) and ``seeds``, as records in plant, then table order."""
+                 controllers: Sequence[str] | None = None, variants: bool = False, progress: bool = True) -> Sweep:
+    """One stored sweep per plant (``DIR/sweeps/<name>-<plant>``; ``variants``: the
+    plants are analysis variants) over ``grid`` (key path -> Python values) and
+    ``seeds``, as records in plant, then table order."""
     records: list[Record] = []
     computed = cached = failed = 0
     folder = settings.out / "sweeps"
     for plant in plants:
-        result = sweep(scenario, grid=grid, seeds=seeds, controllers=controllers,
-                       overrides=plant_overrides(plant), jobs=settings.jobs, backend=settings.backend,
+        result = sweep(paper.ref(scenario), grid=grid, seeds=seeds, controllers=controllers,
+                       overrides=paper.variant_overrides(plant) if variants else paper.overrides(plant),
+                       jobs=settings.jobs, backend=settings.backend,
                        out=folder, name=f"{name}-{plant}", progress=progress,
                        force=True)  # the report's own folder: its sweeps follow its settings
         computed, cached, failed = computed + result.computed, cached + result.cached, failed + result.failed
-        for entry in result.runs:
-            run = entry.run
-            if entry.error is not None or run is None:
-                records.append(Record.failed(scenario, plant, entry.controller, seed=entry.seed,
-                                             error=entry.error or "no result", values=entry.values))
-            else:
-                records.append(Record.of(scenario, plant, run, seed=entry.seed, values=entry.values))
+        records += records_of(result, scenario, plant)
     return Sweep(name, scenario, records, folder, computed, cached, failed)
 
 
-def sensitivity_grid(settings: Settings, controller: str) -> dict[str, list[Any]]:
+def seed_sweeps(paper: Paper, audit) -> dict[str, Sweep]:
+    """The seed study: the audit's runs over the seeds of each scenario, every plant the
+    claims judged it on."""
+    out = {}
+    refs = {t.claim.scenario: t.scenario for t in paper.claims.targets}
+    for name in paper.studies.seeds.scenarios:
+        records, computed, cached, failed, folder = [], 0, 0, 0, None
+        for (ref, plant), result in audit.sweeps.items():
+            if ref != refs[name]:
+                continue
+            records += [r for r in records_of(result, name, plant)
+                        if r.controller in paper.studies.seeds.controllers]
+            computed, cached, failed = computed + result.computed, cached + result.cached, failed + result.failed
+            folder = result.folder.parent
+        out[name] = Sweep(f"seeds-{name}", name, records, folder, computed, cached, failed)
+    return out
+
+
+def sensitivity_grid(paper: Paper, controller: str) -> dict[str, list[Any]]:
     """``controllers.<c>.tau`` x ``controllers.<c>.rho0`` (scales of the scenario's rho0)."""
-    base = load_scenario(SENSITIVITY_SCENARIO).controllers[controller].options["rho0"]
-    return {f"controllers.{controller}.tau": [float(t) for t in settings.tau_values],
-            f"controllers.{controller}.rho0": [[s * r for r in base] for s in settings.rho0_scales]}
+    base = paper.load(paper.studies.sensitivity.scenario).controllers[controller].options["rho0"]
+    return {f"controllers.{controller}.tau": [float(t) for t in paper.tau],
+            f"controllers.{controller}.rho0": [[s * r for r in base] for s in paper.rho0_scales]}
 
 
-def robustness_levels(settings: Settings, scenario: str) -> list[tuple[str, float, list[dict]]]:
+def robustness_levels(paper: Paper, scenario: str) -> list[tuple[str, float, list[dict]]]:
     """``(kind, level, disturbances)`` for each level of sensor noise and of the scaled
     disturbances; level 0 is the scenario unchanged (``[]``) for both kinds."""
-    noise_std, disturbed = ROBUSTNESS[scenario]
-    base = [d.model_dump(mode="json") for d in load_scenario(disturbed).disturbances]
+    entry = paper.studies.robustness.scenarios[scenario]
+    base = [d.model_dump(mode="json") for d in paper.load(entry.disturbances).disturbances]
     out = []
-    for level in settings.levels:
+    for level in paper.levels:
         noise = [{"type": "sensor_noise", "loop": loop, "std": std * level}
-                 for loop, std in noise_std.items()] if level else []
+                 for loop, std in entry.noise.items()] if level else []
         out.append(("noise", level, noise))
-    for level in settings.levels:
+    for level in paper.levels:
         scaled = []
-        for entry in base if level else []:
-            signal = dict(entry["signal"])
+        for disturbance in base if level else []:
+            signal = dict(disturbance["signal"])
             for key in ("amplitude", "offset", "magnitude", "value", "std"):
                 if key in signal and isinstance(signal[key], (int, float)):
                     signal[key] = signal[key] * level
-            scaled.append({**entry, "signal": signal})
+            scaled.append({**disturbance, "signal": signal})
         out.append(("disturbance", level, scaled))
     return out
 
 
 def reproduce(settings: Settings | None = None, *, out: str | Path | None = None, seeds: int | None = None,
               jobs: int | None = None, backend: str | None = None, quick: bool = False,
-              progress: bool = True) -> Reproduction:
-    """Run everything; return the numbers and verdicts (write them with ``report.write_report``).
+              claims: str | Path | None = None, progress: bool = True) -> Reproduction:
+    """Audit the claims file and run its studies; return the numbers and verdicts
+    (write them with ``report.write_report``).
 
     Give ``settings`` (``make_settings``) or its options (``out``, ``seeds``, ``jobs``,
-    ``backend``, ``quick``), not both. The output folder is checked before any run;
-    ``progress`` shows progress bars on stderr.
+    ``backend``, ``quick``, ``claims``), not both. The claims, studies and output folder
+    are checked before any run; ``progress`` shows progress bars on stderr.
     """
-    options = {"out": out, "seeds": seeds, "jobs": jobs, "backend": backend}
+    options = {"out": out, "seeds": seeds, "jobs": jobs, "backend": backend, "claims": claims}
     options = {k: v for k, v in options.items() if v is not None}
     if settings is None:
         settings = make_settings(quick=quick, **options)
@@ -160,81 +206,81 @@ def reproduce(settings: Settings | None = None, *, out: str | Path | None = None
         raise ConfigError("give settings or its options, not both", argument="settings")
     started = time.perf_counter()
     prepare_output(settings)
-    plants = plant_availability()
-    available = [p for p in PLANTS if plants[p] is None]
-    if not available:
-        raise ConfigError("no plant can run the paper's scenarios: "
-                          + "; ".join(f"{p}: {why}" for p, why in plants.items()))
-    # The car's other tyre model runs where MuJoCo does, on the car scenarios only.
-    tyres = [TYRE_VARIANT] if "mujoco" in available else []
-    stages = (len(DIRECT_SCENARIOS) * len(available) + len(CAR_SCENARIOS) * len(tyres)
-              + len(SEED_SCENARIOS) + len(UNTRAINED) + len(ROBUSTNESS) + 1 + len(PERIOD_SCENARIOS))
+    paper = load_paper(settings)
+    s = paper.studies
+    store = settings.out / "analysis"
+    direct = direct_scenarios(paper)
+    stages = (1 + sum(map(len, direct.values())) + (1 if s.analysis else 0)
+              + (len(s.sensitivity.controllers) if s.sensitivity else 0)
+              + (len(s.robustness.scenarios) if s.robustness else 0) + len(paper.periods))
     bar = progress_bar(stages, "reproduce", unit="stage", delay=0.0, leave=True, enabled=progress)
     try:
-        runs, records, paths = {}, {}, {}
-        controllers: list[str] = []
-        for name in DIRECT_SCENARIOS:
-            for plant in available + (tyres if name in CAR_SCENARIOS else []):
-                bar.set_postfix_str(f"{name} ({PLANT_LABELS[plant]})")
-                result = run_direct(name, plant)
-                runs[name, plant] = result
-                for controller, run in result.runs.items():
-                    if controller not in controllers:
-                        controllers.append(controller)
-                    records[name, plant, controller] = Record.of(name, plant, run, seed=result.seed)
-                if name == TABLE_SCENARIO and plant in available:
-                    paths.update({(plant, c): xy for c, xy in car_paths(result).items()})
-                bar.update(1)
-        rep = Reproduction(settings, plants, controllers, runs, records, paths, variants=tyres)
-        if "ideal" in available:  # the authors' error sampling, on their equations
-            for name in (PAN_TILT_SCENARIO, PAN_TILT_DISTURBED):
-                result = run_scenario(load_scenario(name, {**plant_overrides("ideal"),
-                                                           "metrics.error_sampling": "after_step"}))
-                for controller, run in result.runs.items():
-                    rep.after_step[name, controller] = Record.of(name, "ideal", run, seed=result.seed)
-
-        bar.set_postfix_str("linear analysis")
-        for name in ANALYSIS_SCENARIOS:
-            for variant in variants(available):
-                rep.analysis[name, variant] = analyze(load_scenario(name, plant_overrides(variant)))
+        bar.set_postfix_str("audit of the claims")
+        audit = run_audit(paper.claims, settings.out, jobs=settings.jobs, backend=settings.backend,
+                          progress=progress)
         bar.update(1)
-
-        seeds = list(range(settings.seeds))
-        for name in SEED_SCENARIOS:
-            bar.set_postfix_str(f"seeds: {name}")
-            plants = available + (tyres if name in CAR_SCENARIOS else [])
-            rep.seeds[name] = sweep_plants(settings, name, f"seeds-{name}", plants, seeds=seeds,
-                                           controllers=list(UNTRAINED), progress=progress)
+        rep = Reproduction(settings, paper, audit, [])
+        path_scenarios = {f.scenario for f in s.figures.values() if f.path}
+        for name, plants in direct.items():
+            for plant in plants:
+                bar.set_postfix_str(f"{name} ({paper.label(plant)})")
+                result = run_direct(paper, name, plant, frames=name in path_scenarios)
+                rep.runs[name, plant] = result
+                for controller, run in result.runs.items():
+                    if controller not in rep.controllers:
+                        rep.controllers.append(controller)
+                    rep.records[name, plant, controller] = Record.of(name, plant, run, seed=result.seed)
+                if name in path_scenarios:
+                    rep.paths.update({(name, plant, c): xy for c, xy in car_paths(result).items()})
+                bar.update(1)
+        if s.rms is not None:  # the authors' error sampling, in the same runs
+            for name in s.rms.scenarios:
+                for plant in paper.plants:
+                    result = run_scenario(paper.load(name, {**paper.overrides(plant),
+                                                            "metrics.error_sampling": "after_step"}))
+                    for controller, run in result.runs.items():
+                        rep.after_step[name, plant, controller] = Record.of(name, plant, run, seed=result.seed)
+        if s.analysis is not None:
+            bar.set_postfix_str("linear analysis")
+            for name in s.analysis.scenarios:
+                for variant in paper.variants:
+                    scenario = paper.load(name, paper.variant_overrides(variant))
+                    rep.analysis[name, variant] = analysis_entries(scenario, list(scenario.controllers), store)
             bar.update(1)
-        for controller in UNTRAINED:
-            bar.set_postfix_str(f"sensitivity: {controller}")
-            rep.sensitivity[controller] = sweep_plants(
-                settings, SENSITIVITY_SCENARIO, f"sensitivity-{controller}", available,
-                grid=sensitivity_grid(settings, controller), controllers=[controller], progress=progress)
-            bar.update(1)
-        for name in ROBUSTNESS:
-            bar.set_postfix_str(f"robustness: {name}")
-            levels = robustness_levels(settings, name)
-            points: list[list[dict]] = []
-            for *_, value in levels:
-                if value not in points:  # level 0 of both kinds is one run
-                    points.append(value)
-            swept = sweep_plants(settings, name, f"robustness-{name}", available,
-                                 grid={"disturbances": points}, progress=progress)
-            swept.levels = tuple(levels)
-            rep.robustness[name] = swept
-            bar.update(1)
-        for name in PERIOD_SCENARIOS:
+        if s.seeds is not None:
+            rep.seeds = seed_sweeps(paper, audit)
+        if s.sensitivity is not None:
+            for controller in s.sensitivity.controllers:
+                bar.set_postfix_str(f"sensitivity: {controller}")
+                rep.sensitivity_base[controller] = float(
+                    paper.load(s.sensitivity.scenario).controllers[controller].options["rho0"][0])
+                rep.sensitivity[controller] = sweep_plants(
+                    settings, paper, s.sensitivity.scenario, f"sensitivity-{controller}", paper.plants,
+                    grid=sensitivity_grid(paper, controller), controllers=[controller], progress=progress)
+                bar.update(1)
+        if s.robustness is not None:
+            for name in s.robustness.scenarios:
+                bar.set_postfix_str(f"robustness: {name}")
+                levels = robustness_levels(paper, name)
+                points: list[list[dict]] = []
+                for *_, value in levels:
+                    if value not in points:  # level 0 of both kinds is one run
+                        points.append(value)
+                swept = sweep_plants(settings, paper, name, f"robustness-{name}", paper.plants,
+                                     grid={"disturbances": points}, progress=progress)
+                swept.levels = tuple(levels)
+                rep.robustness[name] = swept
+                bar.update(1)
+        for name, periods in paper.periods.items():
             bar.set_postfix_str(f"control periods: {name}")
-            periods = list(settings.periods[name])
-            rep.periods[name] = sweep_plants(settings, name, f"periods-{name}", variants(available),
-                                             grid={"physics.control_period": periods}, progress=progress)
-            for variant in variants(available):
-                for (period, controller), radius in period_radii(name, variant, periods).items():
+            rep.periods[name] = sweep_plants(settings, paper, name, f"periods-{name}", paper.variants,
+                                             grid={"physics.control_period": list(periods)}, variants=True,
+                                             progress=progress)
+            for variant in paper.variants:
+                for (period, controller), radius in period_radii(paper, name, variant, periods, store).items():
                     rep.period_radius[name, variant, period, controller] = radius
             bar.update(1)
     finally:
         bar.close()
-    rep.verdicts = evaluate_claims(rep)
     rep.wall_time_s = time.perf_counter() - started
     return rep
