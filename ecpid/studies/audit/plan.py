@@ -125,17 +125,24 @@ def judge_targets(claims: ClaimSet, sweeps: dict[tuple[str, str], SweepResult]) 
 def explain(claims: ClaimSet, verdicts: Sequence[Verdict], store: Path | None,
             progress: bool = False) -> dict[tuple[str, str], dict]:
     """Fill each verdict's ``why`` per plant from the linear analysis of its controllers
-    (stored under ``store``); returns ``(scenario, plant) -> {controller: entry}``."""
+    (stored under ``store``); returns ``(scenario, plant) -> {controller: entry}``. A
+    scenario the analysis cannot take (it raises) is said so; the verdicts stand."""
     wanted: dict[tuple[str, str], list[str]] = {}
     for v in verdicts:
         for plant in v.target.plants:
             names = wanted.setdefault((v.target.scenario, plant), [])
             names += [c for c in (v.target.controller, v.target.baseline) if c is not None and c not in names]
-    analysis = {key: analysis_entries(claims.scenarios[key], names, store) for key, names in wanted.items()}
+    analysis, failures = {}, {}
+    for key, names in wanted.items():
+        try:
+            analysis[key] = analysis_entries(claims.scenarios[key], names, store)
+        except Exception as error:  # the analysis explains a verdict; it never decides one
+            failures[key] = f"not analysed: the linear analysis failed ({type(error).__name__}: {error})"
     for v in verdicts:
         t = v.target
         for plant in t.plants:
-            v.why[plant] = why(analysis[t.scenario, plant], t.controller, t.baseline, t.loops)
+            key = (t.scenario, plant)
+            v.why[plant] = failures[key] if key in failures else why(analysis[key], t.controller, t.baseline, t.loops)
     return analysis
 
 
