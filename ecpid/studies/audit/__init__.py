@@ -5,5 +5,6 @@ scenarios) -> ``plan.audit`` (the runs, through the sweep store) -> ``samples`` 
 per-seed values of each claim) -> ``statistics`` and ``rules`` (outcomes and verdicts)
 -> ``why`` (the linear analysis) -> ``evidence``, ``figures`` and ``report``
 (``verdicts.json``, ``report.md`` and PNGs). Modules import each other's submodules,
-never this package.
+never this package. Design notes: ``docs/design.md`` (section ``ecpid.studies.audit``);
+the file format: ``docs/claims.md``.
 """
