@@ -27,9 +27,7 @@ def cmd_audit(args) -> int:
     print(f"{result.claims.name}: {len(result.verdicts)} verdicts over {result.claims.seeds} seeds "
           f"({result.computed} runs computed, {result.cached} stored before"
           + (f", {result.failed} failed" if result.failed else "") + f") in {result.wall_time_s:.0f} s")
-    width = max(len(f"{v.id} ({v.target.controller})") for v in result.verdicts)
-    for v in result.verdicts:
-        print(f"  {f'{v.id} ({v.target.controller})':<{width}}  {v.verdict}")
+    common.print_verdicts(result.verdicts)
     if result.failed:
         print(f"ecpid: {result.failed} runs failed and are left out of the verdicts; running the audit "
               "again retries them", file=sys.stderr)

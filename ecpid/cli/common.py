@@ -48,3 +48,10 @@ def controller_names(args) -> list[str] | None:
     if args.controllers is None:
         return None
     return [c.strip() for c in args.controllers.split(",") if c.strip()]
+
+
+def print_verdicts(verdicts) -> None:
+    """One line per verdict of an audit: ``  claim (controller)  verdict``, aligned."""
+    width = max((len(f"{v.id} ({v.target.controller})") for v in verdicts), default=0)
+    for v in verdicts:
+        print(f"  {f'{v.id} ({v.target.controller})':<{width}}  {v.verdict}")

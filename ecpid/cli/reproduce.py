@@ -28,9 +28,7 @@ def cmd_reproduce(args) -> int:
         return 130
     path = write_report(rep)
     print(f"report: {path} ({rep.wall_time_s:.0f} s)")
-    width = max(len(f"{v.id} ({v.target.controller})") for v in rep.verdicts)
-    for v in rep.verdicts:
-        print(f"  {f'{v.id} ({v.target.controller})':<{width}}  {v.verdict}")
+    common.print_verdicts(rep.verdicts)
     return 0
 
 
