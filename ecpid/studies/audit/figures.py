@@ -24,7 +24,7 @@ from ecpid.studies.audit.result import Verdict
 from ecpid.studies.audit.samples import Sample
 from ecpid.studies.audit.statistics import DIVERGED, NEVER, OK
 
-FIGURE_DPI = 80
+FIGURE_DPI = 100
 DIGESTS = "figures.json"
 _COLORS = ("#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b")
 _BASELINE_COLOR = "#d62728"
