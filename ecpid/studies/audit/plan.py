@@ -33,13 +33,12 @@ DEFINITION_NAME = "audit.json"
 
 def check_options(jobs: int | None, backend: str) -> None:
     """ConfigError naming the argument, before any work (a missing Ray included)."""
-    try:
-        if jobs is not None:
-            check_positive_int("jobs", jobs)
-        check_choice("backend", backend, BACKENDS)
-    except ValueError as error:
-        name = "jobs" if str(error).startswith("jobs") else "backend"
-        raise argument_error(name, error) from None
+    for name, check in (("jobs", lambda: jobs is None or check_positive_int("jobs", jobs)),
+                        ("backend", lambda: check_choice("backend", backend, BACKENDS))):
+        try:
+            check()
+        except ValueError as error:
+            raise argument_error(name, error) from None
     if backend == "ray":
         import_ray()
 

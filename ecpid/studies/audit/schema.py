@@ -94,8 +94,7 @@ class Rule(_Strict):
     @property
     def form(self) -> str:
         """``threshold``, ``comparison``, ``divergence`` or ``reference``."""
-        given = {k for k in FORM_KEYS if any(getattr(self, key) is not None for key in FORM_KEYS[k])}
-        return next(iter(given))
+        return next(f for f, keys in FORM_KEYS.items() if any(getattr(self, key) is not None for key in keys))
 
     @property
     def stat(self) -> str:
