@@ -3,11 +3,14 @@
 import json
 from pathlib import Path
 
+import pytest
+
 import ecpid
 
 CLAIMS = Path(__file__).resolve().parents[2] / "examples" / "two_link_arm" / "claims.toml"
 
 
+@pytest.mark.slow  # 12 runs of the arm, about 2 s
 def test_the_lead_lag_is_judged_against_the_fair_pid(tmp_path):
     result = ecpid.audit(CLAIMS, seeds=6, out=tmp_path, jobs=1)  # 6 seeds: p can reach 2^-6 < 0.05
     assert result.computed == 12 and result.failed == 0

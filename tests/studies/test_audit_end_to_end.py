@@ -16,6 +16,8 @@ from ecpid.studies.audit.rules import combine, judge_plant
 from ecpid.studies.audit.samples import Sample
 from ecpid.studies.audit.statistics import DIVERGED, FAILED, NEVER, OK
 
+pytestmark = pytest.mark.slow  # end to end: a few seconds for the module
+
 PNG = b"\x89PNG\r\n\x1a\n"
 SEEDS = 3
 #: One loop keeps the linear analysis (margins) cheap; beside the claims file, found by path.

@@ -165,6 +165,7 @@ def test_metric_cells_say_why_there_is_no_number():
     assert table(["a", "b"], [["1", "x|y"]]) == "| a | b |\n|---|---|\n| 1 | x/y |"
 
 
+@pytest.mark.slow
 def test_the_report_has_every_section_the_file_asks_for_verdicts_first(quick):
     rep, _, text = quick
     headings = re.findall(r"^## .*", text, re.M)
@@ -177,6 +178,7 @@ def test_the_report_has_every_section_the_file_asks_for_verdicts_first(quick):
         assert f"| {v.id} | {v.target.claim.statement} | `{v.target.controller}` | **{v.verdict}** |" in text
 
 
+@pytest.mark.slow
 def test_numbers_are_finite_or_marked(quick):
     _, _, text = quick
     for line in text.splitlines():
@@ -194,6 +196,7 @@ def test_numbers_are_finite_or_marked(quick):
                 assert CELL.match(row[i]), (header[i], row[i])
 
 
+@pytest.mark.slow
 def test_table2_has_the_reported_rows_and_every_plant(quick):
     rep, _, text = quick
     table2 = next(t for t in _tables(text) if t[0][:3] == ["source", "controller", "rise pan (s)"])
@@ -205,6 +208,7 @@ def test_table2_has_the_reported_rows_and_every_plant(quick):
     assert after != rep.record("pan_disturbed.toml", "ideal", "pid").get("pan", "rms_error")
 
 
+@pytest.mark.slow
 def test_figures_are_valid_pngs(quick):
     from PIL import Image  # only this test reads the PNGs back
 
@@ -218,6 +222,7 @@ def test_figures_are_valid_pngs(quick):
             image.verify()
 
 
+@pytest.mark.slow
 def test_the_why_section_quotes_the_analysis(quick):
     rep, _, text = quick
     why = text.split("## 7. Why")[1].split("## 8.")[0]
@@ -232,6 +237,7 @@ def test_the_why_section_quotes_the_analysis(quick):
             assert rep.period_radius["pan_only.toml", variant, period, "pid"] is not None
 
 
+@pytest.mark.slow
 def test_verdicts_json_is_the_audits_and_a_rerun_reuses_every_run(quick):
     rep, path, _ = quick
     doc = json.loads((path.parent / "verdicts.json").read_text())
