@@ -99,6 +99,7 @@ levels = [0.0, 1.0, 3.0]
 scenarios."pan_only.toml" = { noise = { pan = 1e-3 }, disturbances = "pan_disturbed.toml" }
 [studies.analysis]
 scenarios = ["pan_only.toml"]
+baseline = "pid"
 variants.ideal = { label = "ideal twin (semi-implicit)", plant = "ideal" }
 variants.ideal_euler = { label = "ideal twin (explicit Euler)", plant = "ideal", physics = { integrator = "euler" } }
 variants.mujoco = { label = "MuJoCo", plant = "mujoco" }
@@ -231,7 +232,7 @@ def test_the_why_section_quotes_the_analysis(quick):
     assert radii["ideal"] < 1.0 < radii["mujoco"] < radii["ideal_euler"]  # as on the shipped pan-tilt
     for value in radii.values():
         assert f"{value:.4g}" in why
-    assert "is stable on the ideal twin (semi-implicit)" in why
+    assert "is stable on the ideal twin (semi-implicit)" in why and "`pid` on the same scenarios" in why
     for period in rep.paper.periods["pan_only.toml"]:
         for variant in rep.paper.variants:
             assert rep.period_radius["pan_only.toml", variant, period, "pid"] is not None

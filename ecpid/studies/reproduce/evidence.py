@@ -181,14 +181,6 @@ class Reproduction:
     def record(self, scenario: str, plant: str, controller: str) -> Record | None:
         return self.records.get((scenario, plant, controller))
 
-    def kind(self, controller: str) -> str:
-        """The controller's kind ("pid", "ecpidunn") in the scenarios that have it."""
-        for result in self.runs.values():
-            entry = result.scenario.controllers.get(controller)
-            if entry is not None:
-                return entry.kind
-        return ""
-
 
 # ---------------------------------------------------------- views shared by figures and text
 

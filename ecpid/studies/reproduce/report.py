@@ -331,12 +331,13 @@ def section_why(rep: Reproduction, number: int) -> list[str]:
                 cells = [loop_radius(rep, scenario, v, controller, loop) for v in variants]
                 if any(c is not None for c in cells):
                     rows.append([f"{scenario} {loop}", controller, *("n/a" if c is None else f"{c:.4g}" for c in cells)])
-    pid_parts = []
-    for scenario in rep.paper.studies.analysis.scenarios:
-        phrase = radius_phrase(rep, scenario, "pid") if any(
-            "pid" in rep.analysis.get((scenario, v), {}) for v in variants) else None
+    baseline = rep.paper.studies.analysis.baseline
+    base_parts = []
+    for scenario in rep.paper.studies.analysis.scenarios if baseline else []:
+        phrase = radius_phrase(rep, scenario, baseline) if any(
+            baseline in rep.analysis.get((scenario, v), {}) for v in variants) else None
         if phrase:
-            pid_parts.append(f"`{scenario}`: {phrase}")
+            base_parts.append(f"`{scenario}`: {phrase}")
     lines = [
         f"## {number}. Why the verdicts come out as they do",
         "",
@@ -358,8 +359,8 @@ def section_why(rep: Reproduction, number: int) -> list[str]:
         "",
         *(sentence + "\n" for sentence in summary_sentences(rep)),
     ]
-    if pid_parts:
-        lines += ["The classical PID on the same scenarios, for comparison: " + "; ".join(pid_parts) + ".", ""]
+    if base_parts:
+        lines += [f"`{baseline}` on the same scenarios, for comparison: " + "; ".join(base_parts) + ".", ""]
     return lines
 
 
@@ -406,12 +407,10 @@ def section_periods(rep: Reproduction, figures: dict[str, str], number: int) -> 
 
 
 def findings(rep: Reproduction) -> list[str]:
-    """Counts that frame the verdicts: how often each EC-PIDUNN controller diverged at the
-    scenarios' seeds and over the seeds."""
+    """Counts that frame the verdicts: how often each controller a claim is about
+    diverged at the scenarios' seeds and over the seeds."""
     lines = []
-    for controller in rep.controllers:
-        if rep.kind(controller) != "ecpidunn":
-            continue
+    for controller in dict.fromkeys(t.controller for t in rep.paper.claims.targets):
         mine = [r for (s, p, c), r in rep.records.items() if c == controller and p in rep.paper.plants]
         diverged = [r for r in mine if r.diverged]
         text = f"- `{controller}` diverged in {len(diverged)} of {len(mine)} scenario runs at their seed"

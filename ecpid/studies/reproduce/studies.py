@@ -82,10 +82,12 @@ class Robustness(_Strict):
 
 
 class Analysis(_Strict):
-    """The linear analysis of ``scenarios`` on each variant (name -> ``label`` and overrides)."""
+    """The linear analysis of ``scenarios`` on each variant (name -> ``label`` and
+    overrides); ``baseline``: the controller the Why section quotes for comparison."""
 
     scenarios: Names
     variants: dict[StrictStr, dict[StrictStr, Any]]
+    baseline: StrictStr | None = None
 
 
 class Figure(_Strict):
