@@ -7,9 +7,10 @@ The Python API is what the ``ecpid`` command runs::
     res = ecpid.run(sc, controllers=["pid", "ecpidunn_ref"], seed=0)
     res.metrics["pid"]["pan"]["overshoot_pct"]
 
-``sweep``, ``tune`` and ``reproduce`` take typed keyword options likewise; ``make_env``
-and ``make_dm_env`` give any scenario as a Gymnasium or dm_env environment, and the
-shipped ones are the Gymnasium ids ``ecpid/<scenario>-v0``.
+``sweep``, ``tune``, ``audit`` (claims judged over seeds) and ``reproduce`` take typed
+keyword options likewise; ``make_env`` and ``make_dm_env`` give any scenario as a
+Gymnasium or dm_env environment, and the shipped ones are the Gymnasium ids
+``ecpid/<scenario>-v0``.
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ from ecpid.resources import __version__
 #: (``ecpid.testing.plugin``), loaded at every pytest start where ecpid is installed,
 #: must cost nothing until it is asked for.
 _API = {
+    "AuditResult": ("ecpid.studies.audit.result", "AuditResult"),
+    "audit": ("ecpid.studies.audit.plan", "audit"),
     "ControllerRun": ("ecpid.sim.results", "ControllerRun"),
     "LoopTrace": ("ecpid.sim.results", "LoopTrace"),
     "ScenarioResult": ("ecpid.sim.results", "ScenarioResult"),
@@ -49,6 +52,8 @@ if TYPE_CHECKING:  # what the names are, for type checkers and editors
     from ecpid.sim.results import ControllerRun, LoopTrace, ScenarioResult
     from ecpid.sim.scenario import load_scenario
     from ecpid.sim.schema import Scenario
+    from ecpid.studies.audit.plan import audit
+    from ecpid.studies.audit.result import AuditResult
     from ecpid.studies.reproduce.plan import reproduce
     from ecpid.studies.sweep import SweepResult, sweep
     from ecpid.studies.tune.study import TuneResult, tune
@@ -68,9 +73,9 @@ def __dir__() -> list[str]:
     return sorted({*globals(), *_API})
 
 
-__all__ = ["ConfigError", "ControllerRun", "LoopTrace", "Scenario", "ScenarioResult", "SweepResult",
-           "TuneResult", "__version__", "load_scenario", "make_dm_env", "make_env", "reproduce", "run", "sweep",
-           "tune"]
+__all__ = ["AuditResult", "ConfigError", "ControllerRun", "LoopTrace", "Scenario", "ScenarioResult", "SweepResult",
+           "TuneResult", "__version__", "audit", "load_scenario", "make_dm_env", "make_env", "reproduce", "run",
+           "sweep", "tune"]
 
 # The shipped scenarios' Gymnasium ids, registered when Gymnasium is imported (or now, if it is).
 _registration.install()

@@ -10,9 +10,9 @@ import sys
 
 def commands() -> tuple:
     """The command modules, in help order."""
-    from ecpid.cli import analyze, check, reproduce, run, scenarios, sweep, tune, view
+    from ecpid.cli import analyze, audit, check, reproduce, run, scenarios, sweep, tune, view
 
-    return (scenarios, run, check, sweep, view, reproduce, tune, analyze)
+    return (scenarios, run, check, sweep, view, audit, reproduce, tune, analyze)
 
 
 def main(argv: list[str] | None = None) -> int:

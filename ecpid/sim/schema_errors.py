@@ -13,9 +13,11 @@ from ecpid.sim.profiles import SIGNAL_TYPES
 from ecpid.sim.schema import PROVENANCE, Scenario
 
 def config_error(error: ValidationError, source: str, root: type[BaseModel] = Scenario) -> ConfigError:
-    """The first problem of ``error`` (raised validating ``root``, a Scenario unless
-    told) as one line naming the key path, with the allowed keys or values."""
-    first = error.errors()[0]
+    """The first error of ``error`` as a one-line ConfigError naming the key path in
+    ``source``; ``root`` is the model validated (for the allowed keys of a table)."""
+    errors = error.errors()
+    # An unknown key first: a misspelt key also makes the key it meant "missing".
+    first = next((e for e in errors if e["type"] == "extra_forbidden"), errors[0])
     loc = [str(part) for part in first["loc"]]
     kind = first["type"]
     if kind == "extra_forbidden":
@@ -60,7 +62,7 @@ def _strip_tags(loc: list[str]) -> list[str]:
     return out
 
 
-def _allowed_keys(loc: list[str], root: type[BaseModel] = Scenario) -> set[str]:
+def _allowed_keys(loc: list[str], root: type[BaseModel]) -> set[str]:
     """Field names of the model found at ``loc`` in the ``root`` schema (best effort)."""
     node: Any = root
     for part in loc:

@@ -23,7 +23,8 @@ EXAMPLE = str(Path(__file__).resolve().parents[2] / "examples" / "two_link_arm" 
 NOT_ON_A_USER_SCENARIO = {"scenarios", "reproduce"}
 #: Each command here (its ``ecpid.cli`` module) and the test that runs it on the arm.
 TESTED = {"run": "test_run_then_view_checks_the_recording", "view": "test_run_then_view_checks_the_recording",
-          "check": "test_check", "sweep": "test_sweep", "tune": "test_tune", "analyze": "test_analyze"}
+          "check": "test_check", "sweep": "test_sweep", "tune": "test_tune", "analyze": "test_analyze",
+          "audit": "test_audit"}
 #: The environment interfaces of the API (``ecpid.make_*``) and the test that builds them on the arm.
 INTERFACES = {"make_env": "test_environments", "make_dm_env": "test_environments"}
 
@@ -112,6 +113,34 @@ def test_analyze(tmp_path, capsys):
     assert code == 0 and "left out" not in out and "no model" in out
     code, _, err = ecpid(capsys, "analyze", EXAMPLE, "--plant", "ideal", "--out", tmp_path)
     assert code == 2 and len(err.strip().splitlines()) == 1 and "ideal twin exists" in err
+
+
+def test_audit(tmp_path, capsys):
+    """A claim about the user's controller on the user's model, judged over 3 seeds of a
+    2 s run (the elbow steps at 1.5 s; each seed draws the forearm's mass)."""
+    claims = tmp_path / "claims.toml"
+    claims.write_text(f"""
+name = "arm_quick"
+seeds = 3
+alpha = 0.2
+[plants]
+mujoco = {{ plant = "mujoco", duration = 2.0 }}
+[[claims]]
+id = "elbow-rises"
+statement = "the lead-lag's elbow rises faster than the fair PID's"
+scenario = "{EXAMPLE}"
+controller = "leadlag"
+loops = ["elbow"]
+rule = {{ metric = "rise_time", better_than = "pid" }}
+""")
+    code, out, _ = ecpid(capsys, "audit", claims, "--out", tmp_path / "audit", "--quiet")
+    assert code == 0, out
+    doc = json.loads((tmp_path / "audit" / "arm_quick" / "verdicts.json").read_text())
+    (claim,) = doc["claims"]
+    elbow = claim["plants"]["mujoco"]["loops"]["elbow"]
+    # Faster on all 3 seeds (measured 0.057 s against 0.115 s at seed 0): one-sided p = 2^-3.
+    assert claim["verdict"] == "holds" and elbow["n"] == 3 and elbow["p_value"] == pytest.approx(0.125)
+    assert (tmp_path / "audit" / "arm_quick" / "report.md").is_file()
 
 
 def test_environments():
