@@ -28,7 +28,7 @@ from ecpid.files import output_folder, write_json, write_parquet
 from ecpid.resources import __version__, mujoco_version, source_digest
 from ecpid.sim.loading import override_texts, toml_value
 from ecpid.sim.results import ControllerRun, ScenarioResult
-from ecpid.experiment.runner import run_batch, run_scenario, select_controllers
+from ecpid.experiment.runner import run_batch, run_scenario, select_controllers, with_seed
 from ecpid.sim.scenario import load_scenario
 from ecpid.studies.backends import BACKENDS, Lost, default_jobs, import_ray, open_backend
 from ecpid.text import progress_bar
@@ -138,27 +138,29 @@ def plan_sweep(
             raise ConfigError(f"{key}: no values to sweep", argument="grid")
     keys = list(grid)
     seed_list = list(seeds) if seeds is not None else [None]
-    points = []  # (point overrides, swept values, seed)
+    points = []  # (point overrides, swept values)
     for point in itertools.product(*(range(len(grid[k])) for k in keys)):
         point_overrides = [f"{k}={toml_value(grid[k][i])}" for k, i in zip(keys, point)]
-        values = tuple((k, grid[k][i]) for k, i in zip(keys, point) if k != "seed")
-        points += [(point_overrides, values, seed) for seed in seed_list]
-    requests = [(str(scenario), [*base, *point_overrides, *([f"seed={seed}"] if seed is not None else [])],
-                 list(overlays or []), None if controllers is None else list(controllers))
-                for point_overrides, _, seed in points]
+        points.append((point_overrides, tuple((k, grid[k][i]) for k, i in zip(keys, point) if k != "seed")))
+    # A point is validated once: what validation checks does not depend on the seed, and
+    # each seed is then the point with its seed set as ``--seed`` sets it.
+    requests = [(str(scenario), [*base, *point_overrides], list(overlays or []),
+                 None if controllers is None else list(controllers)) for point_overrides, _ in points]
 
     bar = progress_bar(len(points), "validating", unit="point", delay=0.5, enabled=progress)
     tasks: list[Task] = []
     try:
-        for (point_overrides, values, seed), (loaded, names) in zip(points, mapper(load_point, requests)):
+        for (point_overrides, values), (loaded, names) in zip(points, mapper(load_point, requests)):
             if loaded is None:
                 message, source, key, argument = names
-                where = " ".join([*point_overrides, *([f"seed={seed}"] if seed is not None else [])])
+                where = " ".join(point_overrides)
                 raise ConfigError(f"{message} (sweep point {where})" if where else message,
                                   source=source, key=key, argument=argument)
-            for name in names:
-                config = run_config(loaded, name)
-                tasks.append(Task(len(tasks), run_hash(config), values, loaded.seed, name, loaded, config))
+            for seed in seed_list:
+                seeded = loaded if seed is None else with_seed(loaded, int(seed))
+                for name in names:
+                    config = run_config(seeded, name)
+                    tasks.append(Task(len(tasks), run_hash(config), values, seeded.seed, name, seeded, config))
             bar.update(1)
     finally:
         bar.close()
