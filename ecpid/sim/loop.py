@@ -20,9 +20,12 @@ non-finite command; the plant became unstable or insane) stops there; the others
 
 from __future__ import annotations
 
+import contextlib
 import math
+import signal
+import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -398,13 +401,18 @@ class ClosedLoop:
 
     def run(self) -> None:
         """Every step until each run has finished or stopped (the controllers decide every
-        loop); a KeyboardInterrupt passes through with the traces kept."""
+        loop); a KeyboardInterrupt passes through with the traces kept. A Ctrl-C (SIGINT
+        with Python's default handler, in the main thread) stops at the end of the step in
+        progress, so runs in lockstep stop at the same step; a second one stops at once."""
         try:
-            while not self.done:
-                self.observe()
-                self.decide()
-                self.act()
-                self.advance()
+            with _ctrl_c_at_step_end() as stop:
+                while not self.done:
+                    if stop.requested:
+                        raise KeyboardInterrupt
+                    self.observe()
+                    self.decide()
+                    self.act()
+                    self.advance()
         finally:
             self.finish()
 
@@ -453,6 +461,34 @@ class ClosedLoop:
     def _drop(self, b: int) -> None:
         self._live[b] = False
         self.active = [r for r in self.active if r != b]
+
+
+class _StopRequest:
+    requested = False
+
+
+@contextlib.contextmanager
+def _ctrl_c_at_step_end() -> Iterator[_StopRequest]:
+    """While active, the first SIGINT only sets ``requested`` (the loop raises
+    KeyboardInterrupt between steps); a second raises at once. A handler someone else
+    installed, or a thread other than the main one, is left alone (``requested`` stays
+    False and a KeyboardInterrupt comes as usual)."""
+    stop = _StopRequest()
+    if threading.current_thread() is not threading.main_thread() \
+            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        yield stop
+        return
+
+    def handler(signum, frame):
+        if stop.requested:
+            signal.default_int_handler(signum, frame)
+        stop.requested = True
+
+    signal.signal(signal.SIGINT, handler)
+    try:
+        yield stop
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def _diverge(run: ControllerRun, k: int, reason: str) -> None:
