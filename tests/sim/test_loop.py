@@ -1,4 +1,7 @@
-"""ecpid.sim.loop: many runs in lockstep give each run the numbers it has alone, bit for bit."""
+"""ecpid.sim.loop: many runs in lockstep give each run the numbers it has alone, bit for bit;
+what a controller sees and what the actuators get, on a scripted plant."""
+
+import math
 
 import numpy as np
 import pytest
@@ -71,3 +74,189 @@ def test_the_runner_is_a_batch_of_the_scenarios_controllers(mixed):
     for name, run in result.runs.items():
         alone = run_batch([(scenario, name)])[0].runs[name]
         assert _bits(run) == _bits(alone), name
+
+
+# -- the loop's quantities, on a scripted plant ------------------------------------------
+# A plant whose signals follow a script and that keeps the controls of every step: what a
+# controller saw and what the actuators got can be compared with the script exactly.
+
+N = 20  # control steps of the scripted runs (0.2 s at 100 Hz)
+
+
+class Scripted:
+    """The pan-tilt plant's protocol, scripted: ``pan``/``tilt`` read ``script[signal][k]``
+    at step k; ``controls[k]`` are the controls held over step k; ``unstable_at``: the
+    step after which it reports itself unstable."""
+
+    RANGES = {"pan_torque": (-2.0, 2.0), "tilt_torque": (-1.0, 3.0)}
+
+    def __init__(self, unstable_at=None):
+        k = np.arange(N + 1)
+        self.script = {"pan": 1.0 + 0.01 * k + 0.001 * k * k, "tilt": -0.5 + 0.02 * k}
+        self.unstable_at = unstable_at
+        self.ctrl = np.zeros(2)
+        self.xfrc_applied, self.qfrc_applied, self.wind = np.zeros((2, 6)), np.zeros(2), np.zeros(3)
+        self.qpos, self.mocap_pos = np.zeros(2), np.zeros((0, 3))
+        self.k, self.controls, self.resets = 0, [], []
+
+    def reset(self, **initial):
+        self.k, self.controls = 0, []
+        self.resets.append(initial)
+
+    def actuator_range(self, name):
+        return self.RANGES[name]
+
+    def actuator_index(self, name):
+        return list(self.RANGES).index(name)
+
+    def reader(self, signal):
+        return lambda: float(self.script[signal][self.k])
+
+    def step(self, nsub):
+        self.controls.append(self.ctrl.copy())
+        self.k += 1
+
+    def unstable(self):
+        return "scripted instability" if self.k == self.unstable_at else None
+
+    def insane(self):
+        return None
+
+    @property
+    def time(self):
+        return 0.01 * self.k
+
+    def clear_loads(self):
+        self.xfrc_applied[:] = 0.0
+
+    def body_rotation(self, index):
+        return np.eye(3)
+
+
+class Recorder:
+    """A user's controller that keeps what it was given and answers ``commands[k]``."""
+
+    signal_names = ("seen",)
+
+    def __init__(self, commands=None):
+        self.commands = np.zeros(N) if commands is None else np.asarray(commands, dtype=float)
+        self.seen, self.setpoints, self.signals = [], [], np.zeros(1)
+
+    def set_actuator_limits(self, low, high):
+        self.limits = (low, high)
+
+    def update(self, setpoint, measurement):
+        self.seen.append(measurement)
+        self.setpoints.append(setpoint)
+        self.signals[0] = measurement
+        return float(self.commands[len(self.seen) - 1])
+
+    def reset(self):
+        self.seen, self.setpoints = [], []
+
+
+def _scripted(short_scenario, disturbances="[]", overrides=(), commands=(None, None), unstable_at=None):
+    from ecpid.sim.loop import ClosedLoop, RunSetup
+    from ecpid.sim.plan import Plan
+
+    s = short_scenario(duration=N * 0.01, overrides=[f"disturbances={disturbances}", *overrides])
+    plant = Scripted(unstable_at)
+    controllers = [Recorder(c) for c in commands]
+    loop = ClosedLoop([RunSetup("scripted", s, plant, Plan(s, plant), controllers)])
+    loop.run()
+    return loop, plant, controllers
+
+
+def test_a_sensor_delay_of_five_steps_shows_the_controller_the_measurement_of_five_steps_ago(short_scenario):
+    loop, plant, (pan, tilt) = _scripted(short_scenario, "[{type='sensor_delay', loop='pan', steps=5}]")
+    script = plant.script
+    # Step k: the first measurement until k = 5, then the one of step k - 5; tilt undelayed.
+    assert pan.seen == [script["pan"][max(k - 5, 0)] for k in range(N)]
+    assert tilt.seen == [script["tilt"][k] for k in range(N)]
+    trace = loop.runs[0].loops["pan"]
+    np.testing.assert_array_equal(trace.measured, script["pan"][:N])  # the trace keeps the plant's
+    np.testing.assert_array_equal(trace.error, trace.setpoint - script["pan"][:N])
+    np.testing.assert_array_equal(trace.internals[:, 0], pan.seen)
+    # Two delays of one loop add up.
+    _, _, (pan, _) = _scripted(short_scenario, "[{type='sensor_delay', loop='pan', steps=2}, "
+                                               "{type='sensor_delay', loop='pan', steps=1}]")
+    assert pan.seen == [script["pan"][max(k - 3, 0)] for k in range(N)]
+
+
+def test_an_actuator_delay_holds_zero_then_applies_the_command_of_steps_ago(short_scenario):
+    commands = 0.1 * np.arange(1, N + 1)
+    loop, plant, _ = _scripted(short_scenario, "[{type='actuator_delay', loop='tilt', steps=3}]",
+                               commands=(-commands, commands))
+    applied = np.array(plant.controls)
+    np.testing.assert_array_equal(applied[:, 0], np.clip(-commands, -2.0, 2.0))  # pan: at once
+    np.testing.assert_array_equal(applied[:, 1], np.clip([0.0] * 3 + list(commands[:-3]), -1.0, 3.0))
+    tilt = loop.runs[0].loops["tilt"]
+    np.testing.assert_array_equal(tilt.command, commands)
+    np.testing.assert_array_equal(tilt.applied, applied[:, 1])
+
+
+def test_offsets_and_noise_are_added_before_saturation_at_the_loops_limits(short_scenario):
+    commands = np.linspace(-3.0, 3.0, N)
+    loop, plant, (pan, tilt) = _scripted(
+        short_scenario, "[{type='actuator_offset', loop='pan', signal={type='constant', value=0.5}}, "
+                        "{type='actuator_noise', loop='tilt', std=0.2}, {type='sensor_noise', loop='tilt', std=0.1}]",
+        overrides=["loops.pan.limits=[-1.5, 4.0]"], commands=(commands, commands))
+    plan = loop.setups[0].plan
+    applied = np.array(plant.controls)
+    # pan's range: the actuator's (-2, 2) narrowed by the loop's limits (-1.5, 4).
+    assert loop.runs[0].loops["pan"].limits == (-1.5, 2.0) and pan.limits == (-1.5, 2.0)
+    np.testing.assert_array_equal(applied[:, 0], np.clip(commands + 0.5, -1.5, 2.0))
+    np.testing.assert_array_equal(applied[:, 1], np.clip(commands + plan.actuator_add[1], -1.0, 3.0))
+    assert np.any(applied[:, 0] == -1.5) and np.any(applied[:, 0] == 2.0)  # both limits reached
+    assert np.all(plan.actuator_add[1] != 0.0) and np.all(plan.sensor_add[1] != 0.0)
+    # The sensor noise is what the controller sees, not what the trace measured.
+    np.testing.assert_array_equal(tilt.seen, plant.script["tilt"][:N] + plan.sensor_add[1])
+    np.testing.assert_array_equal(loop.runs[0].loops["tilt"].measured, plant.script["tilt"][:N])
+    np.testing.assert_array_equal(loop.runs[0].loops["tilt"].applied, applied[:, 1])
+
+
+def test_an_angle_loop_pursues_the_setpoints_branch_nearest_the_measurement(short_scenario):
+    # pan reads 1.0 .. 1.76 rad; its setpoint 1 + 2 pi (then 0.4 - 4 pi from 0.1 s) is, on
+    # the nearest branch, 1 rad (0.4 rad): the error is wrapped to (-pi, pi].
+    setpoint = "loops.pan.setpoint={type='steps', initial=7.283185307179586, times=[0.1], values=[-12.166370614359172]}"
+    loop, plant, (pan, _) = _scripted(short_scenario, overrides=["loops.pan.angle=true", setpoint])
+    y = plant.script["pan"][:N]
+    planned = np.where(np.arange(N) < 10, 1.0, 0.4)
+    trace = loop.runs[0].loops["pan"]
+    np.testing.assert_allclose(trace.error, planned - y, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(trace.setpoint, planned, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(pan.setpoints, planned, rtol=0, atol=1e-12)
+    # Beyond pi the short way round is the other way: 1 + 2 pi - 3.5 is pi - 2.5 from 1 + 2pi.
+    far = "loops.pan.setpoint={type='constant', value=-2.5}"
+    loop, plant, (pan, _) = _scripted(short_scenario, overrides=["loops.pan.angle=true", far])
+    error = loop.runs[0].loops["pan"].error
+    np.testing.assert_allclose(error, -2.5 + 2 * math.pi - y, rtol=0, atol=1e-12)
+    assert np.all((error > -math.pi) & (error <= math.pi))
+
+
+def test_a_run_whose_controller_gives_nan_stops_there_and_its_batch_goes_on(short_scenario):
+    from ecpid.sim.loop import ClosedLoop, RunSetup
+    from ecpid.sim.plan import Plan
+
+    s = short_scenario(duration=N * 0.01)
+    bad = np.zeros(N)
+    bad[7] = np.nan
+    plants = [Scripted(), Scripted()]
+    pans = [Recorder(bad), Recorder()]
+    setups = [RunSetup(f"r{b}", s, plants[b], Plan(s, plants[b]), [pans[b], Recorder()]) for b in range(2)]
+    loop = ClosedLoop(setups)
+    loop.run()
+    broken, fine = loop.runs
+    assert broken.diverged and broken.diverged_at == pytest.approx(0.07) and broken.steps_done == 8
+    assert "loop 'pan': controller output is not finite (nan)" in broken.reason
+    assert len(plants[0].controls) == 7 and len(pans[0].seen) == 8  # step 7 is decided, never applied
+    assert np.isnan(broken.loops["pan"].applied[7]) and np.isnan(broken.loops["tilt"].measured[7])
+    assert np.all(np.isnan(broken.loops["pan"].measured[8:]))
+    assert not fine.diverged and fine.steps_done == N and len(plants[1].controls) == N
+    # A plant found unstable after step 11 stops its run at t_12: the rows through that
+    # instant are the run's (as a controller's failure at step 7 keeps rows 0-7), row 12 empty.
+    loop, plant, _ = _scripted(short_scenario, unstable_at=12)
+    run = loop.runs[0]
+    assert run.diverged and run.reason == "scripted instability" and run.steps_done == 13
+    assert run.diverged_at == pytest.approx(0.12) and len(plant.controls) == 12
+    assert not np.isnan(run.loops["pan"].applied[11]) and np.all(np.isnan(run.loops["pan"].measured[12:]))
