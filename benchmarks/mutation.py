@@ -139,11 +139,14 @@ def _equivalents() -> dict[tuple[str, str, str], str]:
     for number, line in enumerate(EQUIVALENT.read_text().splitlines(), 1):
         if not line.strip() or line.startswith("#"):
             continue
-        fields = [f.strip() for f in line.split(" | ")]
-        if len(fields) != 4:
+        # The mutation may hold " | " (numpy's or): the function is the second field, the
+        # reason the last.
+        fields = line.split(" | ", 2)
+        if len(fields) != 3 or " | " not in fields[2]:
             raise SystemExit(f"{EQUIVALENT.name}:{number}: want 'module:line | function | mutation | why', "
                              f"got {line!r}")
-        where, function, mutation, why = fields
+        where, function = fields[0].strip(), fields[1].strip()
+        mutation, why = (f.strip() for f in fields[2].rsplit(" | ", 1))
         entries[(where.rpartition(":")[0], function, mutation)] = why
     return entries
 
@@ -174,6 +177,7 @@ def report() -> int:
     used = set()
     unexplained = []
     rows = []
+    complete = set()  # modules whose every mutant has a verdict
     for path in sorted(walk_mutatable_files()):
         data = SourceFileMutationData(path=path)
         data.load()
@@ -197,6 +201,8 @@ def report() -> int:
             else:
                 counts[status] += 1
         rows.append((str(path), counts))
+        if not counts["not checked"]:
+            complete.add(str(path))
     columns = ("killed", "survived", "equivalent", "timeout", "no tests", "not checked")
     print(f"{'module':34s}" + "".join(f"{c:>12s}" for c in columns))
     for path, counts in rows:
@@ -210,8 +216,7 @@ def report() -> int:
         print(f"\n{len(unexplained)} survivors not listed in {EQUIVALENT.relative_to(ROOT)} "
               "(module:line | function | mutation   [mutmut name]):")
         print("\n".join(unexplained))
-    checked = {str(p) for p, _ in rows}
-    stale = [k for k in equivalents if k not in used and k[0] in checked]
+    stale = [k for k in equivalents if k not in used and k[0] in complete]
     if stale:
         print(f"\n{len(stale)} listed equivalents match no surviving mutant (stale entries):")
         print("\n".join(" | ".join(k) for k in stale))

@@ -253,10 +253,120 @@ def test_a_run_whose_controller_gives_nan_stops_there_and_its_batch_goes_on(shor
     assert np.isnan(broken.loops["pan"].applied[7]) and np.isnan(broken.loops["tilt"].measured[7])
     assert np.all(np.isnan(broken.loops["pan"].measured[8:]))
     assert not fine.diverged and fine.steps_done == N and len(plants[1].controls) == N
-    # A plant found unstable after step 11 stops its run at t_12: the rows through that
-    # instant are the run's (as a controller's failure at step 7 keeps rows 0-7), row 12 empty.
-    loop, plant, _ = _scripted(short_scenario, unstable_at=12)
-    run = loop.runs[0]
+    # Only the stopped run's lanes lose their internals, and only of the loops after pan.
+    internals = {(b, l): broken_or_fine.loops[l].internals[:, 0] for b, broken_or_fine in enumerate(loop.runs)
+                 for l in ("pan", "tilt")}
+    assert internals[0, "pan"][7] == pans[0].seen[7] and np.isnan(internals[0, "tilt"][7])
+    assert not np.isnan(internals[1, "pan"][7]) and not np.isnan(internals[1, "tilt"][7])
+    assert np.all(np.isnan(internals[0, "pan"][8:])) and not np.isnan(internals[1, "pan"]).any()
+
+
+def test_a_plant_found_unstable_stops_its_run_at_the_instant_after_its_step(short_scenario):
+    from ecpid.sim.loop import ClosedLoop, RunSetup
+    from ecpid.sim.plan import Plan
+
+    # Run 0's plant is unstable after step 11, at t_12: the rows through that instant are the
+    # run's (as a controller's failure at step 7 keeps rows 0-7), row 12 and later are empty
+    # although the batch goes on; run 1 runs to the end.
+    s = short_scenario(duration=N * 0.01)
+    plants = [Scripted(unstable_at=12), Scripted()]
+    loop = ClosedLoop([RunSetup(f"r{b}", s, plants[b], Plan(s, plants[b]), [Recorder(), Recorder()])
+                       for b in range(2)])
+    loop.run()
+    run, other = loop.runs
     assert run.diverged and run.reason == "scripted instability" and run.steps_done == 13
-    assert run.diverged_at == pytest.approx(0.12) and len(plant.controls) == 12
-    assert not np.isnan(run.loops["pan"].applied[11]) and np.all(np.isnan(run.loops["pan"].measured[12:]))
+    assert run.diverged_at == pytest.approx(0.12) and len(plants[0].controls) == 12
+    for name in ("pan", "tilt"):
+        trace = run.loops[name]
+        assert not np.isnan(trace.applied[11]) and not np.isnan(trace.internals[11]).any()
+        for series in (trace.setpoint, trace.measured, trace.error, trace.command, trace.applied):
+            assert np.all(np.isnan(series[12:]))
+        assert np.all(np.isnan(trace.internals[12:]))
+    assert not other.diverged and other.steps_done == N and len(plants[1].controls) == N
+
+
+def test_a_run_of_one_or_two_steps_says_when_it_diverged(short_scenario):
+    from ecpid.sim.loop import ClosedLoop, RunSetup
+    from ecpid.sim.plan import Plan
+
+    for steps, bad_step in ((1, 0), (2, 1)):
+        commands = np.zeros(N)
+        commands[bad_step] = np.inf
+        s = short_scenario(duration=steps * 0.01)
+        plant = Scripted()
+        loop = ClosedLoop([RunSetup("r", s, plant, Plan(s, plant), [Recorder(commands), Recorder()])])
+        loop.run()
+        run = loop.runs[0]
+        assert run.diverged and run.diverged_at == pytest.approx(0.01 * bad_step) and run.steps_done == steps
+
+
+def test_runs_of_one_batch_share_their_loops_and_control_grid(short_scenario):
+    from ecpid.sim.loop import ClosedLoop, RunSetup
+    from ecpid.sim.plan import Plan
+
+    base = short_scenario(duration=N * 0.01)
+    others = {
+        "loops": short_scenario(duration=N * 0.01, overrides=["loops={pan=" + (
+            "{measure='pan', actuator='pan_torque', setpoint={type='constant', value=0.0}, "
+            "gains={kp=1.0, ki=0.0, kd=0.0}}}")]),
+        "duration": short_scenario(duration=(N + 1) * 0.01),
+        "timestep": short_scenario(duration=N * 0.01, overrides=["physics.timestep=0.0025"]),
+        "period": short_scenario(duration=N * 0.02, overrides=["physics.control_period=0.02"]),
+    }
+    assert others["timestep"].control_substeps != base.control_substeps
+    for why, other in others.items():
+        setups = [RunSetup(f"r{b}", s, Scripted(), Plan(s, Scripted()), [Recorder()] * len(s.loops))
+                  for b, s in enumerate((base, other))]
+        with pytest.raises(ValueError, match="has another control grid or other loops: runs of one batch share both"):
+            ClosedLoop(setups)
+
+
+def test_progress_counts_every_step_of_every_run_once_and_the_wall_time_is_shared(short_scenario):
+    import time
+
+    from ecpid.sim.loop import ClosedLoop, RunSetup
+    from ecpid.sim.plan import Plan
+
+    s = short_scenario(duration=N * 0.01)
+    bad = np.zeros(N)
+    bad[4] = np.nan
+    reports = []
+    setups = [RunSetup(f"r{b}", s, Scripted(), Plan(s, Scripted()), [Recorder(c), Recorder()])
+              for b, c in enumerate((bad, None, None))]
+    loop = ClosedLoop(setups, progress=reports.append)
+    assert loop.wall_time_s == 0.0
+    start = time.perf_counter()
+    loop.run()
+    elapsed = time.perf_counter() - start
+    # One report a step (20 steps: every step) of the runs still live, then the rest of the
+    # batch's share: 3 runs x 20 steps in all, though one stopped at step 4.
+    assert reports[:4] == [3, 3, 3, 3] and reports[4] == 2 and sum(reports) == 3 * N
+    assert 0.0 < loop.wall_time_s <= elapsed
+    assert all(run.wall_time_s == pytest.approx(loop.wall_time_s / 3) for run in loop.runs)
+    loop.finish()  # a second finish reports nothing more
+    assert sum(reports) == 3 * N and reports[-1] == 0
+    # A loop finished before its first step took no time.
+    idle = ClosedLoop([RunSetup("r", s, Scripted(), Plan(s, Scripted()), [Recorder(), Recorder()])])
+    idle.finish()
+    assert idle.wall_time_s == 0.0 and idle.runs[0].wall_time_s == 0.0
+
+
+def test_frames_capture_the_state_at_every_control_step_and_the_state_the_run_ended_in(short_scenario):
+    from ecpid.sim.loop import ClosedLoop, RunSetup
+    from ecpid.sim.plan import Plan
+    from ecpid.sim.results import Frames
+
+    s = short_scenario(duration=N * 0.01)
+    nsub = s.control_substeps
+    for capacity, every in ((N + 1, 1), (N, 1), (N // 2 + 1, 2)):
+        plant = Scripted()
+        frames = Frames(time=np.full(capacity, np.nan), qpos=np.zeros((capacity, 2)), mocap_pos=np.zeros((capacity, 0, 3)),
+                        substeps=nsub, every=every)
+        loop = ClosedLoop([RunSetup("r", s, plant, Plan(s, plant), [Recorder(), Recorder()], frames)])
+        loop.run()
+        captured = N // every
+        np.testing.assert_allclose(frames.time[:captured], 0.01 * every * np.arange(captured))
+        assert frames.count == min(captured + 1, capacity)
+        if capacity > captured:  # room for the state the run ended in
+            assert frames.time[captured] == pytest.approx(0.01 * N)
+        assert len(plant.controls) == N

@@ -78,5 +78,5 @@ def test_gaussian_noise_has_its_mean_and_standard_deviation_and_needs_a_generato
     assert abs(values.mean() - 1.5) < 4 * 0.2 / math.sqrt(20000)
     assert abs(values.std() - 0.2) < 4 * 0.2 / math.sqrt(2 * 20000)
     np.testing.assert_array_equal(values, 1.5 + 0.2 * np.random.default_rng(0).standard_normal(20000))
-    with pytest.raises(ValueError, match="random generator"):
+    with pytest.raises(ValueError, match="^a gaussian signal needs a random generator$"):
         noise.sample(T)
