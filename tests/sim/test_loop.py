@@ -90,8 +90,9 @@ class Scripted:
 
     RANGES = {"pan_torque": (-2.0, 2.0), "tilt_torque": (-1.0, 3.0)}
 
-    def __init__(self, unstable_at=None):
-        k = np.arange(N + 1)
+    def __init__(self, unstable_at=None, steps=N, interrupt_at=None):
+        k = np.arange(steps + 1)
+        self.interrupt_at = interrupt_at
         self.script = {"pan": 1.0 + 0.01 * k + 0.001 * k * k, "tilt": -0.5 + 0.02 * k}
         self.unstable_at = unstable_at
         self.ctrl = np.zeros(2)
@@ -113,6 +114,8 @@ class Scripted:
         return lambda: float(self.script[signal][self.k])
 
     def step(self, nsub):
+        if self.k == self.interrupt_at:
+            raise KeyboardInterrupt
         self.controls.append(self.ctrl.copy())
         self.k += 1
 
@@ -370,3 +373,61 @@ def test_frames_capture_the_state_at_every_control_step_and_the_state_the_run_en
         if capacity > captured:  # room for the state the run ended in
             assert frames.time[captured] == pytest.approx(0.01 * N)
         assert len(plant.controls) == N
+
+
+def test_an_interrupted_batch_keeps_the_steps_each_run_completed(short_scenario):
+    from ecpid.sim.loop import ClosedLoop, RunSetup
+    from ecpid.sim.plan import Plan
+
+    # Ctrl-C in run 1's plant step 5: run 0 has completed step 5, run 1 only steps 0-4.
+    s = short_scenario(duration=N * 0.01)
+    plants = [Scripted(), Scripted(interrupt_at=5)]
+    loop = ClosedLoop([RunSetup(f"r{b}", s, plants[b], Plan(s, plants[b]), [Recorder(), Recorder()])
+                       for b in range(2)])
+    with pytest.raises(KeyboardInterrupt):
+        loop.run()
+    done, cut = loop.runs
+    assert (done.steps_done, cut.steps_done) == (6, 5) and not cut.diverged
+    assert not np.isnan(done.loops["pan"].measured[5]) and np.isnan(done.loops["pan"].measured[6])
+    trace = cut.loops["pan"]
+    assert not np.isnan(trace.measured[:5]).any() and not np.isnan(trace.applied[:5]).any()
+    assert np.all(np.isnan(trace.measured[5:])) and np.all(np.isnan(trace.applied[5:]))
+    assert np.all(np.isnan(trace.internals[5:]))
+
+
+def test_loops_the_caller_drives_take_its_commands_in_loop_then_run_order(short_scenario):
+    from ecpid.sim.loop import ClosedLoop, RunSetup
+    from ecpid.sim.plan import Plan
+
+    # pan is driven by the caller in both runs (an agent), tilt by each run's controller.
+    s = short_scenario(duration=N * 0.01)
+    plants = [Scripted(), Scripted()]
+    tilts = [Recorder(np.full(N, 0.5)), Recorder(np.full(N, -0.5))]
+    loop = ClosedLoop([RunSetup(f"r{b}", s, plants[b], Plan(s, plants[b]), [None, tilts[b]]) for b in range(2)])
+    assert list(loop.external) == [0, 1]  # flat (loop, run): pan of run 0, pan of run 1
+    while not loop.done:
+        loop.observe()
+        loop.decide(np.array([0.1 * loop.k, -0.1 * loop.k]))
+        loop.act()
+        loop.advance()
+    loop.finish()
+    for b, sign in enumerate((1.0, -1.0)):
+        applied = np.array(plants[b].controls)
+        np.testing.assert_allclose(applied[:, 0], np.clip(sign * 0.1 * np.arange(N), -2.0, 2.0), rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(applied[:, 1], np.full(N, sign * 0.5))
+        assert loop.runs[b].loops["pan"].internals.shape == (N, 0) and len(tilts[b].seen) == N
+
+
+@pytest.mark.parametrize("steps, every", [(300, 1), (400, 2)])
+def test_progress_is_reported_at_most_200_times_a_run_in_whole_steps(short_scenario, steps, every):
+    from ecpid.sim.loop import ClosedLoop, RunSetup
+    from ecpid.sim.plan import Plan
+
+    s = short_scenario(duration=steps * 0.01)
+    reports = []
+    plant = Scripted(steps=steps)
+    loop = ClosedLoop([RunSetup("r", s, plant, Plan(s, plant), [Recorder(np.zeros(steps)), Recorder(np.zeros(steps))])],
+                      progress=reports.append)
+    loop.run()
+    assert reports[:-1] == [every] * (steps // every) and reports[-1] == 0
+    assert all(isinstance(r, int) for r in reports)
