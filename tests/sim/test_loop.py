@@ -395,27 +395,29 @@ def test_an_interrupted_batch_keeps_the_steps_each_run_completed(short_scenario)
     assert np.all(np.isnan(trace.internals[5:]))
 
 
-def test_loops_the_caller_drives_take_its_commands_in_loop_then_run_order(short_scenario):
+def test_loops_the_caller_drives_take_its_commands_in_the_order_of_external(short_scenario):
     from ecpid.sim.loop import ClosedLoop, RunSetup
     from ecpid.sim.plan import Plan
 
-    # pan is driven by the caller in both runs (an agent), tilt by each run's controller.
+    # The caller (an agent) drives tilt in run 0 and pan in run 1; a controller the other.
     s = short_scenario(duration=N * 0.01)
     plants = [Scripted(), Scripted()]
-    tilts = [Recorder(np.full(N, 0.5)), Recorder(np.full(N, -0.5))]
-    loop = ClosedLoop([RunSetup(f"r{b}", s, plants[b], Plan(s, plants[b]), [None, tilts[b]]) for b in range(2)])
-    assert list(loop.external) == [0, 1]  # flat (loop, run): pan of run 0, pan of run 1
+    mine = [Recorder(np.full(N, 0.5)), Recorder(np.full(N, -0.5))]
+    loop = ClosedLoop([RunSetup("r0", s, plants[0], Plan(s, plants[0]), [mine[0], None]),
+                       RunSetup("r1", s, plants[1], Plan(s, plants[1]), [None, mine[1]])])
+    assert list(loop.external) == [2, 1]  # flat (loop, run): tilt of run 0, pan of run 1
     while not loop.done:
         loop.observe()
         loop.decide(np.array([0.1 * loop.k, -0.1 * loop.k]))
         loop.act()
         loop.advance()
     loop.finish()
-    for b, sign in enumerate((1.0, -1.0)):
-        applied = np.array(plants[b].controls)
-        np.testing.assert_allclose(applied[:, 0], np.clip(sign * 0.1 * np.arange(N), -2.0, 2.0), rtol=0, atol=1e-15)
-        np.testing.assert_array_equal(applied[:, 1], np.full(N, sign * 0.5))
-        assert loop.runs[b].loops["pan"].internals.shape == (N, 0) and len(tilts[b].seen) == N
+    run0, run1 = (np.array(p.controls) for p in plants)
+    np.testing.assert_array_equal(run0[:, 0], np.full(N, 0.5))
+    np.testing.assert_allclose(run0[:, 1], np.clip(0.1 * np.arange(N), -1.0, 3.0), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(run1[:, 0], np.clip(-0.1 * np.arange(N), -2.0, 2.0), rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(run1[:, 1], np.full(N, -0.5))
+    assert loop.runs[0].loops["tilt"].internals.shape == (N, 0) and len(mine[1].seen) == N
 
 
 @pytest.mark.parametrize("steps, every", [(300, 1), (400, 2)])
