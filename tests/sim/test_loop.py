@@ -96,9 +96,9 @@ class Scripted:
         self.script = {"pan": 1.0 + 0.01 * k + 0.001 * k * k, "tilt": -0.5 + 0.02 * k}
         self.unstable_at = unstable_at
         self.ctrl = np.zeros(2)
-        self.xfrc_applied, self.qfrc_applied, self.wind = np.zeros((2, 6)), np.zeros(2), np.zeros(3)
-        self.qpos, self.mocap_pos = np.zeros(2), np.zeros((0, 3))
-        self.k, self.controls, self.resets = 0, [], []
+        self.xfrc_applied, self.qfrc_applied, self.wind = np.zeros((5, 6)), np.zeros(2), np.zeros(3)
+        self.qpos, self.mocap_pos = np.zeros(2), np.array([[1.0, 2.0, 3.0]])
+        self.k, self.controls, self.resets, self.loads, self.targets = 0, [], [], [], []
 
     def reset(self, **initial):
         self.k, self.controls = 0, []
@@ -117,6 +117,7 @@ class Scripted:
         if self.k == self.interrupt_at:
             raise KeyboardInterrupt
         self.controls.append(self.ctrl.copy())
+        self.loads.append((self.xfrc_applied.copy(), self.qfrc_applied.copy(), self.wind.copy()))
         self.k += 1
 
     def unstable(self):
@@ -132,8 +133,22 @@ class Scripted:
     def clear_loads(self):
         self.xfrc_applied[:] = 0.0
 
+    BODIES = ("world", "base", "pan_link", "tilt_link", "target")
+    #: Every body's frame: turned 90 degrees about z (its x axis is the world's y).
+    ROTATION = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    target_depth = 10.0
+
     def body_rotation(self, index):
-        return np.eye(3)
+        return self.ROTATION
+
+    def body_index(self, name):
+        return self.BODIES.index(name)
+
+    def joint_dof(self, name):
+        return ("pan", "tilt").index(name)
+
+    def set_target(self, lateral, vertical):
+        self.targets.append((lateral, vertical))
 
 
 class Recorder:
@@ -363,13 +378,14 @@ def test_frames_capture_the_state_at_every_control_step_and_the_state_the_run_en
     nsub = s.control_substeps
     for capacity, every in ((N + 1, 1), (N, 1), (N // 2 + 1, 2)):
         plant = Scripted()
-        frames = Frames(time=np.full(capacity, np.nan), qpos=np.zeros((capacity, 2)), mocap_pos=np.zeros((capacity, 0, 3)),
+        frames = Frames(time=np.full(capacity, np.nan), qpos=np.zeros((capacity, 2)), mocap_pos=np.zeros((capacity, 1, 3)),
                         substeps=nsub, every=every)
         loop = ClosedLoop([RunSetup("r", s, plant, Plan(s, plant), [Recorder(), Recorder()], frames)])
         loop.run()
         captured = N // every
         np.testing.assert_allclose(frames.time[:captured], 0.01 * every * np.arange(captured))
         assert frames.count == min(captured + 1, capacity)
+        np.testing.assert_array_equal(frames.mocap_pos[:frames.count], [[[1.0, 2.0, 3.0]]] * frames.count)
         if capacity > captured:  # room for the state the run ended in
             assert frames.time[captured] == pytest.approx(0.01 * N)
         assert len(plant.controls) == N
@@ -418,6 +434,7 @@ def test_loops_the_caller_drives_take_its_commands_in_the_order_of_external(shor
     np.testing.assert_allclose(run1[:, 0], np.clip(-0.1 * np.arange(N), -2.0, 2.0), rtol=0, atol=1e-15)
     np.testing.assert_array_equal(run1[:, 1], np.full(N, -0.5))
     assert loop.runs[0].loops["tilt"].internals.shape == (N, 0) and len(mine[1].seen) == N
+    assert loop.runs[0].loops["tilt"].internals.dtype == np.float64
 
 
 @pytest.mark.parametrize("steps, every", [(300, 1), (400, 2)])
@@ -433,3 +450,125 @@ def test_progress_is_reported_at_most_200_times_a_run_in_whole_steps(short_scena
     loop.run()
     assert reports[:-1] == [every] * (steps // every) and reports[-1] == 0
     assert all(isinstance(r, int) for r in reports)
+
+
+def test_loads_wind_and_the_target_reach_the_plant_during_their_step(short_scenario):
+    # On tilt_link: 2 N along world y, 0.5 N along its own x (world y, turned), and 0.3 N m
+    # about its own z; 0.25 N m on the pan joint from 0.1 s; wind 3 m/s along x; a target.
+    loop, plant, _ = _scripted(short_scenario, "[{type='force', body='tilt_link', axis=[0.0, 1.0, 0.0], signal={type='constant', value=2.0}}, "
+                                               "{type='force', body='tilt_link', axis=[1.0, 0.0, 0.0], frame='body', signal={type='constant', value=0.5}}, "
+                                               "{type='torque', body='tilt_link', axis=[0.0, 0.0, 1.0], frame='body', signal={type='constant', value=0.3}}, "
+                                               "{type='joint_torque', joint='pan', signal={type='steps', times=[0.1], values=[0.25]}}, "
+                                               "{type='wind', direction=[1.0, 0.0, 0.0], signal={type='constant', value=3.0}}]",
+                               overrides=["target={lateral={type='constant', value=1.0}, vertical={type='sinusoid', amplitude=2.0, omega=1.0}}"])
+    plan = loop.setups[0].plan
+    for k, (xfrc, qfrc, wind) in enumerate(plant.loads):
+        np.testing.assert_allclose(xfrc[3], [0.0, 2.5, 0.0, 0.0, 0.0, 0.3], rtol=0, atol=1e-15)
+        assert not xfrc[[0, 1, 2, 4]].any()
+        np.testing.assert_array_equal(qfrc, [0.25 if k >= 10 else 0.0, 0.0])
+        np.testing.assert_array_equal(wind, [3.0, 0.0, 0.0])
+    assert plant.targets == [(1.0, plan.target[k, 1]) for k in range(N)]
+    # Wind alone is a load too.
+    _, plant, _ = _scripted(short_scenario, "[{type='wind', direction=[0.0, 1.0, 0.0], signal={type='constant', value=-2.0}}]")
+    assert all(np.array_equal(wind, [0.0, -2.0, 0.0]) for *_, wind in plant.loads)
+    assert plant.targets == []
+
+
+class Doubled:
+    """A user's controller with a bank of its own (``bank``), grouped by ``bank_group``."""
+
+    signal_names = ()
+    banks = []
+
+    def __init__(self, group):
+        self.bank_group = group
+
+    def set_actuator_limits(self, low, high):
+        pass
+
+    def update(self, setpoint, measurement):
+        raise AssertionError("the loop advances these through their bank")
+
+    def reset(self):
+        pass
+
+    @classmethod
+    def bank(cls, controllers):
+        from ecpid.controllers.base import Bank
+
+        assert len({c.bank_group for c in controllers}) == 1, "one bank_group a bank"
+
+        class Lanes(Bank):
+            def update(self, setpoints, measurements, observed=None):
+                return 2.0 * (setpoints - measurements)
+
+            def reset(self):
+                pass
+
+        bank = Lanes(len(controllers))
+        cls.banks.append((bank, [c.bank_group for c in controllers]))
+        return bank
+
+
+def test_a_class_with_its_own_bank_is_advanced_by_it_one_bank_per_group(short_scenario):
+    from ecpid.sim.loop import ClosedLoop, RunSetup
+    from ecpid.sim.plan import Plan
+
+    Doubled.banks.clear()
+    s = short_scenario(duration=N * 0.01)
+    plants = [Scripted(), Scripted()]
+    loop = ClosedLoop([RunSetup(f"r{b}", s, plants[b], Plan(s, plants[b]), [Doubled("a"), Doubled("b" if b else "a")])
+                       for b in range(2)])
+    loop.run()
+    assert sorted(groups for _, groups in Doubled.banks) == [["a", "a", "a"], ["b"]]
+    for plant in plants:
+        applied = np.array(plant.controls)
+        expected = 2.0 * (np.array([loop.runs[0].loops[name].setpoint for name in ("pan", "tilt")]).T
+                          - np.stack([plant.script["pan"][:N], plant.script["tilt"][:N]], axis=1))
+        np.testing.assert_allclose(applied, np.clip(expected, [-2.0, -1.0], [2.0, 3.0]), rtol=0, atol=1e-15)
+
+
+class DoubledPair(Doubled):
+    """A multi-loop controller of pan and tilt with a bank of its own."""
+
+    drives, observe = ("pan", "tilt"), ()
+    banks = []
+
+    def set_actuator_limits(self, limits):
+        pass
+
+    @classmethod
+    def bank(cls, controllers):
+        from ecpid.controllers.base import Bank
+
+        assert len({c.bank_group for c in controllers}) == 1, "one bank_group a bank"
+
+        class Lanes(Bank):
+            def update(self, setpoints, measurements, observed=None):
+                return -(setpoints - measurements)
+
+            def reset(self):
+                pass
+
+        bank = Lanes(len(controllers))
+        cls.banks.append([c.bank_group for c in controllers])
+        return bank
+
+
+def test_a_multi_loop_class_with_its_own_bank_is_advanced_by_it_one_bank_per_group(short_scenario):
+    from ecpid.sim.loop import ClosedLoop, RunSetup
+    from ecpid.sim.plan import Plan
+
+    DoubledPair.banks.clear()
+    s = short_scenario(duration=N * 0.01)
+    plants = [Scripted() for _ in range(3)]
+    pairs = [DoubledPair(g) for g in ("a", "b", "a")]
+    loop = ClosedLoop([RunSetup(f"r{b}", s, plants[b], Plan(s, plants[b]), [pairs[b], pairs[b]]) for b in range(3)])
+    loop.run()
+    assert sorted(DoubledPair.banks) == [["a", "a"], ["b"]]
+    assert not any(run.diverged for run in loop.runs)
+    sp = np.array([loop.runs[0].loops[name].setpoint for name in ("pan", "tilt")]).T
+    y = np.stack([plants[0].script["pan"][:N], plants[0].script["tilt"][:N]], axis=1)
+    for plant in plants:
+        np.testing.assert_allclose(np.array(plant.controls), np.clip(y - sp, [-2.0, -1.0], [2.0, 3.0]),
+                                   rtol=0, atol=1e-15)
