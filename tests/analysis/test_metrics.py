@@ -460,3 +460,12 @@ def test_tracking_scaling(values, a):
     for name, power in powers.items():
         assert scaled[name] == pytest.approx(abs(a) ** power * base[name], rel=1e-9, abs=1e-300)
     assert base["ise"] <= base["max_abs_error"] ** 2 * (t[-1] - t[0]) * (1 + 1e-12)
+
+
+def test_combined_rms_is_the_rms_of_the_error_vectors_norm():
+    from ecpid.analysis.metrics import combined_rms
+
+    assert combined_rms(3.0, 4.0) == 5.0
+    assert combined_rms(0.0233) == pytest.approx(0.0233, rel=1e-15)
+    assert combined_rms() == 0.0
+    assert math.isnan(combined_rms(1.0, math.nan))
