@@ -203,6 +203,8 @@ def test_a_sensor_delay_of_five_steps_shows_the_controller_the_measurement_of_fi
 
 def test_an_actuator_delay_holds_zero_then_applies_the_command_of_steps_ago(short_scenario):
     commands = 0.1 * np.arange(1, N + 1)
+    _, plant, _ = _scripted(short_scenario, "[{type='actuator_delay', loop='pan', steps=1}]", commands=(commands, commands))
+    np.testing.assert_array_equal(np.array(plant.controls)[:, 0], np.clip([0.0, *commands[:-1]], -2.0, 2.0))
     loop, plant, _ = _scripted(short_scenario, "[{type='actuator_delay', loop='tilt', steps=3}]",
                                commands=(-commands, commands))
     applied = np.array(plant.controls)
@@ -460,14 +462,16 @@ def test_loads_wind_and_the_target_reach_the_plant_during_their_step(short_scena
                                                "{type='torque', body='tilt_link', axis=[0.0, 0.0, 1.0], frame='body', signal={type='constant', value=0.3}}, "
                                                "{type='joint_torque', joint='pan', signal={type='steps', times=[0.1], values=[0.25]}}, "
                                                "{type='wind', direction=[1.0, 0.0, 0.0], signal={type='constant', value=3.0}}]",
-                               overrides=["target={lateral={type='constant', value=1.0}, vertical={type='sinusoid', amplitude=2.0, omega=1.0}}"])
+                               overrides=["target={lateral={type='sinusoid', amplitude=1.0, omega=3.0, offset=1.0}, "
+                                          "vertical={type='sinusoid', amplitude=2.0, omega=1.0}}"])
     plan = loop.setups[0].plan
     for k, (xfrc, qfrc, wind) in enumerate(plant.loads):
         np.testing.assert_allclose(xfrc[3], [0.0, 2.5, 0.0, 0.0, 0.0, 0.3], rtol=0, atol=1e-15)
         assert not xfrc[[0, 1, 2, 4]].any()
         np.testing.assert_array_equal(qfrc, [0.25 if k >= 10 else 0.0, 0.0])
         np.testing.assert_array_equal(wind, [3.0, 0.0, 0.0])
-    assert plant.targets == [(1.0, plan.target[k, 1]) for k in range(N)]
+    assert plant.targets == [(plan.target[k, 0], plan.target[k, 1]) for k in range(N)]
+    assert plan.target[5, 0] != plan.target[0, 0]
     # Wind alone is a load too.
     _, plant, _ = _scripted(short_scenario, "[{type='wind', direction=[0.0, 1.0, 0.0], signal={type='constant', value=-2.0}}]")
     assert all(np.array_equal(wind, [0.0, -2.0, 0.0]) for *_, wind in plant.loads)
@@ -572,3 +576,4 @@ def test_a_multi_loop_class_with_its_own_bank_is_advanced_by_it_one_bank_per_gro
     for plant in plants:
         np.testing.assert_allclose(np.array(plant.controls), np.clip(y - sp, [-2.0, -1.0], [2.0, 3.0]),
                                    rtol=0, atol=1e-15)
+
