@@ -51,7 +51,7 @@ def test_prediction_agrees_with_simulation_at_small_amplitude(name):
     checked = 0
     for plant in ("ideal", "mujoco"):
         scenario = load_scenario(name, {"plant": plant})
-        for controller, entry in analyze(scenario).items():
+        for controller, entry in analyze(scenario, margins=False).items():
             if not entry["lti"]:
                 continue
             for point in [entry, *entry["segments"][-1:]]:

@@ -2,6 +2,8 @@
 what a controller sees and what the actuators get, on a scripted plant."""
 
 import math
+import os
+import signal
 
 import numpy as np
 import pytest
@@ -90,9 +92,10 @@ class Scripted:
 
     RANGES = {"pan_torque": (-2.0, 2.0), "tilt_torque": (-1.0, 3.0)}
 
-    def __init__(self, unstable_at=None, steps=N, interrupt_at=None):
+    def __init__(self, unstable_at=None, steps=N, interrupt_at=None, sigint_at=None, sigints=1):
         k = np.arange(steps + 1)
         self.interrupt_at = interrupt_at
+        self.sigint_at, self.sigints = sigint_at, sigints
         self.script = {"pan": 1.0 + 0.01 * k + 0.001 * k * k, "tilt": -0.5 + 0.02 * k}
         self.unstable_at = unstable_at
         self.ctrl = np.zeros(2)
@@ -116,6 +119,9 @@ class Scripted:
     def step(self, nsub):
         if self.k == self.interrupt_at:
             raise KeyboardInterrupt
+        if self.k == self.sigint_at:  # a Ctrl-C arrives while this plant steps
+            for _ in range(self.sigints):
+                os.kill(os.getpid(), signal.SIGINT)
         self.controls.append(self.ctrl.copy())
         self.loads.append((self.xfrc_applied.copy(), self.qfrc_applied.copy(), self.wind.copy()))
         self.k += 1
@@ -411,6 +417,30 @@ def test_an_interrupted_batch_keeps_the_steps_each_run_completed(short_scenario)
     assert not np.isnan(trace.measured[:5]).any() and not np.isnan(trace.applied[:5]).any()
     assert np.all(np.isnan(trace.measured[5:])) and np.all(np.isnan(trace.applied[5:]))
     assert np.all(np.isnan(trace.internals[5:]))
+
+
+@pytest.mark.skipif(signal.getsignal(signal.SIGINT) is not signal.default_int_handler,
+                    reason="SIGINT has a handler other than Python's default here")
+def test_a_ctrl_c_stops_a_batch_at_the_end_of_its_step_and_a_second_at_once(short_scenario):
+    from ecpid.sim.loop import ClosedLoop, RunSetup
+    from ecpid.sim.plan import Plan
+
+    # SIGINT in run 0's plant step 5: run 1 still completes step 5, then the loop stops.
+    s = short_scenario(duration=N * 0.01)
+    plants = [Scripted(sigint_at=5), Scripted()]
+    loop = ClosedLoop([RunSetup(f"r{b}", s, plants[b], Plan(s, plants[b]), [Recorder(), Recorder()])
+                       for b in range(2)])
+    with pytest.raises(KeyboardInterrupt):
+        loop.run()
+    assert [run.steps_done for run in loop.runs] == [6, 6] and [len(p.controls) for p in plants] == [6, 6]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    # Two in the same step: the second raises there, inside run 0's step 5.
+    plants = [Scripted(sigint_at=5, sigints=2), Scripted()]
+    loop = ClosedLoop([RunSetup(f"r{b}", s, plants[b], Plan(s, plants[b]), [Recorder(), Recorder()])
+                       for b in range(2)])
+    with pytest.raises(KeyboardInterrupt):
+        loop.run()
+    assert [run.steps_done for run in loop.runs] == [5, 5] and [len(p.controls) for p in plants] == [5, 5]
 
 
 def test_loops_the_caller_drives_take_its_commands_in_the_order_of_external(short_scenario):
