@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ecpid.compiled import kernel
 from ecpid.controllers.base import Each
 from ecpid.sim.plan import Plan
 from ecpid.sim.results import ControllerRun, Frames, LoopTrace
@@ -142,12 +143,10 @@ class ClosedLoop:
         self._setpoint = grid(lambda p: p.setpoint)
         self._sensor_add = grid(lambda p: p.sensor_add)
         self._actuator_add = grid(lambda p: p.actuator_add)
-        rows = np.arange(L * B).reshape(L, B) * n  # flat index of (l, b, 0) in a series block
-        sensor = np.array([p.sensor_delay for p in plans], dtype=np.int64).T  # (L, B)
-        actuator = np.array([p.actuator_delay for p in plans], dtype=np.int64).T
-        self._sensor_delay = (rows, sensor) if sensor.any() else None
-        self._actuator_delay = (rows, actuator) if actuator.any() else None
-        self._angle_rows = [l for l, a in enumerate(self.angle) if a]
+        # Delays in control steps, (loops, runs); whether each loop is an angle.
+        self._sensor_delay = np.ascontiguousarray(np.array([p.sensor_delay for p in plans], dtype=np.int64).T)
+        self._actuator_delay = np.ascontiguousarray(np.array([p.actuator_delay for p in plans], dtype=np.int64).T)
+        self._angle_loop = np.array(self.angle, dtype=np.bool_)
 
         # Per run, what the plant side of a step needs, bound once.
         self._readers = [self.setups[b].plant.reader(self.setups[b].scenario.loops[name].measure)
@@ -290,27 +289,11 @@ class ClosedLoop:
             self._started = time.perf_counter()
         for set_target, target in self._targets:
             set_target(target.item(k, 0), target.item(k, 1))
-        y, seen, sp, error = self.measured, self.seen, self.setpoint, self.error
         self._y[:] = [read() for read in self._readers]
-        if len(self.active) < self.B:  # a stopped run's controllers compute on zeros, unused
-            y[:, ~self._live] = 0.0
         series = self.series
-        series["measured"][:, :, k] = y
-        if self._sensor_delay is None:
-            np.copyto(seen, y)
-        else:
-            rows, delay = self._sensor_delay
-            np.take(series["measured"], rows + np.maximum(k - delay, 0), out=seen)
-        np.add(seen, self._sensor_add[k], seen)
-        planned = self._setpoint[k]
-        np.subtract(planned, y, error)
-        np.copyto(sp, planned)
-        series["setpoint"][:, :, k] = planned
-        for l in self._angle_rows:  # pursue the setpoint's branch nearest the measurement
-            error[l] = _PI - np.remainder(_PI - error[l], _TWO_PI)
-            series["setpoint"][l, :, k] = y[l] + error[l]
-            sp[l] = seen[l] + (_PI - np.remainder(_PI - (planned[l] - seen[l]), _TWO_PI))
-        series["error"][:, :, k] = error
+        _sense(k, self.measured, self._live, self.seen, self.setpoint, self.error, self._setpoint[k],
+               self._sensor_add[k], self._sensor_delay, self._angle_loop,
+               series["measured"], series["setpoint"], series["error"])
         for entry in self.lanes:
             if entry.observed is not None:
                 obs = entry.observations
@@ -326,12 +309,13 @@ class ClosedLoop:
         failures: dict[int, tuple[int, str]] = {}  # run -> (first failing loop, why)
         if len(self.external):
             self._flat["commands"][self.external] = commands
-        with np.errstate(all="ignore"):  # a diverging lane's arithmetic: its nan is checked below
-            for entry in self.lanes:
-                self._update_bank(entry, k, failures)
+        if self.lanes:
+            with np.errstate(all="ignore"):  # a diverging lane's arithmetic: its nan is checked below
+                for entry in self.lanes:
+                    self._update_bank(entry, k, failures)
         self.series["command"][:, :, k] = u
-        finite = np.isfinite(u)
-        if not finite.all():
+        if not _all_finite(u):
+            finite = np.isfinite(u)
             for b in self.active:
                 bad = np.nonzero(~finite[:, b])[0]
                 if bad.size and (b not in failures or failures[b][0] > bad[0]):
@@ -360,16 +344,8 @@ class ClosedLoop:
         """Actuator delay, offsets and saturation; write every live run's controls."""
         k = self.k
         a = self.applied
-        if self._actuator_delay is None:
-            np.copyto(a, self.commands)
-        else:
-            rows, delay = self._actuator_delay
-            past = np.take(self.series["command"], rows + np.maximum(k - delay, 0))
-            np.copyto(a, np.where(delay == 0, self.commands, np.where(k >= delay, past, 0.0)))
-        np.add(a, self._actuator_add[k], a)
-        np.maximum(a, self.low, out=a)
-        np.minimum(a, self.high, out=a)
-        self.series["applied"][:, :, k] = a
+        _actuate(k, self.commands, self._actuator_delay, self._actuator_add[k], self.low, self.high,
+                 self.series["command"], a, self.series["applied"])
         for b, l in self._pending:  # a run stopped in loop l: nothing of loop l or later is applied
             self.series["applied"][l:, b, k] = np.nan
         self._pending.clear()
@@ -489,6 +465,76 @@ def _ctrl_c_at_step_end() -> Iterator[_StopRequest]:
         yield stop
     finally:
         signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
+# -- the step's arithmetic, over every (loop, run) ------------------------------------
+# Compiled kernels (``ecpid.compiled``): what numpy did element by element, in the same
+# order of operations, so the same numbers bit for bit (tests/sim/test_loop.py).
+
+
+@kernel
+def _sense(k, measured, live, seen, setpoint, error, planned, sensor_add, delay, angle,
+           measured_trace, setpoint_trace, error_trace):
+    """Step k's sensing from ``measured`` (the signals just read; a stopped run's are set
+    to 0): what a controller sees (after ``delay`` steps and the added noise), the
+    setpoint it pursues and the error (an angle loop's on the setpoint's branch nearest
+    the measurement), into the step buffers and the traces at k."""
+    L, B = measured.shape
+    for l in range(L):
+        for b in range(B):
+            if not live[b]:  # its controllers compute on zeros, unused
+                measured[l, b] = 0.0
+            y = measured[l, b]
+            measured_trace[l, b, k] = y
+            d = delay[l, b]
+            s = (y if d == 0 else measured_trace[l, b, max(k - d, 0)]) + sensor_add[l, b]
+            seen[l, b] = s
+            r = planned[l, b]
+            e = r - y
+            if angle[l]:
+                e = _PI - ((_PI - e) % _TWO_PI)
+                setpoint_trace[l, b, k] = y + e
+                setpoint[l, b] = s + (_PI - ((_PI - (r - s)) % _TWO_PI))
+            else:
+                setpoint_trace[l, b, k] = r
+                setpoint[l, b] = r
+            error[l, b] = e
+            error_trace[l, b, k] = e
+
+
+@kernel
+def _all_finite(values) -> bool:
+    """Whether every entry of the 2-d ``values`` is finite."""
+    rows, columns = values.shape
+    for i in range(rows):
+        for j in range(columns):
+            if not math.isfinite(values[i, j]):
+                return False
+    return True
+
+
+@kernel
+def _actuate(k, commands, delay, actuator_add, low, high, command_trace, applied, applied_trace):
+    """Step k's actuation: the command of ``delay`` steps ago (0 before the first), plus
+    the actuator's offsets and noise, saturated to ``[low, high]`` (a nan stays nan),
+    into ``applied`` and its trace at k."""
+    L, B = commands.shape
+    for l in range(L):
+        for b in range(B):
+            d = delay[l, b]
+            if d == 0:
+                a = commands[l, b]
+            elif k >= d:
+                a = command_trace[l, b, k - d]
+            else:
+                a = 0.0
+            a = a + actuator_add[l, b]
+            if a < low[l, b]:
+                a = low[l, b]
+            if a > high[l, b]:
+                a = high[l, b]
+            applied[l, b] = a
+            applied_trace[l, b, k] = a
 
 
 def _diverge(run: ControllerRun, k: int, reason: str) -> None:

@@ -607,3 +607,71 @@ def test_a_multi_loop_class_with_its_own_bank_is_advanced_by_it_one_bank_per_gro
         np.testing.assert_allclose(np.array(plant.controls), np.clip(y - sp, [-2.0, -1.0], [2.0, 3.0]),
                                    rtol=0, atol=1e-15)
 
+
+
+def _numpy_sense(k, y, live, planned, add, delay, angle, measured):
+    """The numpy formulation ClosedLoop.observe had before its kernel (the reference)."""
+    y = np.where(live[None, :], y, 0.0)
+    measured[:, :, k] = y
+    L, B = y.shape
+    rows = np.arange(L * B).reshape(L, B) * measured.shape[2]
+    seen = np.take(measured, rows + np.maximum(k - delay, 0)) + add
+    error = planned - y
+    sp, trace = planned.copy(), planned.copy()
+    for l in np.flatnonzero(angle):
+        error[l] = math.pi - np.remainder(math.pi - error[l], 2.0 * math.pi)
+        trace[l] = y[l] + error[l]
+        sp[l] = seen[l] + (math.pi - np.remainder(math.pi - (planned[l] - seen[l]), 2.0 * math.pi))
+    return y, seen, sp, error, trace
+
+
+def _numpy_actuate(k, commands, delay, add, low, high, command_trace):
+    L, B = commands.shape
+    rows = np.arange(L * B).reshape(L, B) * command_trace.shape[2]
+    past = np.take(command_trace, rows + np.maximum(k - delay, 0))
+    a = np.where(delay == 0, commands, np.where(k >= delay, past, 0.0)) + add
+    return np.minimum(np.maximum(a, low), high)
+
+
+def _same_bits(a, b) -> bool:
+    """Bit for bit where not nan (a nan's sign and payload say nothing), nan where nan."""
+    nan = np.isnan(a)
+    return np.array_equal(nan, np.isnan(b)) and np.array_equal(a[~nan].view(np.int64), b[~nan].view(np.int64))
+
+
+@pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "interpreted"])
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
+def test_the_step_kernels_compute_what_numpy_did_bit_for_bit(compiled):
+    from ecpid.sim import loop as closed_loop
+
+    sense = closed_loop._sense if compiled else closed_loop._sense.py_func
+    actuate = closed_loop._actuate if compiled else closed_loop._actuate.py_func
+    rng = np.random.default_rng(1)
+    specials = np.array([math.pi, -math.pi, 3 * math.pi, -3 * math.pi, 0.0, -0.0, 1e300, np.nan, np.inf, -np.inf])
+    for trial in range(200):
+        L, B, n = int(rng.integers(1, 4)), int(rng.integers(1, 6)), 12
+        k = int(rng.integers(0, n))
+        y = rng.normal(0.0, 4.0, (L, B))
+        planned = rng.normal(0.0, 4.0, (L, B))
+        y.flat[rng.integers(0, y.size)] = rng.choice(specials)
+        planned.flat[rng.integers(0, y.size)] = rng.choice(specials)
+        live = rng.random(B) > 0.2
+        delay = rng.integers(0, 4, (L, B)) * (rng.random((L, B)) > 0.5)
+        angle = rng.random(L) > 0.4
+        add = rng.normal(0.0, 0.1, (L, B))
+        measured = rng.normal(size=(L, B, n))
+        expect = _numpy_sense(k, y, live, planned, add, delay, angle, measured.copy())
+        got = [y.copy(), np.zeros((L, B)), np.zeros((L, B)), np.zeros((L, B))]
+        traces = [measured.copy(), np.zeros((L, B, n)), np.zeros((L, B, n))]
+        sense(k, got[0], live, got[1], got[2], got[3], planned, add, delay, angle, *traces)
+        for value, reference in zip([*got, traces[1][:, :, k]], expect):
+            assert _same_bits(value, reference)
+        assert _same_bits(traces[0][:, :, k], expect[0]) and _same_bits(traces[2][:, :, k], expect[3])
+        commands = rng.normal(0.0, 3.0, (L, B))
+        commands.flat[rng.integers(0, commands.size)] = rng.choice(specials)
+        low, high = -rng.uniform(0.5, 2.0, (L, B)), rng.uniform(0.5, 2.0, (L, B))
+        command_trace = rng.normal(0.0, 3.0, (L, B, n))
+        applied, applied_trace = np.zeros((L, B)), np.zeros((L, B, n))
+        actuate(k, commands, delay, add, low, high, command_trace, applied, applied_trace)
+        reference = _numpy_actuate(k, commands, delay, add, low, high, command_trace)
+        assert _same_bits(applied, reference) and _same_bits(applied_trace[:, :, k], reference)
