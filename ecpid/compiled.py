@@ -49,6 +49,11 @@ class kernel:  # noqa: N801  (used as a decorator)
         call = self._call
         if call is None:
             call = self._call = self._compile()
+            namespace = self.py_func.__globals__
+            if call is not self.py_func and namespace.get(self.__name__) is self:
+                # The module's later calls go to numba's dispatcher without this wrapper
+                # (a few hundred ns a call, in per-step loops); it has ``py_func`` too.
+                namespace[self.__name__] = call
         return call(*args)
 
     def _compile(self) -> Callable:

@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from ecpid.checks import check_positive
+from ecpid.compiled import kernel
 from ecpid.controllers.base import MultiLoopController
 from ecpid.controllers.imports import import_module_from, is_import_path
 
@@ -55,15 +56,18 @@ def observation_names(loops: Sequence[str], observe: Sequence[str]) -> tuple[str
     return tuple(f"{loop}.{part}" for loop in loops for part in LOOP_PARTS) + tuple(observe)
 
 
+@kernel
 def observation(setpoints: np.ndarray, measurements: np.ndarray, observed: np.ndarray,
                 out: np.ndarray) -> np.ndarray:
     """The observation of these loops' setpoints and measurements and the observed
-    signals, written into ``out`` (``3 m + s`` float64) and returned."""
+    signals (float64 arrays), written into ``out`` (``3 m + s`` float64) and returned."""
     m = len(setpoints)
-    out[0:3 * m:3] = setpoints
-    out[1:3 * m:3] = measurements
-    np.subtract(setpoints, measurements, out=out[2:3 * m:3])
-    out[3 * m:] = observed
+    for i in range(m):
+        out[3 * i] = setpoints[i]
+        out[3 * i + 1] = measurements[i]
+        out[3 * i + 2] = setpoints[i] - measurements[i]
+    for j in range(len(observed)):
+        out[3 * m + j] = observed[j]
     return out
 
 

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ecpid.angles import wrap_angle
+from ecpid.compiled import kernel
 from ecpid.controllers.policy import observation
 from ecpid.envs.layout import Layout, env_layout
 from ecpid.errors import ConfigError
@@ -64,7 +65,6 @@ class Episode:
         self._gathered = [np.zeros(m) for _ in range(4)]  # setpoints, seen, error, applied
         self._observed = np.zeros(s)
         self._observation = np.zeros(3 * m + s)
-        self._scaled = np.zeros(m)
         self.loop: ClosedLoop | None = None
         self.seed: int | None = None
 
@@ -122,11 +122,7 @@ class Episode:
         else:
             loop.observe()
             obs, error = self._observe(), self._error
-        scaled = self._scaled
-        np.multiply(error, self._inv_range, out=scaled)
-        reward = self._w_error * float(scaled @ scaled)
-        np.multiply(self._applied, self._inv_limit, out=scaled)
-        reward = -(reward + self._w_effort * float(scaled @ scaled))
+        reward = _reward(error, self._inv_range, self._applied, self._inv_limit, self._w_error, self._w_effort)
         diverged = loop.runs[0].diverged
         return obs.copy(), reward, diverged, not diverged and loop.k >= loop.n
 
@@ -188,6 +184,20 @@ def make_episode(scenario: str | Path | Scenario, overrides=None, *, controllers
                                backend=scenario.plant, integrator=scenario.physics.integrator)
     layout = env_layout(scenario, plant, controllers=controllers, observe=observe, reward=reward)
     return Episode(scenario, layout, plant)
+
+
+@kernel
+def _reward(error, inv_range, applied, inv_limit, w_error, w_effort) -> float:
+    """The step's reward (module docstring); each sum of squares in loop order."""
+    errors = 0.0
+    for i in range(len(error)):
+        x = error[i] * inv_range[i]
+        errors += x * x
+    effort = 0.0
+    for i in range(len(applied)):
+        x = applied[i] * inv_limit[i]
+        effort += x * x
+    return -(w_error * errors + w_effort * effort)
 
 
 def _params_key(params: dict) -> tuple:

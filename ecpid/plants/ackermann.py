@@ -539,6 +539,9 @@ class CarPlant(Plant):
     def insane(self) -> str | None:
         if not self._state_finite():
             return "non-finite state (qpos or qvel)"
+        return self._bounds()
+
+    def _bounds(self) -> str | None:
         _, qx, qy, _ = self._quaternion()
         up_z = 1.0 - 2.0 * (qx * qx + qy * qy)  # world z of the chassis z axis
         if up_z < math.cos(MAX_TILT):

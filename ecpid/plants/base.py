@@ -1,7 +1,7 @@
 """What every model kind shares: parameter declarations and the plant adapter base.
 
 Readers compute signals from ``qpos``/``qvel`` (the state now), never ``sensordata``
-(one substep old after ``mj_step``). This module imports nothing of ecpid.
+(one substep old after ``mj_step``). This module imports only ``ecpid.compiled``.
 
 Design notes and definitions: ``docs/design.md`` (section ``ecpid.plants.base``).
 """
@@ -17,6 +17,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
+from ecpid.compiled import kernel
 
 
 _BAD_STATE_WARNINGS = (
@@ -24,6 +25,28 @@ _BAD_STATE_WARNINGS = (
     int(mujoco.mjtWarning.mjWARN_BADQVEL),
     int(mujoco.mjtWarning.mjWARN_BADQPOS),
 )
+_BAD_WARNING_INDICES = np.array(_BAD_STATE_WARNINGS, dtype=np.int64)
+_NO_DOFS = np.zeros(0, dtype=np.int64)
+
+
+@kernel
+def _quick_check(qpos, qvel, warnings, bad, rate_dofs, max_rate) -> bool:
+    """Whether no bad-state warning (``bad``, indices into ``warnings``) was counted,
+    every coordinate is finite and no dof of ``rate_dofs`` moves faster than
+    ``max_rate``: the common case of ``Plant.check``, in one compiled call."""
+    for w in bad:
+        if warnings[w]:
+            return False
+    for v in qpos:
+        if not math.isfinite(v):
+            return False
+    for v in qvel:
+        if not math.isfinite(v):
+            return False
+    for d in rate_dofs:
+        if abs(qvel[d]) > max_rate:
+            return False
+    return True
 
 
 class Parameter(NamedTuple):
@@ -56,6 +79,7 @@ class Plant:
         self.model = model
         self.data = mujoco.MjData(model)
         self._warning_counts = self.data.warning.number  # a live view: no wrapper per read
+        self._state = (self.data.qpos, self.data.qvel)  # live views too
         self.params = dict(params)
         self._actuator_ids = {name: int(model.actuator(name).id) for name in self.actuators}
         self._readers: dict[str, Callable[[], float]] = {}
@@ -240,3 +264,20 @@ class Plant:
     def insane(self) -> str | None:
         """Why the state left sane bounds, or ``None`` while it is sane."""
         raise NotImplementedError
+
+    #: Dofs whose speed ``insane`` bounds by ``_max_rate`` (rad/s or m/s), checked by
+    #: ``check``'s compiled common case; the other bounds are ``_bounds``.
+    _rate_dofs: np.ndarray = _NO_DOFS
+    _max_rate: float = math.inf
+
+    def _bounds(self) -> str | None:
+        """What ``insane`` checks besides a finite state and ``_rate_dofs``' speeds."""
+        return None
+
+    def check(self) -> str | None:
+        """``unstable() or insane()``: why the run must stop now, else ``None`` (asked after
+        every control step; one compiled call while the state is finite and in bounds)."""
+        qpos, qvel = self._state
+        if _quick_check(qpos, qvel, self._warning_counts, _BAD_WARNING_INDICES, self._rate_dofs, self._max_rate):
+            return self._bounds()
+        return self.unstable() or self.insane()

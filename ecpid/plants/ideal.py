@@ -132,6 +132,10 @@ class IdealPlant:
         """Why the state left sane bounds, or ``None`` while it is sane."""
         raise NotImplementedError
 
+    def check(self) -> str | None:
+        """``unstable() or insane()``: why the run must stop now, else ``None``."""
+        return self.unstable() or self.insane()
+
     def body_index(self, name: str) -> int:
         """Row of body ``name`` in ``xfrc_applied`` (0 is ``world``)."""
         if name == "world":

@@ -108,6 +108,7 @@ class PanTiltPlant(Plant):
         self._q = {axis: int(m.joint(axis).qposadr[0]) for axis in ("pan", "tilt")}
         self._v = {axis: int(m.joint(axis).dofadr[0]) for axis in ("pan", "tilt")}
         self._rates = (self._v["pan"], self._v["tilt"])
+        self._rate_dofs, self._max_rate = np.array(self._rates, dtype=np.int64), MAX_RATE
         self._readers = {
             "pan": self._qpos_reader("pan"),
             "tilt": self._qpos_reader("tilt"),

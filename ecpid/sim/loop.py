@@ -156,6 +156,7 @@ class ClosedLoop:
             plant, s = setup.plant, setup.scenario
             self._ctrl.append((plant.ctrl, [plant.actuator_index(s.loops[name].actuator) for name in self.loop_names]))
         self._plant_steps = [self._plant_step(b) for b in range(B)]
+        self._checks = [_check_of(setup.plant) for setup in self.setups]
         self._targets = [(setup.plant.set_target, setup.plan.target) for setup in self.setups
                          if setup.plan.target is not None]
 
@@ -314,12 +315,11 @@ class ClosedLoop:
                 for entry in self.lanes:
                     self._update_bank(entry, k, failures)
         self.series["command"][:, :, k] = u
-        if not _all_finite(u):
+        if not _all_finite(u):  # a stopped run's commands may stay nan: only live runs are told
             finite = np.isfinite(u)
-            for b in self.active:
-                bad = np.nonzero(~finite[:, b])[0]
-                if bad.size and (b not in failures or failures[b][0] > bad[0]):
-                    l = int(bad[0])
+            for b in np.flatnonzero(~finite.all(axis=0) & self._live).tolist():
+                l = int(np.flatnonzero(~finite[:, b])[0])
+                if b not in failures or failures[b][0] > l:
                     failures[b] = (l, f"controller output is not finite ({u[l, b]})")
         for b, (l, message) in sorted(failures.items()):
             if self._live[b]:
@@ -362,8 +362,7 @@ class ClosedLoop:
             self._plant_steps[b](k)
             run = self.runs[b]
             run.steps_done = k + 1
-            plant = self.setups[b].plant
-            reason = plant.unstable() or plant.insane()
+            reason = self._checks[b]()
             if reason is not None:
                 _diverge(run, k + 1, reason)
                 self._valid_until[b] = k + 1
@@ -535,6 +534,13 @@ def _actuate(k, commands, delay, actuator_add, low, high, command_trace, applied
                 a = high[l, b]
             applied[l, b] = a
             applied_trace[l, b, k] = a
+
+
+def _check_of(plant) -> Callable[[], str | None]:
+    """The plant's ``check`` (why its run must stop now, else None), or for a plant of
+    the bare protocol ``unstable() or insane()``."""
+    check = getattr(plant, "check", None)
+    return check if check is not None else (lambda: plant.unstable() or plant.insane())
 
 
 def _diverge(run: ControllerRun, k: int, reason: str) -> None:
