@@ -402,20 +402,30 @@ def test_heading_is_continuous_and_reset_restarts_it(car):
     assert heading() == pytest.approx(-3.0, abs=1e-12)
 
 
+def _checked(plant):
+    """insane()'s answer, after asserting check() (compiled common case) says the same
+    as unstable() or insane()."""
+    assert plant.check() == (plant.unstable() or plant.insane())
+    return plant.insane()
+
+
 def test_insane_reasons(car):
     car.reset(speed=10.0)
-    assert car.insane() is None
+    assert _checked(car) is None and car.check() is None
     data, q = car.data, 0
     data.qpos[q + 3 : q + 7] = (0.0, 1.0, 0.0, 0.0)  # upside down
-    assert car.insane().startswith("rolled over")
+    assert _checked(car).startswith("rolled over")
     car.reset()
     data.qpos[2] += 1.0
-    assert car.insane().startswith("left the ground")
+    assert _checked(car).startswith("left the ground")
     car.reset(speed=200.0)
-    assert car.insane().startswith("absurd speed")
+    assert _checked(car).startswith("absurd speed")
     car.reset()
     data.qvel[7] = math.nan
-    assert car.insane().startswith("non-finite")
+    assert _checked(car).startswith("non-finite")
+    car.reset()
+    data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number = 1
+    assert car.check().startswith("MuJoCo reported an unstable simulation (mjWARN_BADQACC")
 
 
 @pytest.mark.parametrize("tyres", TYRE_MODELS)

@@ -294,12 +294,23 @@ def test_reset_sets_the_state_and_readers_follow(head):
         head.reader("roll")
 
 
+def _checked(plant):
+    """insane()'s answer, after asserting check() (compiled common case) says the same
+    as unstable() or insane()."""
+    assert plant.check() == (plant.unstable() or plant.insane())
+    return plant.insane()
+
+
 def test_insane_reasons(head):
     head.reset()
-    assert head.insane() is None
+    assert _checked(head) is None and head.check() is None
     head.reset(tilt_rate=500.0)
-    assert head.insane().startswith("tilt spinning absurdly")
+    assert _checked(head).startswith("tilt spinning absurdly")
+    head.reset(pan_rate=-100.5)
+    assert _checked(head).startswith("pan spinning absurdly")
+    head.reset(pan_rate=-100.0)  # the bound itself is sane
+    assert _checked(head) is None
     head.reset()
     head.data.qpos[0] = math.inf
-    assert head.insane().startswith("non-finite")
+    assert _checked(head).startswith("non-finite")
     head.reset()
