@@ -513,6 +513,7 @@ class Doubled:
 
     signal_names = ()
     banks = []
+    gain = 2.0  # each lane's command: gain * (setpoint - measurement)
 
     def __init__(self, group):
         self.bank_group = group
@@ -532,9 +533,11 @@ class Doubled:
 
         assert len({c.bank_group for c in controllers}) == 1, "one bank_group a bank"
 
+        gain = cls.gain
+
         class Lanes(Bank):
             def update(self, setpoints, measurements, observed=None):
-                return 2.0 * (setpoints - measurements)
+                return gain * (setpoints - measurements)
 
             def reset(self):
                 pass
@@ -567,26 +570,10 @@ class DoubledPair(Doubled):
 
     drives, observe = ("pan", "tilt"), ()
     banks = []
+    gain = -1.0
 
     def set_actuator_limits(self, limits):
         pass
-
-    @classmethod
-    def bank(cls, controllers):
-        from ecpid.controllers.base import Bank
-
-        assert len({c.bank_group for c in controllers}) == 1, "one bank_group a bank"
-
-        class Lanes(Bank):
-            def update(self, setpoints, measurements, observed=None):
-                return -(setpoints - measurements)
-
-            def reset(self):
-                pass
-
-        bank = Lanes(len(controllers))
-        cls.banks.append([c.bank_group for c in controllers])
-        return bank
 
 
 def test_a_multi_loop_class_with_its_own_bank_is_advanced_by_it_one_bank_per_group(short_scenario):
@@ -599,7 +586,7 @@ def test_a_multi_loop_class_with_its_own_bank_is_advanced_by_it_one_bank_per_gro
     pairs = [DoubledPair(g) for g in ("a", "b", "a")]
     loop = ClosedLoop([RunSetup(f"r{b}", s, plants[b], Plan(s, plants[b]), [pairs[b], pairs[b]]) for b in range(3)])
     loop.run()
-    assert sorted(DoubledPair.banks) == [["a", "a"], ["b"]]
+    assert sorted(groups for _, groups in DoubledPair.banks) == [["a", "a"], ["b"]]
     assert not any(run.diverged for run in loop.runs)
     sp = np.array([loop.runs[0].loops[name].setpoint for name in ("pan", "tilt")]).T
     y = np.stack([plants[0].script["pan"][:N], plants[0].script["tilt"][:N]], axis=1)
