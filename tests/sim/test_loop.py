@@ -662,3 +662,79 @@ def test_the_step_kernels_compute_what_numpy_did_bit_for_bit(compiled):
         actuate(k, commands, delay, add, low, high, command_trace, applied, applied_trace)
         reference = _numpy_actuate(k, commands, delay, add, low, high, command_trace)
         assert _same_bits(applied, reference) and _same_bits(applied_trace[:, :, k], reference)
+
+
+def test_a_built_in_bank_that_overflows_stops_its_run_without_a_numpy_warning(short_scenario):
+    import warnings
+
+    from ecpid.controllers.pid import PID
+    from ecpid.sim.loop import ClosedLoop, RunSetup
+    from ecpid.sim.plan import Plan
+
+    # pan: 1e300 N m/rad times an error of about 1e10 rad is beyond float64: inf.
+    s = short_scenario(duration=N * 0.01, overrides=["loops.pan.setpoint={type='constant', value=1e10}"])
+    plant = Scripted()
+    loop = ClosedLoop([RunSetup("r", s, plant, Plan(s, plant), [PID(1e300, 0.0, 0.0, dt=0.01), Recorder()])])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        loop.run()
+    run = loop.runs[0]
+    assert run.diverged and run.reason == "loop 'pan': controller output is not finite (inf)"
+    assert run.steps_done == 1 and len(plant.controls) == 0
+
+
+MULTI = """
+import numpy as np
+
+
+class Pair:
+    def __init__(self, *, dt, drives, observe=()):
+        self.drives, self.observe, self.signals = tuple(drives), tuple(observe), np.zeros(0)
+
+    def set_actuator_limits(self, limits):
+        pass
+
+    def update(self, setpoints, measurements, observed):
+        return 0.5 * (setpoints - measurements)
+
+    def reset(self):
+        pass
+"""
+THREE = """<mujoco><worldbody><body><joint name="a" axis="0 1 0"/><geom size="0.1" mass="1"/>
+<body pos="0 0 -0.3"><joint name="b" axis="0 1 0"/><geom size="0.1" mass="1"/>
+<body pos="0 0 -0.3"><joint name="c" axis="0 1 0"/><geom size="0.1" mass="1"/></body></body></body></worldbody>
+<actuator><motor name="ma" joint="a" ctrlrange="-5 5"/><motor name="mb" joint="b" ctrlrange="-5 5"/>
+<motor name="mc" joint="c" ctrlrange="-5 5"/></actuator></mujoco>"""
+
+
+def test_a_multi_loop_controller_of_the_first_loops_leaves_the_next_one_to_its_own(tmp_path):
+    (tmp_path / "three.xml").write_text(THREE)
+    (tmp_path / "pair_ctrl.py").write_text(MULTI)
+    loops = "".join(f"""
+[loops.{j}]
+measure = "joint:{j}"
+actuator = "m{j}"
+setpoint = {{ type = "constant", value = 0.1 }}
+gains = {{ kp = 4.0, ki = 0.0, kd = 0.0 }}
+""" for j in "abc")
+    (tmp_path / "three.toml").write_text(f"""
+name = "three"
+description = "a pair of loops and one more"
+model = "three.xml"
+duration = 0.05
+[physics]
+control_period = 0.01
+{loops}
+[controllers.pair]
+kind = "pair_ctrl:Pair"
+drives = ["a", "b"]
+rest = "pid"
+[controllers.pid]
+kind = "pid"
+""")
+    run = ecpid.run(ecpid.load_scenario(str(tmp_path / "three.toml")), controllers=["pair"]).runs["pair"]
+    assert not run.diverged
+    c = run.loops["c"]  # the third loop is its rest PID's: 4 N m/rad on 0.1 rad at the start
+    assert c.command[0] == pytest.approx(4.0 * 0.1) and c.internal_names == ("p", "i", "d")
+    for name in "ab":
+        np.testing.assert_allclose(run.loops[name].command, 0.5 * run.loops[name].error, rtol=1e-15)
