@@ -32,6 +32,14 @@ def test_the_grid_and_the_setpoints(short_scenario, plant):
     assert plan.wrench_bodies.size == 0 and plan.joint_dofs.size == 0 and plan.body_frame == []
 
 
+def test_a_random_target_is_drawn_from_its_own_seeded_stream_lateral_first(short_scenario, plant):
+    s, plan = _plan(short_scenario, plant, "[]", overrides=[
+        "target={lateral={type='gaussian', std=2.0}, vertical={type='gaussian', std=0.5, mean=1.0}}"])
+    rng = np.random.default_rng(derive_seed(s.seed, "target"))  # the stream named "target"
+    lateral, vertical = 2.0 * rng.standard_normal(100), 1.0 + 0.5 * rng.standard_normal(100)
+    np.testing.assert_array_equal(plan.target, np.stack([lateral, vertical], axis=1))
+
+
 def test_target_setpoints_point_the_head_at_the_seeded_target(short_scenario, plant):
     s, plan = _plan(short_scenario, plant, "[]", overrides=[
         "target={lateral={type='sinusoid', amplitude=2.0, omega=1.0}, vertical={type='constant', value=-3.0}}",
