@@ -115,3 +115,34 @@ def test_forces_and_torques_fill_only_the_bodies_and_joints_they_name(short_scen
     # Joint torques on one joint add; a joint whose torque is zero is left out.
     assert list(plan.joint_dofs) == [tilt_dof]
     np.testing.assert_array_equal(plan.joint_torque[:, 0], np.full(100, 0.75))
+
+
+def test_random_signals_draw_from_their_own_streams_and_add_up(short_scenario, plant):
+    # Each disturbance j draws from the stream ("disturbance", j), a setpoint i from
+    # ("setpoint", i); two disturbances on one loop, body or joint are summed.
+    tilt_link, pan = plant.body_index("tilt_link"), plant.joint_dof("pan")
+    gauss = "signal={type='gaussian', std=0.5, mean=0.25}"
+    s, plan = _plan(short_scenario, plant,
+                    f"[{{type='actuator_offset', loop='pan', signal={{type='constant', value=1.0}}}}, "
+                    f"{{type='actuator_offset', loop='pan', {gauss}}}, "
+                    f"{{type='wind', direction=[0.0, 3.0, 4.0], {gauss}}}, "
+                    f"{{type='joint_torque', joint='pan', signal={{type='constant', value=2.0}}}}, "
+                    f"{{type='joint_torque', joint='pan', {gauss}}}, "
+                    f"{{type='force', body='tilt_link', axis=[1.0, 0.0, 0.0], signal={{type='constant', value=3.0}}}}, "
+                    f"{{type='force', body='tilt_link', axis=[1.0, 0.0, 0.0], {gauss}}}, "
+                    f"{{type='torque', body='tilt_link', axis=[0.0, 0.0, 1.0], frame='body', {gauss}}}]",
+                    overrides=["loops.tilt.setpoint={type='gaussian', std=0.5, mean=0.25}"])
+
+    def drawn(*stream):
+        return 0.25 + 0.5 * np.random.default_rng(derive_seed(s.seed, *stream)).standard_normal(100)
+
+    np.testing.assert_array_equal(plan.setpoint[1], drawn("setpoint", "1"))
+    np.testing.assert_array_equal(plan.actuator_add[0], 1.0 + drawn("disturbance", "1"))
+    np.testing.assert_array_equal(plan.wind, np.outer(drawn("disturbance", "2"), [0.0, 0.6, 0.8]))
+    np.testing.assert_array_equal(plan.joint_torque[:, list(plan.joint_dofs).index(pan)],
+                                  2.0 + drawn("disturbance", "4"))
+    row = list(plan.wrench_bodies).index(tilt_link)
+    np.testing.assert_array_equal(plan.world_wrench[:, row, 0], 3.0 + drawn("disturbance", "6"))
+    (body, offset, axis, values), = plan.body_frame
+    assert (body, offset) == (tilt_link, 3) and axis.tolist() == [0.0, 0.0, 1.0]
+    np.testing.assert_array_equal(values, drawn("disturbance", "7"))
