@@ -469,3 +469,37 @@ def test_combined_rms_is_the_rms_of_the_error_vectors_norm():
     assert combined_rms(0.0233) == pytest.approx(0.0233, rel=1e-15)
     assert combined_rms() == 0.0
     assert math.isnan(combined_rms(1.0, math.nan))
+
+
+def test_step_info_at_its_boundaries():
+    t = np.arange(6.0)
+    # A sample exactly on a rise level has reached it: 0.1 at t = 1, 0.9 at t = 4.
+    y = np.array([0.0, 0.1, 0.5, 0.7, 0.9, 1.0])
+    assert step_info(t, y)["rise_time"] == 3.0
+    # The whole range is a valid pair of rise levels (0 at the start, 1 at t = 5); equal
+    # levels, a level below 0 or above 1 are not.
+    assert step_info(t, y, rise_limits=(0.0, 1.0))["rise_time"] == 5.0
+    for bad in ((0.5, 0.5), (-0.1, 0.9), (0.1, 1.1)):
+        with pytest.raises(ValueError, match="0 <= low < high <= 1"):
+            step_info(t, y, rise_limits=bad)
+    with pytest.raises(ValueError, match="^settling_threshold must be finite"):
+        step_info(t, y, settling_threshold=math.nan)
+    # Rise levels from 0: a response that sits at 0 for a sample has reached it at t = 0.
+    assert step_info(t, [0.0, 0.0, 0.5, 1.0, 1.0, 1.0], rise_limits=(0.0, 1.0))["rise_time"] == 3.0
+    # A sample exactly on the edge of the band (here 1 - 0.5) is inside it: settled when
+    # the response first reaches 0.5, at t = 1.
+    assert step_info(t, [0.0, 0.5, 0.5, 1.0, 1.0, 1.0], settling_threshold=0.5)["settling_time"] == 1.0
+    # A step within 4 eps of the response's size is no step: 2 ulps on 1000 (2.3e-13,
+    # under 4 eps x 1000 = 8.9e-13).
+    assert math.isnan(step_info(t, 1000.0 + np.array([0.0, 0.0, 1.0, 1.0, 1.0, 1.0]) * 2e-13)["rise_time"])
+    # Leaving the band above: the last sample outside is above 1, so the band's upper
+    # edge is where the response enters it for good (1.5 -> 1.0 crosses 1.1 at t = 2.8).
+    y = np.array([0.0, 1.5, 1.5, 1.0, 1.0, 1.0])
+    assert step_info(t, y, settling_threshold=0.1)["settling_time"] == pytest.approx(2.8, abs=1e-12)
+
+
+def test_saturation_counts_samples_within_its_tolerance_of_either_limit():
+    tol = SATURATION_RTOL * 2.0  # of the range between the limits
+    u = np.array([1.0 - tol, -1.0 + tol, 1.0 - 2.0 * tol, 0.0])
+    m = tracking_metrics(np.arange(4.0), np.zeros(4), u, u_limits=(-1.0, 1.0))
+    assert m["saturated_fraction"] == 0.5
