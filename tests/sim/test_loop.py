@@ -4,6 +4,7 @@ what a controller sees and what the actuators get, on a scripted plant."""
 import math
 import os
 import signal
+import warnings
 
 import numpy as np
 import pytest
@@ -665,8 +666,6 @@ def test_the_step_kernels_compute_what_numpy_did_bit_for_bit(compiled):
 
 
 def test_a_built_in_bank_that_overflows_stops_its_run_without_a_numpy_warning(short_scenario):
-    import warnings
-
     from ecpid.controllers.pid import PID
     from ecpid.sim.loop import ClosedLoop, RunSetup
     from ecpid.sim.plan import Plan

@@ -10,6 +10,7 @@ import pytest
 
 import ecpid
 from ecpid.__main__ import main
+from ecpid.resources import scenarios_dir
 from ecpid.studies.audit.loading import load_claims
 from ecpid.studies.audit.plan import target_samples
 from ecpid.studies.audit.rules import combine, judge_plant
@@ -20,22 +21,6 @@ pytestmark = pytest.mark.slow  # end to end: a few seconds for the module
 
 PNG = b"\x89PNG\r\n\x1a\n"
 SEEDS = 3
-#: One loop keeps the linear analysis (margins) cheap; beside the claims file, found by path.
-SCENARIO = """
-extends = "{controllers}"
-name = "pan_only"
-description = "a pan step for the audit tests"
-model = "pan_tilt"
-duration = 2.0
-seed = 0
-[physics]
-control_period = 0.01
-[loops.pan]
-measure = "pan"
-actuator = "pan_torque"
-setpoint = {{ type = "steps", initial = 0.0, times = [0.1], values = [0.5] }}
-gains = {{ kp = 2.9, ki = 1.5, kd = 3.5 }}
-"""
 CLAIMS = """
 name = "tiny"
 description = "a tiny audit for the tests"
@@ -90,12 +75,10 @@ LOOP_KEYS = {"outcome", "n", "diverged", "statistic", "value", "baseline_value",
 
 
 @pytest.fixture(scope="module")
-def audited(tmp_path_factory):
+def audited(tmp_path_factory, pan_only):
     folder = tmp_path_factory.mktemp("audit")
-    from ecpid.resources import scenarios_dir
-
-    (folder / "pan_only.toml").write_text(textwrap.dedent(SCENARIO).format(
-        controllers=scenarios_dir() / "_controllers.toml"))
+    # Beside the claims file, found by path; the shipped controllers.
+    (folder / "pan_only.toml").write_text(pan_only(head=f'extends = "{scenarios_dir() / "_controllers.toml"}"\n'))
     path = folder / "claims.toml"
     path.write_text(textwrap.dedent(CLAIMS))
     result = ecpid.audit(path, out=folder / "out", jobs=1)

@@ -16,20 +16,8 @@ from ecpid.studies.audit.evidence import table
 from ecpid.studies.reproduce.settings import make_settings
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-# One loop and three controllers keep the linear analysis (margins) cheap.
-SCENARIO = """
-name = "pan_only"
-description = "a pan step for the reproduce tests"
-model = "pan_tilt"
-duration = 2.0
-seed = 0
-[physics]
-control_period = 0.01
-[loops.pan]
-measure = "pan"
-actuator = "pan_torque"
-setpoint = { type = "steps", initial = 0.0, times = [0.1], values = [0.5] }
-gains = { kp = 2.9, ki = 1.5, kd = 3.5 }
+# Three controllers keep the linear analysis (margins) cheap.
+CONTROLLERS = """
 [controllers.pid]
 kind = "pid"
 preset = "textbook"
@@ -129,9 +117,9 @@ TEXT_COLUMNS = {"source", "controller", "plant", "loop", "scenario", "tau", "cla
 
 
 @pytest.fixture(scope="module")
-def quick(tmp_path_factory):
+def quick(tmp_path_factory, pan_only):
     folder = tmp_path_factory.mktemp("paper")
-    (folder / "pan_only.toml").write_text(textwrap.dedent(SCENARIO))
+    (folder / "pan_only.toml").write_text(pan_only(tail=CONTROLLERS))
     (folder / "pan_disturbed.toml").write_text(textwrap.dedent(DISTURBED))
     (folder / "mini.toml").write_text(textwrap.dedent(CLAIMS))
     settings = make_settings(out=folder / "out", quick=True, jobs=1, claims=folder / "mini.toml")
