@@ -156,7 +156,7 @@ class ClosedLoop:
             plant, s = setup.plant, setup.scenario
             self._ctrl.append((plant.ctrl, [plant.actuator_index(s.loops[name].actuator) for name in self.loop_names]))
         self._plant_steps = [self._plant_step(b) for b in range(B)]
-        self._checks = [_check_of(setup.plant) for setup in self.setups]
+        self._checks = [setup.plant.check for setup in self.setups]
         self._targets = [(setup.plant.set_target, setup.plan.target) for setup in self.setups
                          if setup.plan.target is not None]
 
@@ -534,13 +534,6 @@ def _actuate(k, commands, delay, actuator_add, low, high, command_trace, applied
                 a = high[l, b]
             applied[l, b] = a
             applied_trace[l, b, k] = a
-
-
-def _check_of(plant) -> Callable[[], str | None]:
-    """The plant's ``check`` (why its run must stop now, else None), or for a plant of
-    the bare protocol ``unstable() or insane()``."""
-    check = getattr(plant, "check", None)
-    return check if check is not None else (lambda: plant.unstable() or plant.insane())
 
 
 def _diverge(run: ControllerRun, k: int, reason: str) -> None:

@@ -133,6 +133,9 @@ class Scripted:
     def insane(self):
         return None
 
+    def check(self):
+        return self.unstable() or self.insane()
+
     @property
     def time(self):
         return 0.01 * self.k
