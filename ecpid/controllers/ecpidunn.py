@@ -21,9 +21,6 @@ NETWORKS = ("mlp", "lstm")
 #: The network each mode uses when ``network=None``.
 DEFAULT_NETWORK = {"paper": "mlp", "reference": "lstm"}
 
-# Above this magnitude network inputs may overflow inside numpy; the forward pass then runs
-# with overflow warnings off (the non-finite result is the documented outcome, not a bug).
-_LARGE = 1e100
 _NAN = math.nan
 _INF = math.inf
 
@@ -94,9 +91,6 @@ class ECPIDUNN(Controller):
         self.seed = int(seed)
         self.output_limits = check_limits("output_limits", output_limits)
         self.gain_limits = _check_gain_limits(gain_limits)
-        self._clamp_gains = self.gain_limits is not None
-        if self._clamp_gains:
-            self._gain_bounds = tuple(x for pair in self.gain_limits for x in pair)
 
         if weights is None:
             rng = np.random.default_rng(self.seed)
@@ -204,7 +198,7 @@ def _check_gain_limits(gain_limits):
 (_KP0, _KI0, _KD0, _DT, _INV_DT, _INV_TAU, _TAU_OVER_DT, _DT_OVER_TAU, _LOW, _HIGH, _CLAMPED,
  _GAIN_LOW, _GAIN_HIGH) = (0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 14)
 #: Columns of a bank's state matrix (paper mode), per lane.
-_U_PREV, _E_PREV, _INTEGRAL, _LARGE_FLAG, _DIVERGED_FLAG = range(5)
+_U_PREV, _E_PREV, _INTEGRAL, _DIVERGED_FLAG = range(4)
 
 
 @inline
@@ -260,7 +254,7 @@ def paper_law(e: np.ndarray, x: np.ndarray, rho: np.ndarray, P: np.ndarray, S: n
               signals: np.ndarray) -> None:
     """Algorithm 1 per lane after its network (``x`` holds this step's inputs): the gains,
     the command with the optional limits' anti-windup, the state for the next step; a
-    lane whose rho or u left (-1e100, 1e100) non-finite stays diverged (nan, state kept)."""
+    lane whose rho or u is non-finite stays diverged (nan, state kept)."""
     for j in range(e.shape[0]):
         live = S[j, _DIVERGED_FLAG] == 0.0
         if live:
@@ -301,12 +295,9 @@ def paper_law(e: np.ndarray, x: np.ndarray, rho: np.ndarray, P: np.ndarray, S: n
         S[j, _U_PREV] = uj
         S[j, _E_PREV] = ej
         u[j] = uj
-        r0, r1, r2 = rho[j, 0], rho[j, 1], rho[j, 2]
-        if not (-_LARGE < uj < _LARGE and -_LARGE < r0 < _LARGE and -_LARGE < r1 < _LARGE
-                and -_LARGE < r2 < _LARGE):
-            S[j, _LARGE_FLAG] = 1.0
-            if not (math.isfinite(uj) and math.isfinite(r0) and math.isfinite(r1) and math.isfinite(r2)):
-                S[j, _DIVERGED_FLAG] = 1.0
+        if not (math.isfinite(uj) and math.isfinite(rho[j, 0]) and math.isfinite(rho[j, 1])
+                and math.isfinite(rho[j, 2])):
+            S[j, _DIVERGED_FLAG] = 1.0
 
 
 class ECPIDUNNBank(Bank):
@@ -318,7 +309,7 @@ class ECPIDUNNBank(Bank):
     Paper mode (Algorithm 1), per lane: ``d_eps = e - u_prev``; rho = network([e,
     u_prev, d_eps, rho_prev]); ``K = K0 + rho d_eps/dt``; ``u = Kp e + Ki/tau I + Kd
     tau/dt (e - e_prev)``, ``I += e dt`` with the optional limits' anti-windup; a lane
-    whose rho or u left (-1e100, 1e100) non-finite stays diverged (nan). Reference mode:
+    whose rho or u is non-finite stays diverged (nan). Reference mode:
     rho = LSTM([e, 0, 0, rho0]); ``K = K0 + rho e``; ``u = Kp e + Ki e dt/tau + Kd tau/dt e``.
     """
 
@@ -358,7 +349,7 @@ class ECPIDUNNBank(Bank):
                 self._net = DenseStack(weights, activation=first.output_activation, inputs=self._x)
             else:
                 self._net = ZeroStateLSTMStack(weights, inputs=self._x)
-        self._S = np.zeros((n, 5))  # u_prev, e_prev, integral, large, diverged (paper mode)
+        self._S = np.zeros((n, 4))  # u_prev, e_prev, integral, diverged (paper mode)
         self._e = np.zeros(n)
         self._u = np.zeros(n)
         self.reset()
