@@ -11,7 +11,7 @@ from ecpid.errors import ConfigError
 
 def live_view(args) -> str | None:
     """Where ``--view`` / ``--connect`` stream the recording: ``"spawn"``, a URL, or None."""
-    from ecpid.recording.recorder import check_view
+    from ecpid.recording.options import check_view
     from ecpid.recording.viewer import has_display
 
     if getattr(args, "connect", None) is not None:

@@ -7,11 +7,12 @@ operating point (``analysis.linearize``, what ``ecpid analyze`` computes), with 
 driven loops' actuators as inputs and their measured signals, then the ``observe``d
 ones, as outputs: ``dx+ = A dx + B du``, ``dy = C dx``. The regulator minimises
 ``sum dy' diag(q) dy + du' diag(r) du`` (+ ``z' diag(integral) z`` over the integrals
-``z`` of the driven loops' errors, when ``integral`` is given): ``K = dlqr(...)``
-(python-control). The state it feeds back is estimated from what it sees: exactly,
+``z`` of the driven loops' errors, when ``integral`` is given): ``K = dlqr(...)``,
+python-control's ``dlqr`` as it computes it without Slycot, from scipy's discrete
+Riccati solver. The state it feeds back is estimated from what it sees: exactly,
 ``dx = C+ dy``, when the outputs determine the state; otherwise by a stationary Kalman
-filter (``dlqe``, unit process noise, ``measurement_noise`` on every output) in its
-current-estimate form. A setpoint r moves the target to the steady state ``(x_r,
+filter (``dlqe``, likewise; unit process noise, ``measurement_noise`` on every output)
+in its current-estimate form. A setpoint r moves the target to the steady state ``(x_r,
 u_r)`` with ``C_m x_r = r - y0``; the command is ``u = u0 + u_r - K_x (x - x_r) - K_z
 z``, saturated to the actuators' limits (the integrals stop while their loop is
 saturated, and the estimate is advanced with the saturated command).
@@ -173,8 +174,6 @@ def _design(lin, q, r, integral, noise, m) -> Design:
 def design(lin, q: np.ndarray, r: np.ndarray, integral: np.ndarray, noise: float, m: int) -> Design:
     """The LQR of linearisation ``lin`` (``analysis.linearize.Linearization``) with these
     weights; ValueError where the design has no solution (say which)."""
-    import control  # python-control is slow to import (0.3 s): only a run with an LQR loads it
-
     A, B, C = np.asarray(lin.A), np.asarray(lin.B), np.asarray(lin.C)
     n = A.shape[0]
     Cm = C[:m]
@@ -185,19 +184,21 @@ def design(lin, q: np.ndarray, r: np.ndarray, integral: np.ndarray, noise: float
             Aa = np.block([[A, np.zeros((n, m))], [-lin.dt * Cm, np.eye(m)]])
             Ba = np.vstack([B, np.zeros((m, m))])
             Qa = np.block([[Q, np.zeros((n, m))], [np.zeros((m, n)), np.diag(integral)]])
-            K, _, _ = control.dlqr(Aa, Ba, Qa + 1e-12 * np.eye(n + m), R)
+            K = _dlqr(Aa, Ba, Qa + 1e-12 * np.eye(n + m), R)
             Kx, Kz = K[:, :n], K[:, n:]
         else:
-            K, _, _ = control.dlqr(A, B, Q + 1e-12 * np.eye(n), R)
+            K = _dlqr(A, B, Q + 1e-12 * np.eye(n), R)
             Kx, Kz = K, np.zeros((m, 0))
-    except Exception as error:  # python-control's own message: not stabilisable, ...
+    except Exception as error:  # scipy's own message: not stabilisable, ...
         raise ValueError(f"LQR design failed on the plant's linearisation ({n} states): {error}") from None
     estimate, filter_gain = None, None
     if np.linalg.matrix_rank(C) == n:
         estimate = np.linalg.pinv(C)
     else:
         try:
-            _, P, _ = control.dlqe(A, np.eye(n), C, np.eye(n), noise * np.eye(C.shape[0]))
+            from scipy.linalg import solve_discrete_are
+
+            P = solve_discrete_are(A.T, C.T, np.eye(n), noise * np.eye(C.shape[0]))
         except Exception as error:
             raise ValueError(f"LQR: no Kalman filter for the observed outputs ({error}); observe "
                              "more signals") from None
@@ -207,6 +208,19 @@ def design(lin, q: np.ndarray, r: np.ndarray, integral: np.ndarray, noise: float
     N = np.linalg.pinv(M) @ np.vstack([np.zeros((n, m)), np.eye(m)])
     return Design(A, B, C, Kx, Kz, estimate, filter_gain, N[:n], N[n:], np.asarray(lin.u0, dtype=float),
                   np.asarray(lin.y0, dtype=float), float(lin.dt))
+
+
+def _dlqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """The gain K of the discrete LQR (u = -K x), computed as python-control 0.10's
+    ``dlqr(A, B, Q, R)`` computes it without Slycot (same operations, same bits). Written
+    here because importing python-control (scipy.signal, matplotlib) costs about 1.3 s at
+    the start of every run with an LQR, and because python-control would switch to Slycot's
+    solver, and other last bits, wherever Slycot happens to be installed."""
+    from scipy.linalg import solve, solve_discrete_are  # 0.3 s: only a run with an LQR loads it
+
+    S = np.zeros((A.shape[0], B.shape[1]))
+    X = solve_discrete_are(A, B, Q, R, s=S)
+    return solve(B.T @ X @ B + R, B.T @ X @ A + S.T)
 
 
 class LQRBank(Bank):

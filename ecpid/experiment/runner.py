@@ -22,7 +22,7 @@ from ecpid.controllers import registry as _controllers
 from ecpid.errors import ConfigError, one_of, suggest
 from ecpid.files import run_folder, write_parquet
 from ecpid.plants import registry as _plants
-from ecpid.recording.recorder import FRAME_RATE, Recorder, check_view
+from ecpid.recording.options import FRAME_RATE, check_view
 from ecpid.resources import memory_limit
 from ecpid.sim.loop import ClosedLoop, RunSetup
 from ecpid.sim.plan import Plan
@@ -99,6 +99,10 @@ def run_scenario(
         plan = Plan(scenario, plant)
         result = ScenarioResult(scenario, scenario.seed, params, {}, folder=folder)
         if recording or view is not None:
+            # Rerun takes about 0.5 s to import: only a run that records or streams loads it
+            # (a sweep's worker processes, ``ecpid check`` and a mistyped command do not).
+            from ecpid.recording.recorder import Recorder
+
             recorder = Recorder(recording or None, scenario, plant, _plants.scene_plant(plant),
                                 controllers=names,
                                 internals={loop: {name: built[name][i].signal_names for name in names}

@@ -11,7 +11,6 @@ Design notes and definitions: ``docs/design.md`` (section ``ecpid.recording.reco
 from __future__ import annotations
 
 import dataclasses
-import re
 import sys
 from collections import defaultdict
 from collections.abc import Mapping, Sequence
@@ -28,13 +27,13 @@ from ecpid.recording import scene as _scene
 from ecpid.recording import series as _series
 from ecpid.recording import summary as _summary
 from ecpid.recording.blueprint import GAIN_SIGNALS, PlotLook, default_blueprint
+from ecpid.recording.options import FRAME_RATE, SPAWN, check_view
 from ecpid.recording.paths import (EVENTS, RESERVED_NAMES, RESULTS, TIMELINE, camera_entity, internal_entity,
                                    loop_entity, setpoint_entity)
 from ecpid.resources import __version__, mujoco_version
 
 LOOP_SERIES = ("setpoint", "measured", "error", "command", "applied")
 
-FRAME_RATE = 30.0   # Hz, at least: 3D scene frames
 CAMERA_RATE = 10.0  # Hz, at least: rendered camera images
 # What an interrupted run's scene may still cost, so that the program ends within 2 s of
 # one Ctrl-C whatever the camera and the run's length (benchmarks/bench_interrupt.py):
@@ -43,18 +42,8 @@ CAMERA_RATE = 10.0  # Hz, at least: rendered camera images
 INTERRUPTED_RENDER_BUDGET = 0.25   # s
 INTERRUPTED_SCENE_FRAMES = 50_000
 JPEG_QUALITY = 80   # a 640x480 frame of the pan-tilt scene is about 10 kB at 80
-SPAWN = "spawn"     # ``view``: start a Rerun viewer on this machine and stream to it
-_GRPC_URL = re.compile(r"^rerun(\+https?)?://[^/\s]+/proxy$")
 _SETPOINT_STYLE = rr.SeriesLines(names="setpoint", colors=(0, 0, 0), widths=2.5)
 _FOLLOW_EYE = (np.array([-22.0, -16.0, 12.0]), np.zeros(3))  # m, eye and target in the car's frame
-
-
-def check_view(view: str | None, *, argument: str = "view") -> str | None:
-    """``view`` if it is None, ``"spawn"`` or a Rerun gRPC URL; else a ConfigError naming ``argument``."""
-    if view is None or view == SPAWN or (isinstance(view, str) and _GRPC_URL.match(view)):
-        return view
-    raise ConfigError(f"must be {'' if argument == 'connect' else repr(SPAWN) + ' or '}a Rerun gRPC URL "
-                      f"such as rerun+http://127.0.0.1:9876/proxy (got {view!r})", argument=argument)
 
 
 class Recorder:

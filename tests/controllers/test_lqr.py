@@ -2,12 +2,14 @@
 banks of many equal to banks of one, and the shipped regulators rising and settling on
 both plants."""
 
+import importlib.util
+
 import numpy as np
 import pytest
 import scipy.linalg
 
 import ecpid
-from ecpid.controllers.lqr import LQRBank
+from ecpid.controllers.lqr import LQR, LQRBank
 from ecpid.experiment import runner
 
 
@@ -49,6 +51,41 @@ def test_the_head_is_seen_whole_and_the_car_through_a_kalman_filter(built):
     # The filter's error dynamics, (I - M C) A on the prediction error, are stable.
     M = d.filter_gain
     assert np.abs(np.linalg.eigvals((np.eye(len(d.A)) - M @ d.C) @ d.A)).max() < 1.0
+
+
+@pytest.mark.parametrize("integral", [False, True])
+@pytest.mark.parametrize("key", [("pan_tilt_step", "mujoco"), ("pan_tilt_step", "ideal"),
+                                 ("ackermann_step", "mujoco"), ("ackermann_step", "ideal")])
+def test_the_design_is_python_controls_dlqr_and_dlqe_bit_for_bit(built, key, integral):
+    """The design solves its Riccati equations with scipy directly (python-control is slow
+    to import); its gains are exactly those python-control's dlqr and dlqe give without
+    Slycot, with the integrals appended to the state as the module docstring says (the
+    shipped regulators have none: one with integrals is designed on the same model)."""
+    control = pytest.importorskip("control")
+    if importlib.util.find_spec("slycot") is not None:
+        pytest.skip("python-control uses Slycot's solver here, not scipy's")
+    _, lqr = built[key]
+    if integral:
+        lqr = LQR(dt=lqr.dt, drives=lqr.drives, observe=lqr.observe, q=lqr.q, r=lqr.r,
+                  integral=[300.0] * len(lqr.drives), linear_model=lqr.linear_model)
+    d, lin = lqr.design, lqr.linear_model
+    A, B, C = lin.A, lin.B, lin.C
+    n, m = A.shape[0], B.shape[1]
+    Q = C.T @ np.diag(lqr.q) @ C
+    if integral:
+        Aa = np.block([[A, np.zeros((n, m))], [-lin.dt * C[:m], np.eye(m)]])
+        Ba = np.vstack([B, np.zeros((m, m))])
+        Qa = np.block([[Q, np.zeros((n, m))], [np.zeros((m, n)), np.diag(lqr.integral)]])
+        K, _, _ = control.dlqr(Aa, Ba, Qa + 1e-12 * np.eye(n + m), np.diag(lqr.r))
+    else:
+        K, _, _ = control.dlqr(A, B, Q + 1e-12 * np.eye(n), np.diag(lqr.r))
+    assert d.Kz.shape == (m, m if integral else 0)
+    assert np.array_equal(np.hstack([d.Kx, d.Kz]), K)
+    assert (d.filter_gain is not None) == (key == ("ackermann_step", "mujoco"))  # the car seen in part
+    if d.filter_gain is not None:
+        noise = lqr.measurement_noise * np.eye(C.shape[0])
+        _, P, _ = control.dlqe(A, np.eye(n), C, np.eye(n), noise)
+        assert np.array_equal(d.filter_gain, P @ C.T @ np.linalg.inv(C @ P @ C.T + noise))
 
 
 def test_a_bank_of_many_gives_each_lane_its_own_numbers_bit_for_bit(built):
