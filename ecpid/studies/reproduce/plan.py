@@ -4,7 +4,8 @@ The audit's sweeps (one per scenario and plant over the seeds) and the study swe
 (sensitivity, robustness, control periods) are stored under ``DIR/sweeps/`` and the
 linear analysis under ``DIR/analysis/``, so an interrupted or repeated reproduction only
 computes what it has not stored yet; the direct runs (traces, for the figures) take
-seconds and are recomputed each time.
+seconds and are recomputed each time. Like the sweeps, the direct runs and the analyses
+are shared out over the job pool.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from ecpid.sim.results import ScenarioResult
 from ecpid.studies.audit.loading import load_claims, with_seeds
 from ecpid.studies.audit.plan import run_audit
 from ecpid.studies.audit.why import analysis_entries
+from ecpid.studies.backends import open_backend
 from ecpid.studies.reproduce.evidence import Record, Reproduction, Sweep
 from ecpid.studies.reproduce.settings import Settings, make_settings, prepare_output
 from ecpid.studies.reproduce.studies import Paper, studies_of
@@ -69,8 +71,36 @@ def direct_scenarios(paper: Paper) -> dict[str, list[str]]:
 def run_direct(paper: Paper, name: str, plant: str, frames: bool = False) -> ScenarioResult:
     """Run every controller of scenario ``name`` on ``plant`` in memory (with frames for
     a path figure)."""
-    scenario = paper.load(name, paper.overrides(plant))
-    return run_scenario(scenario, frame_rate=PATH_FRAME_RATE if frames else None)
+    return compute(("run", paper.load(name, paper.overrides(plant)), frames))
+
+
+def compute(task: tuple):
+    """One computation of a reproduction besides its sweeps (a worker's item):
+    ``("run", scenario, frames)`` -> the ScenarioResult of every controller (frames for
+    a path figure), ``("analysis", scenario, store)`` -> ``analysis_entries`` of every
+    controller (read from, or stored into, the folder ``store``)."""
+    kind, scenario, option = task
+    if kind == "run":
+        return run_scenario(scenario, frame_rate=PATH_FRAME_RATE if option else None)
+    return analysis_entries(scenario, list(scenario.controllers), option)
+
+
+def compute_all(tasks: Mapping[Any, tuple], settings: Settings, on_done=None) -> dict:
+    """``{key: compute(task)}``, shared out over the settings' job pool (a stored linear
+    analysis is read, not computed); ``on_done(key)`` after each."""
+    pool = open_backend(settings.backend, settings.jobs)
+    clean = False
+    try:
+        keys = list(tasks)
+        done = {}
+        for key, result in zip(keys, pool.map(compute, [tasks[k] for k in keys])):
+            done[key] = result
+            if on_done is not None:
+                on_done(key)
+        clean = True
+    finally:
+        pool.close(clean=clean)
+    return done
 
 
 def lti_controllers(scenario) -> list[str]:
@@ -221,10 +251,35 @@ def reproduce(settings: Settings | None = None, *, out: str | Path | None = None
         bar.update(1)
         rep = Reproduction(settings, paper, audit, [])
         path_scenarios = {f.scenario for f in s.figures.values() if f.path}
+        # The direct runs (traces for the figures), the same runs with the authors' error
+        # sampling and the linear analysis are independent computations: shared out over
+        # the job pool like a sweep (the analyses, the longest, first), read in file order.
+        tasks: dict[tuple, tuple] = {}
+        if s.analysis is not None:
+            for name in s.analysis.scenarios:
+                for variant in paper.variants:
+                    tasks["analysis", name, variant] = ("analysis", paper.load(name, paper.variant_overrides(variant)),
+                                                        store)
         for name, plants in direct.items():
             for plant in plants:
-                bar.set_postfix_str(f"{name} ({paper.label(plant)})")
-                result = run_direct(paper, name, plant, frames=name in path_scenarios)
+                tasks["direct", name, plant] = ("run", paper.load(name, paper.overrides(plant)),
+                                                name in path_scenarios)
+        if s.rms is not None:  # the authors' error sampling, in the same runs
+            for name in s.rms.scenarios:
+                for plant in paper.plants:
+                    tasks["rms", name, plant] = ("run", paper.load(name, {**paper.overrides(plant),
+                                                                         "metrics.error_sampling": "after_step"}),
+                                                 False)
+
+        def computed(key):
+            if key[0] == "direct":
+                bar.update(1)
+
+        bar.set_postfix_str("direct runs" + (" and linear analysis" if s.analysis is not None else ""))
+        done = compute_all(tasks, settings, on_done=computed)
+        for name, plants in direct.items():
+            for plant in plants:
+                result = done["direct", name, plant]
                 rep.runs[name, plant] = result
                 for controller, run in result.runs.items():
                     if controller not in rep.controllers:
@@ -232,20 +287,16 @@ def reproduce(settings: Settings | None = None, *, out: str | Path | None = None
                     rep.records[name, plant, controller] = Record.of(name, plant, run, seed=result.seed)
                 if name in path_scenarios:
                     rep.paths.update({(name, plant, c): xy for c, xy in car_paths(result).items()})
-                bar.update(1)
-        if s.rms is not None:  # the authors' error sampling, in the same runs
+        if s.rms is not None:
             for name in s.rms.scenarios:
                 for plant in paper.plants:
-                    result = run_scenario(paper.load(name, {**paper.overrides(plant),
-                                                            "metrics.error_sampling": "after_step"}))
+                    result = done["rms", name, plant]
                     for controller, run in result.runs.items():
                         rep.after_step[name, plant, controller] = Record.of(name, plant, run, seed=result.seed)
         if s.analysis is not None:
-            bar.set_postfix_str("linear analysis")
             for name in s.analysis.scenarios:
                 for variant in paper.variants:
-                    scenario = paper.load(name, paper.variant_overrides(variant))
-                    rep.analysis[name, variant] = analysis_entries(scenario, list(scenario.controllers), store)
+                    rep.analysis[name, variant] = done["analysis", name, variant]
             bar.update(1)
         if s.seeds is not None:
             rep.seeds = seed_sweeps(paper, audit)
