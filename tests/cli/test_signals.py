@@ -27,14 +27,27 @@ def _wait_for(predicate, timeout: float, step: float = 0.05) -> float:
     return time.monotonic() - started
 
 
+def _cpu_seconds(pid: int) -> float:
+    """CPU time (s) process ``pid`` has used (Linux /proc; where there is none, wall time)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()
+    except OSError:
+        return time.monotonic()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime + stime
+
+
 @pytest.mark.slow
 def test_one_ctrl_c_saves_results_first_and_ends_the_program(tmp_path):
     out = tmp_path / "out"
     proc = subprocess.Popen([*ECPID, "run", "pan_tilt_step", "--duration", "3600", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     folder = out / "pan_tilt_step"
-    _wait_for(lambda: (folder / "recording.rrd").exists(), 60)  # set up: the simulation runs
-    time.sleep(2.0)
+    _wait_for(lambda: (folder / "recording.rrd").exists(), 60)
+    # Then 2 s of the program's own CPU time, not of wall time: on a loaded machine the
+    # set-up after the recording file opens (its scene, the loop) can outlast 2 s of wall
+    # time, and a Ctrl-C during set-up rightly saves nothing (the next test).
+    started = _cpu_seconds(proc.pid)
+    _wait_for(lambda: _cpu_seconds(proc.pid) - started >= 2.0, 120)  # the simulation runs
     proc.send_signal(signal.SIGINT)
     # results.json promptly: measured 0.10 s on an idle 2-core machine (metrics of ~10^5
     # steps included); 3 s leaves room for a loaded CI machine and still fails the old
