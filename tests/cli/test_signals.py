@@ -39,8 +39,11 @@ def _cpu_seconds(pid: int) -> float:
 @pytest.mark.slow
 def test_one_ctrl_c_saves_results_first_and_ends_the_program(tmp_path):
     out = tmp_path / "out"
+    # Default SIGINT in the child: run from a background job, pytest (and so the child)
+    # would ignore it.
     proc = subprocess.Popen([*ECPID, "run", "pan_tilt_step", "--duration", "3600", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     folder = out / "pan_tilt_step"
     _wait_for(lambda: (folder / "recording.rrd").exists(), 60)
     # Then 2 s of the program's own CPU time, not of wall time: on a loaded machine the
@@ -52,7 +55,13 @@ def test_one_ctrl_c_saves_results_first_and_ends_the_program(tmp_path):
     # results.json promptly: measured 0.10 s on an idle 2-core machine (metrics of ~10^5
     # steps included); 3 s leaves room for a loaded CI machine and still fails the old
     # behaviour (146-225 s of rendering before anything was saved).
-    assert _wait_for(lambda: (folder / "results.json").exists(), 10) < 3.0
+    try:
+        waited = _wait_for(lambda: (folder / "results.json").exists(), 10)
+    except BaseException:
+        proc.kill()
+        print("the program's stderr:", proc.communicate(timeout=30)[1])
+        raise
+    assert waited < 3.0
     # No second Ctrl-C: the program ends by itself (benchmarks/bench_interrupt.py measures
     # how soon; before, the deferred camera images took minutes here).
     stdout, stderr = proc.communicate(timeout=30)
