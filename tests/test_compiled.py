@@ -1,12 +1,14 @@
 """ecpid.compiled: a kernel compiled by numba gives the numbers of the same function
-interpreted, bit for bit (the car's tyre kernel on random inputs over its range)."""
+interpreted, bit for bit (the car's tyre kernel on random inputs over its range), and a
+run's numbers do not depend on when its kernels compile."""
 
 import math
 
 import numpy as np
 import pytest
 
-from ecpid.compiled import compiling
+from ecpid.compiled import KERNELS, compiling, kernel_named
+from ecpid.controllers import ecpidunn, networks
 from ecpid.plants.tyres import COMMONROAD_TYRE, SENSOR_BLOCK, coefficients, magic_formula, tyre_step
 
 
@@ -31,7 +33,7 @@ def test_compiled_tyre_kernel_is_the_interpreted_one_bit_for_bit():
         settings = np.array([rng.uniform(0.3, 1.2), 0.33, 1.0])
         previous = rng.normal(20.0, 5.0, wheels)
         results = []
-        for run in (tyre_step, tyre_step.py_func):
+        for run in (kernel_named("ecpid.plants.tyres", "tyre_step").compiled(), tyre_step.py_func):
             out, damping, prev = np.zeros(3 * wheels), np.zeros(wheels), previous.copy()
             run(values, c, settings, out, damping, prev)
             results.append((out, damping, prev))
@@ -61,13 +63,16 @@ def test_the_kernel_evaluates_the_magic_formula():
         assert previous[w] == pytest.approx(along, rel=1e-15)
 
 
+KERNELS_OF_A_BANK = [(ecpidunn, "reference_law"), (ecpidunn, "paper_law"), (networks, "dense_output"),
+                     (networks, "lstm_output")]
+
+
 @pytest.mark.skipif(not compiling(), reason="numba is not installed: kernels run interpreted")
 @pytest.mark.parametrize("mode, network, activation", [("paper", "mlp", "relu"), ("paper", "mlp", "sigmoid"),
                                                        ("paper", "lstm", "relu"), ("reference", "lstm", "relu")])
 def test_ecpidunn_kernels_compiled_are_the_interpreted_ones(monkeypatch, mode, network, activation):
     """A bank on the compiled kernels and one on the same functions interpreted give the
     same commands and signals, bit for bit, over runs that saturate and diverge."""
-    from ecpid.controllers import ecpidunn, networks
     from ecpid.controllers.ecpidunn import ECPIDUNN, ECPIDUNNBank
 
     def bank():
@@ -78,13 +83,81 @@ def test_ecpidunn_kernels_compiled_are_the_interpreted_ones(monkeypatch, mode, n
 
     rng = np.random.default_rng(3)
     inputs = [(rng.normal(0, 2, 5), rng.normal(0, 2, 5)) for _ in range(400)]
+    for module, name in KERNELS_OF_A_BANK:
+        kernel_named(module.__name__, name).compiled()
     compiled = bank()
     outputs = [(compiled.update(sp, y).copy(), compiled.signals.copy()) for sp, y in inputs]
-    for name in ("reference_law", "paper_law"):
-        monkeypatch.setattr(ecpidunn, name, getattr(ecpidunn, name).py_func)
-    for name in ("dense_output", "lstm_output"):
-        monkeypatch.setattr(networks, name, getattr(networks, name).py_func)
+    for module, name in KERNELS_OF_A_BANK:
+        monkeypatch.setattr(module, name, kernel_named(module.__name__, name).py_func)
     interpreted = bank()
     for (sp, y), (u, signals) in zip(inputs, outputs):
         assert np.array_equal(interpreted.update(sp, y), u, equal_nan=True)
         assert np.array_equal(interpreted.signals, signals, equal_nan=True)
+
+
+@pytest.fixture
+def fresh_kernels(monkeypatch):
+    """``fresh(after)``: every kernel as in a new process, whose first ``after`` calls
+    run interpreted (the process's own kernels are put back after the test)."""
+    import ecpid.compiled
+    import ecpid.controllers.policy  # noqa: F401  (its kernels defined)
+    import ecpid.envs.episode  # noqa: F401
+
+    def fresh(after):
+        monkeypatch.setattr(ecpid.compiled, "INTERPRETED_CALLS", after)
+        for k in ecpid.compiled.KERNELS:
+            monkeypatch.setitem(k.py_func.__globals__, k.__name__, k)
+            monkeypatch.setattr(k, "_call", None)
+            monkeypatch.setattr(k, "calls", 0)
+    return fresh
+
+
+#: Compiled from the first call, from the 37th (in the middle of every run below) and never.
+SWITCHES = [0, 37, 10**9]
+
+
+@pytest.mark.skipif(not compiling(), reason="numba is not installed: kernels run interpreted")
+@pytest.mark.parametrize("name, duration", [("ackermann_step", 0.6), ("pan_tilt_paper", 1.0)])
+def test_a_runs_numbers_do_not_depend_on_when_its_kernels_compile(fresh_kernels, name, duration):
+    """Every controller of a shipped scenario (EC-PIDUNN's two modes, one diverging, the
+    PIDs and the LQR; the car's tyres at every physics step), with noise drawn."""
+    from ecpid.experiment.runner import run_scenario
+    from ecpid.sim.scenario import load_scenario
+
+    from tests.experiment.test_runner import assert_bit_identical
+
+    base = load_scenario(name)
+    loop = next(iter(base.loops))
+    noise = [d.model_dump(mode="json") for d in base.disturbances] + [
+        {"type": "sensor_noise", "loop": loop, "std": 0.01}, {"type": "actuator_noise", "loop": loop, "std": 0.01}]
+    scenario = load_scenario(name, {"duration": duration, "disturbances": noise})
+    results = []
+    for after in SWITCHES:
+        fresh_kernels(after)
+        results.append(run_scenario(scenario, seed=5))
+        compiled = [k.__name__ for k in KERNELS if k._call is not None and k._call is not k.py_func]
+        assert bool(compiled) == (after < 10**9), (after, compiled)
+    assert any(run.diverged for run in results[0].runs.values()) == (name == "pan_tilt_paper")
+    for other in results[1:]:
+        assert_bit_identical(results[0], other)
+
+
+@pytest.mark.skipif(not compiling(), reason="numba is not installed: kernels run interpreted")
+def test_an_environments_numbers_do_not_depend_on_when_its_kernels_compile(fresh_kernels):
+    """The observation and reward kernels, through the Gymnasium environment."""
+    from ecpid.envs.gym import make_env
+
+    episodes = []
+    for after in SWITCHES:
+        fresh_kernels(after)
+        env = make_env("pan_tilt_step")
+        rng = np.random.default_rng(0)
+        observation, _ = env.reset(seed=4)
+        steps = [observation]
+        for _ in range(60):
+            observation, reward, *_ = env.step(rng.uniform(-1.0, 1.0, env.action_space.shape))
+            steps += [observation, np.array([reward])]
+        env.close()
+        episodes.append(np.concatenate(steps))
+    for other in episodes[1:]:
+        assert np.array_equal(episodes[0].view(np.int64), other.view(np.int64))

@@ -635,8 +635,10 @@ def _same_bits(a, b) -> bool:
 def test_the_step_kernels_compute_what_numpy_did_bit_for_bit(compiled):
     from ecpid.sim import loop as closed_loop
 
-    sense = closed_loop._sense if compiled else closed_loop._sense.py_func
-    actuate = closed_loop._actuate if compiled else closed_loop._actuate.py_func
+    from ecpid.compiled import kernel_named
+
+    sense, actuate = (kernel_named(closed_loop.__name__, name) for name in ("_sense", "_actuate"))
+    sense, actuate = (sense.compiled(), actuate.compiled()) if compiled else (sense.py_func, actuate.py_func)
     rng = np.random.default_rng(1)
     specials = np.array([math.pi, -math.pi, 3 * math.pi, -3 * math.pi, 0.0, -0.0, 1e300, np.nan, np.inf, -np.inf])
     for trial in range(200):
