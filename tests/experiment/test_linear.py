@@ -1,6 +1,7 @@
 """ecpid.experiment.linear: the analysis of the shipped scenarios, and its prediction checked
 against simulation at small amplitude (one test per shipped scenario)."""
 
+import json
 import math
 from pathlib import Path
 
@@ -39,6 +40,21 @@ def test_pan_tilt_paper_reference_law_radii_on_each_plant_and_integrator():
         math.sqrt(1 - 0.01 * 0.3 / 0.3 + 0.01 ** 2 * 352.915 / 0.3), rel=1e-9)
 
 
+#: The small-amplitude runs done so far in this module, by problem: a shipped scenario's
+#: disturbed variant differs from it only in what ``small_amplitude`` removes (its
+#: disturbances and expectations), so it poses the same problems; each is run once.
+_SIMULATED: dict[tuple, dict] = {}
+
+
+def _small_amplitude(scenario, controller, point, radius):
+    problem = {k: v for k, v in scenario.model_dump(mode="json").items()
+               if k not in ("name", "description", "disturbances", "expect")}
+    key = (json.dumps(problem, sort_keys=True), str(scenario.folder), controller, repr(point), radius)
+    if key not in _SIMULATED:
+        _SIMULATED[key] = small_amplitude(scenario, controller, point, radius)
+    return _SIMULATED[key]
+
+
 #: Operating points where the linear prediction is marginal (radius 1 to this tolerance):
 #: ackermann_paper starts at speed 0, where the steering moves nothing and the drive
 #: sits on its lower limit; the simulation then shows windup, not a linear mode.
@@ -58,7 +74,7 @@ def test_prediction_agrees_with_simulation_at_small_amplitude(name):
                 radius = point["all_loops"]["spectral_radius"]
                 if abs(radius - 1.0) < MARGINAL:
                     continue
-                sim = small_amplitude(scenario, controller, point["operating_point"], radius)
+                sim = _small_amplitude(scenario, controller, point["operating_point"], radius)
                 grew = sim["growth"] is not None and sim["growth"] > 1.0
                 assert grew == (radius >= 1.0), (plant, controller, point["operating_point"]["label"], radius, sim)
                 checked += 1

@@ -23,7 +23,8 @@ from ecpid.plants.tyres import COMMONROAD_TYRE, LATERAL_ODD, SENSOR_BLOCK, coeff
 
 #: Published values for the terms the shipped set zeroes, and the one term the published
 #: set itself leaves at zero (p_dx3) or nearly (r_hy1, 5.7e-6) made large enough to matter.
-FULL = {**{key: getattr(parameters_vehicle2().tire, key) for key in COMMONROAD_TYRE},
+_PUBLISHED = parameters_vehicle2().tire  # built once: it costs ~0.1 s (omegaconf)
+FULL = {**{key: getattr(_PUBLISHED, key) for key in COMMONROAD_TYRE},
         "p_dx3": 3.0, "r_hy1": 0.02, "r_hx1": 0.03, "r_by3": -0.05, "p_hx1": 0.004}
 
 
