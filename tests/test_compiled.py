@@ -3,6 +3,7 @@ interpreted, bit for bit (the car's tyre kernel on random inputs over its range)
 run's numbers do not depend on when its kernels compile."""
 
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -105,8 +106,14 @@ def fresh_kernels(monkeypatch):
 
     def fresh(after):
         monkeypatch.setattr(ecpid.compiled, "INTERPRETED_CALLS", after)
+        wrapper_of = {id(k._call): k for k in ecpid.compiled.KERNELS if k._call is not None}
+        for name, module in list(sys.modules.items()):
+            if name.split(".")[0] != "ecpid":
+                continue
+            for attribute, value in list(vars(module).items()):  # a dispatcher bound by name
+                if id(value) in wrapper_of and value is wrapper_of[id(value)]._call:
+                    monkeypatch.setattr(module, attribute, wrapper_of[id(value)])
         for k in ecpid.compiled.KERNELS:
-            monkeypatch.setitem(k.py_func.__globals__, k.__name__, k)
             monkeypatch.setattr(k, "_call", None)
             monkeypatch.setattr(k, "calls", 0)
     return fresh
