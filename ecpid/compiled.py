@@ -8,8 +8,10 @@ process run as the Python it is written in; at the next one numba is imported, t
 helpers are registered for compiled callers and the kernel is compiled with
 ``cache=True`` (the machine code is kept beside the source, in ``__pycache__``, for the
 next process). numba's import and set-up cost a process about 1.3 s, which a short run
-(a few seconds of car, tens of seconds of head) would spend on a few milliseconds of
-kernels: it then never pays them. Without numba (or with ``ECPID_COMPILE=0``) a kernel
+would spend on a few milliseconds of kernels: it then never pays them (the closed
+loop's kernels are called once per control step for all the runs in lockstep, 2000
+steps being 20 s of the head at 10 ms; the tyres once per physics step of each car, 2000
+steps being 2 s of one car). Without numba (or with ``ECPID_COMPILE=0``) a kernel
 is never compiled. Interpreted and compiled, a kernel does the same arithmetic in the
 same order, so gives the same numbers, bit for bit (tests compare both, and runs that
 switch in the middle): when a kernel compiles changes no result.
