@@ -2,7 +2,9 @@
 
 A backend offers ``map(fn, items)`` (an iterator of results in order; exceptions propagate),
 ``run(fn, items)`` (yields ``(item, result)`` as each finishes, ``result`` a
-:class:`Lost` when the worker running it was lost) and ``close(clean=...)``.
+:class:`Lost` when the worker running it was lost) and ``close(clean=...)``; as a
+context manager it closes cleanly (waiting for its workers) unless the block raised
+(a Ctrl-C included: then its workers are ended).
 ``fn`` must be a module-level function (workers import it by name) that catches
 its own exceptions. Ray is imported only by the Ray backend.
 """
@@ -35,7 +37,21 @@ def default_jobs() -> int:
         return os.cpu_count() or 1
 
 
-class InProcess:
+class Backend:
+    """What the backends share: ``with open_backend(...) as pool:`` closes the pool."""
+
+    def close(self, *, clean: bool) -> None:
+        pass
+
+    def __enter__(self) -> Backend:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        self.close(clean=exc_type is None)
+        return False
+
+
+class InProcess(Backend):
     """Everything in the calling process, one item after another (``--jobs 1``)."""
 
     def map(self, fn: Callable, items: Iterable) -> Iterator:
@@ -44,9 +60,6 @@ class InProcess:
     def run(self, fn: Callable, items: Iterable) -> Iterator[tuple[Any, Any]]:
         for item in items:
             yield item, fn(item)
-
-    def close(self, *, clean: bool) -> None:
-        pass
 
 
 def _init_worker(initializer: Callable | None, initargs: tuple) -> None:
@@ -68,7 +81,7 @@ def _context():
     return multiprocessing.get_context("spawn")
 
 
-class ProcessPool:
+class ProcessPool(Backend):
     """A local pool of ``jobs`` worker processes (forkserver, else spawn; never fork,
     which would copy the parent's threads and open files). ``initializer(*initargs)``
     runs once in each worker; workers ignore Ctrl-C, which is the parent's."""
@@ -113,7 +126,7 @@ def import_ray():
     return ray
 
 
-class Ray:
+class Ray(Backend):
     """Ray tasks of one CPU each: on the instance already initialised, else on the
     cluster at ``RAY_ADDRESS``, else on a new local instance with ``jobs`` CPUs.
 
@@ -169,7 +182,7 @@ class Ray:
             self._started = False
 
 
-def open_backend(name: str, jobs: int):
+def open_backend(name: str, jobs: int) -> Backend:
     """The backend ``name`` (``local`` or ``ray``) with ``jobs`` workers."""
     if name == "ray":
         return Ray(jobs)

@@ -421,9 +421,7 @@ def sweep(
     if backend == "ray":
         import_ray()  # a missing extra is bad input, found before any work
 
-    pool = open_backend(backend, jobs)
-    clean = False
-    try:
+    with open_backend(backend, jobs) as pool:
         tasks = plan_sweep(scenario, grid=grid, seeds=seeds, controllers=controllers, overrides=overrides,
                            overlays=overlays, progress=progress, mapper=pool.map)
         folder = output_folder(out, name if name is not None else f"{tasks[0].scenario.name}-sweep")
@@ -477,9 +475,6 @@ def sweep(
                     bar.update(len(sharing[task.key]))
         finally:
             bar.close()
-        clean = True
-    finally:
-        pool.close(clean=clean)
 
     runs = [SweepRun(dict(t.values), t.seed, t.controller, t.key,
                      None if documents[t.index]["results"] is None

@@ -88,18 +88,12 @@ def compute(task: tuple):
 def compute_all(tasks: Mapping[Any, tuple], settings: Settings, on_done=None) -> dict:
     """``{key: compute(task)}``, shared out over the settings' job pool (a stored linear
     analysis is read, not computed); ``on_done(key)`` after each."""
-    pool = open_backend(settings.backend, settings.jobs)
-    clean = False
-    try:
-        keys = list(tasks)
-        done = {}
+    keys, done = list(tasks), {}
+    with open_backend(settings.backend, settings.jobs) as pool:
         for key, result in zip(keys, pool.map(compute, [tasks[k] for k in keys])):
             done[key] = result
             if on_done is not None:
                 on_done(key)
-        clean = True
-    finally:
-        pool.close(clean=clean)
     return done
 
 

@@ -16,7 +16,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from ecpid.studies.backends import InProcess, ProcessPool
+from ecpid.studies.backends import Backend, InProcess, ProcessPool
 
 
 def _sort_key(value: float) -> float:
@@ -86,14 +86,14 @@ def _worker_run(pairs: list[tuple[dict, int]]) -> list[Scored]:
     return _WORKER(pairs)
 
 
-class Workers:
+class Workers(Backend):
     """``processes`` worker processes (the sweeps' local pool), or the calling process for
     one, that run candidate tables at ``seeds`` with ``runner``: the runs of all the
     tables of a call are shared out among them, so a trial's seeds use every core
     whatever the number of trials in flight (and each run's numbers are its own).
 
-    A context manager: leaving it by an exception (Ctrl-C) ends the workers at once,
-    leaving it normally lets them finish.
+    A context manager, like the backends: leaving it by an exception (Ctrl-C) ends the
+    workers at once, leaving it normally lets them finish.
     """
 
     def __init__(self, processes: int, runner: Runner, seeds: list[int]):
@@ -119,10 +119,3 @@ class Workers:
     def close(self, *, clean: bool) -> None:
         """End the workers: wait for them if ``clean``, else terminate them."""
         self.pool.close(clean=clean)
-
-    def __enter__(self) -> Workers:
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> bool:
-        self.close(clean=exc_type is None)
-        return False
