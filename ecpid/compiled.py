@@ -1,32 +1,36 @@
-"""Compiled kernels (numba), compiled once a kernel has been called often enough, and
-the same functions interpreted until then or where numba is not installed.
+"""Compiled kernels (numba), compiled once a process has spent long enough in them
+interpreted, and the same functions interpreted until then or where numba is not
+installed.
 
 A kernel is a module-level function written in the subset of Python numba compiles
 (floats, loops, ``math``, numpy arrays). :func:`kernel` marks one; the helpers it calls
-are marked with :func:`inline`. A kernel's first ``INTERPRETED_CALLS`` calls in a
-process run as the Python it is written in; at the next one numba is imported, the
-helpers are registered for compiled callers and the kernel is compiled with
-``cache=True`` (the machine code is kept beside the source, in ``__pycache__``, for the
+are marked with :func:`inline`. A process runs its kernels as the Python they are
+written in until it has spent ``INTERPRETED_SECONDS`` in them; from then on each kernel
+compiles at its next call (numba imported, the helpers registered for compiled callers,
+``cache=True``: the machine code is kept beside the source, in ``__pycache__``, for the
 next process). numba's import and set-up cost a process about 1.3 s, which a short run
-would spend on a few milliseconds of kernels: it then never pays them (the closed
-loop's kernels are called once per control step for all the runs in lockstep, 2000
-steps being 20 s of the head at 10 ms; the tyres once per physics step of each car, 2000
-steps being 2 s of one car). Without numba (or with ``ECPID_COMPILE=0``) a kernel
-is never compiled. Interpreted and compiled, a kernel does the same arithmetic in the
-same order, so gives the same numbers, bit for bit (tests compare both, and runs that
-switch in the middle): when a kernel compiles changes no result.
+would spend on a few milliseconds of kernels: it then never pays them; a long one pays
+at most ``INTERPRETED_SECONDS`` more than compiled from the start. Without numba (or
+with ``ECPID_COMPILE=0``) a kernel is never compiled. Interpreted and compiled, a kernel
+does the same arithmetic in the same order, so gives the same numbers, bit for bit
+(tests compare both, and runs that switch in the middle): when a kernel compiles changes
+no result.
 This module imports nothing of ecpid.
 """
 
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Callable
 
-#: Calls of a kernel run interpreted in a process before it is compiled. An interpreted
-#: call costs 10-80 us more than a compiled one (the tyres' 80 us the most), so a long
-#: run pays at most about 0.2 s for them; numba's import and set-up cost about 1.3 s.
-INTERPRETED_CALLS = 2000
+#: Seconds a process spends in interpreted kernels before they compile: an interpreted
+#: call is 10 to 100 times slower than a compiled one (the tyres: 85 us against 4.4 us),
+#: and numba's import and set-up cost about 1.3 s. Measured on calls, not counted in
+#: calls: a bank's kernels loop over its lanes, so a call's cost grows with the batch.
+INTERPRETED_SECONDS = 0.3
+
+_interpreted_s = 0.0  # what this process has spent in interpreted kernels so far
 
 #: Every kernel defined so far (its module imported), in the order defined.
 KERNELS: list[kernel] = []
@@ -50,24 +54,27 @@ def compiling() -> bool:
 
 
 class kernel:  # noqa: N801  (used as a decorator)
-    """A kernel: called like the function, interpreted for its first
-    ``INTERPRETED_CALLS`` calls and compiled from then on where :func:`compiling`;
-    ``py_func`` is the function itself."""
+    """A kernel: called like the function, interpreted until the process has spent
+    ``INTERPRETED_SECONDS`` in its kernels and compiled from then on where
+    :func:`compiling`; ``py_func`` is the function itself."""
 
     def __init__(self, function: Callable):
         self.py_func = function
         self.__doc__ = function.__doc__
         self.__name__ = function.__name__
-        self.calls = 0  # interpreted calls so far
         self._call: Callable | None = None
         KERNELS.append(self)
 
     def __call__(self, *args):
+        global _interpreted_s
         call = self._call
         if call is None:
-            if self.calls < INTERPRETED_CALLS:
-                self.calls += 1
-                return self.py_func(*args)
+            if _interpreted_s < INTERPRETED_SECONDS:
+                started = time.perf_counter()
+                try:
+                    return self.py_func(*args)
+                finally:
+                    _interpreted_s += time.perf_counter() - started
             call = self.compiled()
         return call(*args)
 

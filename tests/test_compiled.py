@@ -98,14 +98,15 @@ def test_ecpidunn_kernels_compiled_are_the_interpreted_ones(monkeypatch, mode, n
 
 @pytest.fixture
 def fresh_kernels(monkeypatch):
-    """``fresh(after)``: every kernel as in a new process, whose first ``after`` calls
-    run interpreted (the process's own kernels are put back after the test)."""
+    """``fresh(after)``: every kernel as in a new process, run interpreted until ``after``
+    seconds have been spent in them (the process's own kernels are put back after the test)."""
     import ecpid.compiled
     import ecpid.controllers.policy  # noqa: F401  (its kernels defined)
     import ecpid.envs.episode  # noqa: F401
 
     def fresh(after):
-        monkeypatch.setattr(ecpid.compiled, "INTERPRETED_CALLS", after)
+        monkeypatch.setattr(ecpid.compiled, "INTERPRETED_SECONDS", after)
+        monkeypatch.setattr(ecpid.compiled, "_interpreted_s", 0.0)
         wrapper_of = {id(k._call): k for k in ecpid.compiled.KERNELS if k._call is not None}
         for name, module in list(sys.modules.items()):
             if name.split(".")[0] != "ecpid":
@@ -115,12 +116,13 @@ def fresh_kernels(monkeypatch):
                     monkeypatch.setattr(module, attribute, wrapper_of[id(value)])
         for k in ecpid.compiled.KERNELS:
             monkeypatch.setattr(k, "_call", None)
-            monkeypatch.setattr(k, "calls", 0)
     return fresh
 
 
-#: Compiled from the first call, from the 37th (in the middle of every run below) and never.
-SWITCHES = [0, 37, 10**9]
+#: Compiled from the first call, after 3 ms interpreted (in the middle of every run below:
+#: each spends far longer in its kernels interpreted, and the first call is interpreted),
+#: and never.
+SWITCHES = [0.0, 0.003, math.inf]
 
 
 @pytest.mark.skipif(not compiling(), reason="numba is not installed: kernels run interpreted")
@@ -143,7 +145,7 @@ def test_a_runs_numbers_do_not_depend_on_when_its_kernels_compile(fresh_kernels,
         fresh_kernels(after)
         results.append(run_scenario(scenario, seed=5))
         compiled = [k.__name__ for k in KERNELS if k._call is not None and k._call is not k.py_func]
-        assert bool(compiled) == (after < 10**9), (after, compiled)
+        assert bool(compiled) == (after < math.inf), (after, compiled)
     assert any(run.diverged for run in results[0].runs.values()) == (name == "pan_tilt_paper")
     for other in results[1:]:
         assert_bit_identical(results[0], other)
