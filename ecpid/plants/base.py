@@ -17,7 +17,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from ecpid.compiled import kernel
+from ecpid.compiled import inline, kernel
 
 
 _BAD_STATE_WARNINGS = (
@@ -25,15 +25,21 @@ _BAD_STATE_WARNINGS = (
     int(mujoco.mjtWarning.mjWARN_BADQVEL),
     int(mujoco.mjtWarning.mjWARN_BADQPOS),
 )
-_BAD_WARNING_INDICES = np.array(_BAD_STATE_WARNINGS, dtype=np.int64)
+BAD_WARNING_INDICES = np.array(_BAD_STATE_WARNINGS, dtype=np.int64)
 _NO_DOFS = np.zeros(0, dtype=np.int64)
 
 
 @kernel
 def _quick_check(qpos, qvel, warnings, bad, rate_dofs, max_rate) -> bool:
-    """Whether no bad-state warning (``bad``, indices into ``warnings``) was counted,
-    every coordinate is finite and no dof of ``rate_dofs`` moves faster than
-    ``max_rate``: the common case of ``Plant.check``, in one compiled call."""
+    """The common case of ``Plant.check`` (:func:`state_ok`), in one compiled call."""
+    return state_ok(qpos, qvel, warnings, bad, rate_dofs, max_rate)
+
+
+@inline
+def state_ok(qpos, qvel, warnings, bad, rate_dofs, max_rate) -> bool:
+    """Whether no bad-state warning (``bad``, indices into the counts ``warnings``) was
+    counted, every coordinate is finite and no dof of ``rate_dofs`` moves faster than
+    ``max_rate`` (rad/s or m/s)."""
     for w in bad:
         if warnings[w]:
             return False
@@ -83,6 +89,7 @@ class Plant:
         self.params = dict(params)
         self._actuator_ids = {name: int(model.actuator(name).id) for name in self.actuators}
         self._readers: dict[str, Callable[[], float]] = {}
+        self._addresses: dict[Callable[[], float], tuple[str, int]] = {}  # reader -> (field, index)
 
     # -- signals ---------------------------------------------------------------
 
@@ -97,12 +104,22 @@ class Plant:
 
     def _qpos_reader(self, joint: str) -> Callable[[], float]:
         """Reader of a hinge joint's position (rad), bound to its address in ``qpos``."""
-        # ndarray.item returns a Python float without building an array.
-        return functools.partial(self.data.qpos.item, int(self.model.joint(joint).qposadr[0]))
+        return self._state_reader("qpos", int(self.model.joint(joint).qposadr[0]))
 
     def _qvel_reader(self, joint: str) -> Callable[[], float]:
         """Reader of a hinge joint's velocity (rad/s), bound to its address in ``qvel``."""
-        return functools.partial(self.data.qvel.item, int(self.model.joint(joint).dofadr[0]))
+        return self._state_reader("qvel", int(self.model.joint(joint).dofadr[0]))
+
+    def _state_reader(self, field: str, index: int) -> Callable[[], float]:
+        # ndarray.item returns a Python float without building an array.
+        reader = functools.partial(getattr(self.data, field).item, index)
+        self._addresses[reader] = (field, index)
+        return reader
+
+    def state_address(self, signal: str) -> tuple[str, int] | None:
+        """Where ``signal`` is read: ``(field, index)`` of a joint's coordinate in ``qpos``
+        or ``qvel``, or None for a signal computed from the state."""
+        return self._addresses.get(self.reader(signal))
 
     # -- actuators -------------------------------------------------------------
 
@@ -165,6 +182,13 @@ class Plant:
     def step(self, nstep: int) -> None:
         """Advance ``nstep`` physics steps with the current controls and loads."""
         mujoco.mj_step(self.model, self.data, nstep=nstep)
+
+    @property
+    def batchable(self) -> bool:
+        """Whether ``step`` is ``mj_step`` alone and ``check`` reads nothing but ``MjData``'s
+        state and warnings: then runs of this plant may share one ``mujoco.batch.Batch``
+        (``ecpid.sim.physics``)."""
+        return type(self).step is Plant.step and type(self)._bounds is Plant._bounds
 
     #: State that ``step`` reads and keeps outside ``MjData`` (none here), as coordinates
     #: of the plant's state (the linear analysis perturbs and differentiates them).
@@ -278,6 +302,6 @@ class Plant:
         """``unstable() or insane()``: why the run must stop now, else ``None`` (asked after
         every control step; one compiled call while the state is finite and in bounds)."""
         qpos, qvel = self._state
-        if _quick_check(qpos, qvel, self._warning_counts, _BAD_WARNING_INDICES, self._rate_dofs, self._max_rate):
+        if _quick_check(qpos, qvel, self._warning_counts, BAD_WARNING_INDICES, self._rate_dofs, self._max_rate):
             return self._bounds()
         return self.unstable() or self.insane()

@@ -41,6 +41,7 @@ class IdealPlant:
     body_names: tuple[str, ...] = ()  # besides "world", which every plant has
     joint_names: tuple[str, ...] = ()
     n_mocap: int = 0
+    batchable = False  # a twin is no MuJoCo model (``Plant.batchable``)
 
     # The MuJoCo adapter's lookups use only the names above and these tables.
     reader = Plant.reader

@@ -163,6 +163,11 @@ class MjcfPlant(Plant):
         if self._forward_after_step:  # mj_step leaves sensordata one substep old
             mujoco.mj_forward(self.model, self.data)
 
+    @property
+    def batchable(self) -> bool:
+        """As MuJoCo alone steps while no sensor is read (``Plant.batchable``)."""
+        return not self._forward_after_step and type(self)._bounds is Plant._bounds
+
     def _apply_initial(self, state: dict[str, float]) -> None:
         data = self.data
         for key, value in state.items():

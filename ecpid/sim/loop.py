@@ -32,6 +32,7 @@ import numpy as np
 
 from ecpid.compiled import kernel
 from ecpid.controllers.base import Each
+from ecpid.sim.physics import PhysicsBatch, batchable, batches
 from ecpid.sim.plan import Plan
 from ecpid.sim.results import ControllerRun, Frames, LoopTrace
 from ecpid.sim.schema import Scenario
@@ -88,10 +89,13 @@ class ClosedLoop:
     loop goes). :meth:`run` runs every step with the controllers deciding; an
     environment calls :meth:`observe`, :meth:`decide` (with its agent's commands),
     :meth:`act` and :meth:`advance` itself. ``progress(n)`` is told the control steps
-    just simulated (summed over runs).
+    just simulated (summed over runs). With ``batch_physics``, runs whose plants allow it
+    (``sim.physics.batchable``) and that capture no frames step together in a
+    ``sim.physics.PhysicsBatch`` (the same numbers, bit for bit).
     """
 
-    def __init__(self, setups: Sequence[RunSetup], *, progress: Callable[[int], None] | None = None):
+    def __init__(self, setups: Sequence[RunSetup], *, progress: Callable[[int], None] | None = None,
+                 batch_physics: bool = True):
         self.setups = list(setups)
         first = self.setups[0].scenario
         self.loop_names = list(first.loops)
@@ -119,6 +123,8 @@ class ClosedLoop:
         limits = np.array([[loop_limits(setup.plant, setup.scenario.loops[name]) for setup in self.setups]
                            for name in self.loop_names]).reshape(L, B, 2)
         self.low, self.high = np.ascontiguousarray(limits[..., 0]), np.ascontiguousarray(limits[..., 1])
+        self.physics: list[PhysicsBatch] = batches(self._batchable_runs(), self.nsub) if batch_physics else []
+        self._physics_of = {b: physics for physics in self.physics for b in physics.runs}
         self.lanes, self.external = self._banks()
         self._pending: list[tuple[int, int]] = []  # (run, loop) stopped by a controller this step
         self.runs = []
@@ -149,16 +155,24 @@ class ClosedLoop:
         self._angle_loop = np.array(self.angle, dtype=np.bool_)
 
         # Per run, what the plant side of a step needs, bound once.
-        self._readers = [self.setups[b].plant.reader(self.setups[b].scenario.loops[name].measure)
+        self._readers = [self._reader(b, self.setups[b].scenario.loops[name].measure)
                          for name in self.loop_names for b in range(B)]
         self._ctrl = []
         for b, setup in enumerate(self.setups):
             plant, s = setup.plant, setup.scenario
-            self._ctrl.append((plant.ctrl, [plant.actuator_index(s.loops[name].actuator) for name in self.loop_names]))
+            ctrl = plant.ctrl if b not in self._physics_of else self._physics_of[b].row(b, "ctrl")
+            self._ctrl.append((ctrl, [plant.actuator_index(s.loops[name].actuator) for name in self.loop_names]))
         self._plant_steps = [self._plant_step(b) for b in range(B)]
         self._checks = [setup.plant.check for setup in self.setups]
         self._targets = [(setup.plant.set_target, setup.plan.target) for setup in self.setups
                          if setup.plan.target is not None]
+        for b, setup in enumerate(self.setups):
+            if setup.plan.target is not None and b in self._physics_of:
+                self._physics_of[b].follow_mocap(b)
+        self._own = [b for b in range(B) if b not in self._physics_of]  # live runs stepping their own plant
+        # Per physics batch, the loads of its runs that have any: (run, loads(k)).
+        self._batch_loads = [[(b, self._plant_steps[b]) for b in physics.runs if self._plant_steps[b] is not None]
+                             for physics in self.physics]
 
         # Step buffers, (loops, runs), and their flat views for the banks' gathers.
         self.measured = np.zeros((L, B))
@@ -180,6 +194,24 @@ class ClosedLoop:
 
     # -- building ----------------------------------------------------------------
 
+    def _batchable_runs(self) -> list[tuple[int, object]]:
+        """``(run, plant)`` of every run that may step in a physics batch: no frames, and
+        every signal it reads (its loops', its multi-loop controllers' observed) a state
+        coordinate of a plant that allows it."""
+        runs = []
+        for b, setup in enumerate(self.setups):
+            signals = [setup.scenario.loops[name].measure for name in self.loop_names]
+            for controller in setup.controllers:
+                signals.extend(getattr(controller, "observe", None) or ())
+            if setup.frames is None and batchable(setup.plant, signals, setup.plan):
+                runs.append((b, setup.plant))
+        return runs
+
+    def _reader(self, b: int, signal: str) -> Callable[[], float]:
+        """Run b's reader of ``signal``: from its physics batch's state, or its plant."""
+        physics = self._physics_of.get(b)
+        return self.setups[b].plant.reader(signal) if physics is None else physics.reader(b, signal)
+
     def _banks(self):
         """Group every run's controllers into banks; return the lanes and the flat indices
         of the loops the caller drives."""
@@ -200,8 +232,7 @@ class ClosedLoop:
                     seen_multi.add(id(controller))
                     driven = [self.loop_names.index(d) for d in controller.drives]
                     controller.set_actuator_limits([(self.low[j, b], self.high[j, b]) for j in driven])
-                    plant = setup.plant
-                    readers = [plant.reader(signal) for signal in controller.observe]
+                    readers = [self._reader(b, signal) for signal in controller.observe]
                     key = ("multi", type(controller), getattr(controller, "bank_group", None),
                            tuple(driven), len(readers))
                     groups.setdefault(key, []).append((controller, [j * B + b for j in driven], b, driven[0], readers))
@@ -234,11 +265,16 @@ class ClosedLoop:
         return entry.internals[:, j, :], tuple(entry.bank.signal_names)
 
     def _plant_step(self, b: int):
-        """Run b's plant side of a step: loads, physics (and frames), as one callable."""
+        """Run b's plant side of a step: loads, physics (and frames), as one callable; for
+        a run of a physics batch its loads into the batch's state, or None for none."""
         setup = self.setups[b]
         plant, plan, frames, nsub = setup.plant, setup.plan, setup.frames, self.nsub
         step = plant.step
-        xfrc, qfrc, wind = plant.xfrc_applied, plant.qfrc_applied, plant.wind
+        physics = self._physics_of.get(b)
+        if physics is None:
+            xfrc, qfrc, wind = plant.xfrc_applied, plant.qfrc_applied, plant.wind
+        else:  # no wind, no body-frame loads (sim.physics.batchable)
+            xfrc, qfrc, wind = physics.row(b, "xfrc_applied"), physics.row(b, "qfrc_applied"), None
         bodies, dofs = plan.wrench_bodies, plan.joint_dofs
         body_rotation = plant.body_rotation
         loaded = len(bodies) or len(dofs) or plan.wind is not None
@@ -253,6 +289,8 @@ class ClosedLoop:
             if plan.wind is not None:
                 wind[:] = plan.wind[k]
 
+        if physics is not None:
+            return loads if loaded else None
         if frames is None:
             if not loaded:
                 return lambda k: step(nsub)
@@ -358,14 +396,24 @@ class ClosedLoop:
         """Step every live run's plant over the control period and check it; k += 1."""
         k = self.k
         stopped = []
-        for b in self.active:
+        runs = self.runs
+        for b in self._own:
             self._plant_steps[b](k)
-            run = self.runs[b]
-            run.steps_done = k + 1
+            runs[b].steps_done = k + 1
             reason = self._checks[b]()
             if reason is not None:
-                _diverge(run, k + 1, reason)
-                self._valid_until[b] = k + 1
+                self._stop_at_plant(b, k, reason)
+                stopped.append(b)
+        live = self._live
+        for physics, loaded in zip(self.physics, self._batch_loads):
+            for b, loads in loaded:
+                if live[b]:
+                    loads(k)
+            failed = physics.step()
+            for b in physics.live:
+                runs[b].steps_done = k + 1
+            for b, reason in failed:
+                self._stop_at_plant(b, k, reason)
                 stopped.append(b)
         self.k = k + 1
         for b in stopped:
@@ -396,6 +444,8 @@ class ClosedLoop:
         loads are cleared, the wall time shared out and the progress completed."""
         elapsed = time.perf_counter() - self._started if self._started is not None else 0.0
         self.wall_time_s = elapsed
+        for physics in self.physics:  # each plant as if it had stepped itself
+            physics.sync()
         for b, (setup, run) in enumerate(zip(self.setups, self.runs)):
             # A stopped run's rows after its last step hold nothing (a Ctrl-C can come
             # between two runs' plant steps: each keeps the steps it completed).
@@ -433,9 +483,18 @@ class ClosedLoop:
         self._valid_until[b] = k + 1
         self._drop(b)
 
+    def _stop_at_plant(self, b: int, k: int, reason: str) -> None:
+        """Run b's plant failed its checks after step k."""
+        _diverge(self.runs[b], k + 1, reason)
+        self._valid_until[b] = k + 1
+
     def _drop(self, b: int) -> None:
         self._live[b] = False
         self.active = [r for r in self.active if r != b]
+        if b in self._physics_of:
+            self._physics_of[b].drop(b)
+        else:
+            self._own = [r for r in self._own if r != b]
 
 
 class _StopRequest:

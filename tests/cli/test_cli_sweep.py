@@ -121,10 +121,14 @@ def test_cli_sweep_prints_summary_and_writes_the_table(ecpid, scenario_file, tmp
 @pytest.mark.slow
 @pytest.mark.parametrize("sig, jobs", [(signal.SIGKILL, 1), (signal.SIGINT, 2)])
 def test_killed_sweep_resumes_to_the_uninterrupted_table(write_scenario, tmp_path, sig, jobs):
-    path = write_scenario(duration=20.0, extra=NOISE)  # ~70 ms a run: time to stop it midway
-    options = {"grid": GRID, "seeds": list(range(5)), "controllers": CONTROLLERS, "jobs": 1}
-    # 2 x 5 x 2 = 20 rows, 15 runs
+    path = write_scenario(duration=10.0, extra=NOISE)  # ~35 ms a run: time to stop it midway
+    # Two durations are two control grids, so two lockstep batches (sim.loop) a worker stores
+    # one after the other: the sweep is stopped after the first is stored, with work left.
+    # 2 x 2 x 5 x 2 = 40 rows, 30 runs (pid's runs do not depend on rho0)
+    options = {"grid": {**GRID, "duration": [10.0, 10.5]}, "seeds": list(range(5)), "controllers": CONTROLLERS,
+               "jobs": 1}
     argv = [*ECPID, "sweep", str(path), "--seeds", "5", "--grid", f"{RHO}=[0.1,0.3,0.4],[0.2,0.2,0.2]",
+            "--grid", "duration=10.0,10.5",
             "--controllers", ",".join(CONTROLLERS), "--jobs", str(jobs), "--out", str(tmp_path / "cli")]
     # Restore default SIGINT in the child: a backgrounded parent shell would ignore it.
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -137,10 +141,10 @@ def test_killed_sweep_resumes_to_the_uninterrupted_table(write_scenario, tmp_pat
     proc.send_signal(sig)
     _, stderr = proc.communicate(timeout=30)
     stored = len(list(runs.glob("*.json")))
-    assert 2 <= stored < 15
+    assert 2 <= stored < 30
     if sig == signal.SIGINT:
         assert proc.returncode == 130 and "run the same command again" in stderr
     whole = pq.read_table(sweep(path, out=tmp_path / "whole", **options).table)
     resumed = sweep(path, out=tmp_path / "cli", **options)
-    assert resumed.computed == 15 - stored
+    assert resumed.computed == 30 - stored
     assert pq.read_table(resumed.table).equals(whole)

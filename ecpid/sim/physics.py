@@ -1,0 +1,153 @@
+"""Runs of a lockstep batch whose physics MuJoCo steps together (``mujoco.batch.Batch``).
+
+The closed loop (``sim.loop``) steps each run's plant with a Python call per run and
+control step, and checks it with another. Runs whose plants are MuJoCo's own stepping
+(``Plant.batchable``) and whose signals are joint coordinates (``Plant.state_address``)
+share instead one persistent ``Batch`` on one thread, each simulation on its own plant's
+model (``Batch.set_models``: the parameters stay each run's): one call steps them all and
+one compiled pass checks them. The loop's readers, control writes and loads read and
+write the batch's state rows. MuJoCo documents the batch as bit-identical to one
+``MjData`` per simulation; ``tests/sim/test_physics.py`` holds runs to that.
+
+While the loop runs the batch holds the state: a plant's own ``MjData`` is brought up
+to date (:meth:`PhysicsBatch.sync`) when its run fails a check, for the reason, and
+when the loop finishes, so that the plant is then as if it had stepped itself.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable, Sequence
+
+import mujoco
+import numpy as np
+from mujoco.batch import Batch
+
+from ecpid.compiled import kernel
+from ecpid.plants.base import BAD_WARNING_INDICES, state_ok
+
+#: The fewest runs worth a batch: one run gains nothing from it.
+MIN_RUNS = 2
+_COUNT = 1  # in a warning's (lastinfo, number) pair: the count
+
+
+def batchable(plant, signals: Sequence[str], plan) -> bool:
+    """Whether a run of ``plant`` reading ``signals`` under ``plan`` may share a batch:
+    the plant steps and checks as MuJoCo alone does, every signal is a state coordinate,
+    and its loads write only state (no wind, which is a model field, nor body-frame
+    loads, which read the body's pose)."""
+    if not getattr(plant, "batchable", False):
+        return False
+    if plan.wind is not None or plan.body_frame:
+        return False
+    return all(plant.state_address(signal) is not None for signal in signals)
+
+
+def layout(plant) -> tuple:
+    """What runs must share to be simulations of one batch: the plant's kind and the
+    sizes of what its ``MjData`` holds."""
+    m = plant.model
+    return (type(plant), m.nq, m.nv, m.nu, m.na, m.nbody, m.nmocap, m.nuserdata, m.neq, m.nplugin,
+            m.nhistory, m.nsensordata)
+
+
+class PhysicsBatch:
+    """The plants of ``runs`` (indices into the loop's runs), stepped ``nsub`` physics
+    steps per control step by one ``mujoco.batch.Batch`` from their current states."""
+
+    def __init__(self, runs: Sequence[int], plants: Sequence, nsub: int):
+        self.runs = list(runs)
+        self.live = list(runs)  # the runs still stepped
+        self.plants = list(plants)
+        self.nsub = nsub
+        first = self.plants[0]
+        batch = Batch(first.model, len(self.plants), nthread=1, persistent=True)
+        batch.set_models([plant.model for plant in self.plants])
+        state = mujoco.mjtState.mjSTATE_INTEGRATION
+        for i, plant in enumerate(self.plants):
+            mujoco.mj_getState(plant.model, plant.data, batch.state[i], state)
+        self._batch = batch
+        self._fields = {name: batch.bind(name) for name in ("qpos", "qvel", "ctrl", "mocap_pos",
+                                                            "xfrc_applied", "qfrc_applied")}
+        self._qpos, self._qvel = self._fields["qpos"], self._fields["qvel"]
+        self._warnings = batch.warning
+        self._rate_dofs = np.asarray(first._rate_dofs, dtype=np.int64)
+        self._max_rate = float(first._max_rate)
+        if any(not np.array_equal(p._rate_dofs, self._rate_dofs) or p._max_rate != self._max_rate
+               for p in self.plants):
+            raise ValueError("the plants of one physics batch bound the same rates")
+        self._ids = np.arange(len(self.plants), dtype=np.int64)
+        self._passed = np.ones(len(self.plants), dtype=np.bool_)
+        self._row = {b: i for i, b in enumerate(self.runs)}
+        self._mocap: list[tuple[np.ndarray, np.ndarray]] = []  # (batch row, plant's own): targets
+
+    # -- what the loop binds to ------------------------------------------------------
+
+    def reader(self, b: int, signal: str) -> Callable[[], float]:
+        """Zero-argument callable returning run ``b``'s ``signal`` from the batch's state."""
+        field, index = self.plants[self._row[b]].state_address(signal)
+        return functools.partial(self._fields[field].item, self._row[b], index)
+
+    def row(self, b: int, field: str) -> np.ndarray:
+        """Run ``b``'s row of the state ``field`` (``ctrl``, ``xfrc_applied``, ...): a live view."""
+        return self._fields[field][self._row[b]]
+
+    def follow_mocap(self, b: int) -> None:
+        """Copy run ``b``'s plant's ``mocap_pos`` (where its target is set) into the batch
+        before every step."""
+        i = self._row[b]
+        self._mocap.append((self._fields["mocap_pos"][i], self.plants[i].data.mocap_pos))
+
+    # -- a step --------------------------------------------------------------------
+
+    def step(self) -> list[tuple[int, str]]:
+        """Step every live run; return ``(run, reason)`` for each that must stop now."""
+        for row, source in self._mocap:
+            row[:] = source
+        ids = self._ids
+        self._batch.step(ids, nstep=self.nsub)
+        if _check(self._qpos, self._qvel, self._warnings, BAD_WARNING_INDICES, self._rate_dofs, self._max_rate,
+                  ids, self._passed):
+            return []
+        stopped = []
+        for i in ids[~self._passed[:len(ids)]].tolist():
+            self.sync(i)
+            reason = self.plants[i].check()
+            if reason is not None:
+                stopped.append((self.runs[i], reason))
+        return stopped
+
+    def drop(self, b: int) -> None:
+        """Run ``b`` stops: it is no longer stepped."""
+        i = self._row[b]
+        self._ids = self._ids[self._ids != i]
+        self.live = [r for r in self.live if r != b]
+
+    def sync(self, i: int | None = None) -> None:
+        """Bring simulation ``i``'s plant (every plant for None) to the batch's state: its
+        whole ``MjData`` as if it had stepped itself."""
+        for j in range(len(self.plants)) if i is None else (i,):
+            self._batch.get_data(j, self.plants[j].data)
+
+
+def batches(candidates: Sequence[tuple[int, object]], nsub: int) -> list[PhysicsBatch]:
+    """One :class:`PhysicsBatch` per group of at least ``MIN_RUNS`` candidate runs
+    ``(run, plant)`` whose plants share a layout."""
+    groups: dict[tuple, list[tuple[int, object]]] = {}
+    for b, plant in candidates:
+        groups.setdefault(layout(plant), []).append((b, plant))
+    return [PhysicsBatch([b for b, _ in members], [p for _, p in members], nsub)
+            for members in groups.values() if len(members) >= MIN_RUNS]
+
+
+@kernel
+def _check(qpos, qvel, warnings, bad, rate_dofs, max_rate, ids, passed) -> bool:
+    """Whether every simulation of ``ids`` passes ``Plant.check``'s common case
+    (``plants.base.state_ok``); ``passed[j]`` says it for ``ids[j]``."""
+    every = True
+    for j in range(len(ids)):
+        i = ids[j]
+        ok = state_ok(qpos[i], qvel[i], warnings[i, :, _COUNT], bad, rate_dofs, max_rate)
+        passed[j] = ok
+        every = every and ok
+    return every

@@ -1,0 +1,141 @@
+"""Runs whose physics one ``mujoco.batch.Batch`` steps (``ecpid.sim.physics``) have the
+numbers they have stepping their own ``MjData``, bit for bit, and which runs share one."""
+
+from __future__ import annotations
+
+import functools
+
+import mujoco
+import numpy as np
+import pytest
+
+import ecpid
+from ecpid.experiment import runner
+from ecpid.plants.registry import make_plant
+from ecpid.sim import loop as sim_loop
+from ecpid.sim.physics import batchable
+from ecpid.sim.plan import Plan
+
+
+def _bits(run):
+    return {loop: [np.ascontiguousarray(getattr(t, f)).tobytes()
+                   for f in ("setpoint", "measured", "error", "command", "applied", "internals")]
+            for loop, t in run.loops.items()}
+
+
+def _plant_state(plant):
+    """Everything of the plant's ``MjData`` a later reader could see."""
+    m, d = plant.model, plant.data
+    state = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS))
+    mujoco.mj_getState(m, d, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    return [state.tobytes(), d.warning.number.tobytes(), d.xpos.tobytes(), d.sensordata.tobytes(),
+            d.xfrc_applied.tobytes(), d.qfrc_applied.tobytes()]
+
+
+def _run(monkeypatch, pairs, batch_physics):
+    """``run_batch(pairs)`` with the physics batch on or off; the results and the loop."""
+    loops = []
+
+    def closed_loop(setups, **kwargs):
+        loops.append(sim_loop.ClosedLoop(setups, batch_physics=batch_physics, **kwargs))
+        return loops[-1]
+
+    monkeypatch.setattr(runner, "ClosedLoop", closed_loop)
+    return runner.run_batch(pairs), loops[0]
+
+
+def _pairs(name, seeds, overrides=()):
+    pairs = []
+    for seed in seeds:
+        s = ecpid.load_scenario(name, [f"seed={seed}", *overrides])
+        pairs += [(s, c) for c in s.controllers]
+    return pairs
+
+
+def _same_runs(monkeypatch, pairs):
+    """Assert that the runs of ``pairs`` have the same numbers, states and reasons with
+    the physics batched as alone; return the batched loop and results."""
+    together, loop = _run(monkeypatch, pairs, True)
+    alone, own = _run(monkeypatch, pairs, False)
+    assert loop.physics and not own.physics
+    assert sum(len(p.runs) for p in loop.physics) == len(pairs)
+    for a, b, setup_a, setup_b in zip(together, alone, loop.setups, own.setups):
+        (run,), (single,) = a.runs.values(), b.runs.values()
+        assert (run.steps_done, run.diverged, run.diverged_at, run.reason) == \
+               (single.steps_done, single.diverged, single.diverged_at, single.reason), run.name
+        assert _bits(run) == _bits(single), run.name
+        assert a.metrics == b.metrics
+        assert _plant_state(setup_a.plant) == _plant_state(setup_b.plant), run.name
+    return loop, together
+
+
+@pytest.mark.parametrize("name, overrides", [
+    ("pan_tilt_step", ["duration=3.0"]),       # every controller, steps on both axes
+    ("pan_tilt_paper", []),                    # a moving target (mocap), EC-PIDUNN's paper mode diverging
+    ("pan_tilt_disturbed", ["duration=3.0"]),  # joint torques (loads into the batch's state)
+])
+def test_runs_stepped_by_one_mujoco_batch_have_the_numbers_they_have_alone(monkeypatch, name, overrides):
+    loop, results = _same_runs(monkeypatch, _pairs(name, (0, 1), overrides))
+    if name == "pan_tilt_paper":
+        assert any(next(iter(r.runs.values())).diverged for r in results)
+
+
+def test_a_world_force_noise_delays_and_a_randomised_model_keep_each_runs_numbers(monkeypatch):
+    disturbances = ("disturbances=[{type='force', body='tilt_link', axis=[0.0, 1.0, 0.0], "
+                    "signal={type='steps', times=[0.2], values=[3.0]}}, "
+                    "{type='sensor_noise', loop='pan', std=0.01}, {type='actuator_delay', loop='tilt', steps=2}, "
+                    "{type='randomize', param='tilt_mass', low=1.5, high=2.5}]")
+    pairs = _pairs("pan_tilt_step", (3, 4), ["duration=1.5", disturbances])
+    masses = {runner.resolved_model_params(s)["tilt_mass"] for s, _ in pairs}
+    assert len(masses) == 2  # each seed its own model
+    _same_runs(monkeypatch, pairs)
+
+
+@pytest.mark.parametrize("initial, reason", [
+    ("pan_rate=1e12", "MuJoCo reported an unstable simulation (mjWARN_BADQVEL"),
+    ("pan_rate=150.0", "pan spinning absurdly"),
+    ("tilt_rate=-140.0", "tilt spinning absurdly"),
+])
+def test_a_batched_run_that_fails_its_plant_checks_stops_as_it_does_alone(monkeypatch, initial, reason):
+    bad = ecpid.load_scenario("pan_tilt_step", ["duration=0.5", f"initial.{initial}"])
+    good = ecpid.load_scenario("pan_tilt_step", ["duration=0.5"])
+    pairs = [(good, "pid"), (bad, "pid"), (good, "lqr"), (bad, "ecpidunn")]
+    loop, results = _same_runs(monkeypatch, pairs)
+    runs = [next(iter(r.runs.values())) for r in results]
+    assert [r.diverged for r in runs] == [False, True, False, True]
+    assert all(r.reason.startswith(reason) for r in runs[1::2]), runs[1].reason
+    assert runs[1].diverged_at == pytest.approx(0.01) and runs[1].steps_done == 2  # after the first step
+
+
+def test_which_runs_share_a_physics_batch(short_scenario, tmp_path):
+    s = short_scenario(duration=0.05)
+    head = make_plant("pan_tilt")
+    assert batchable(head, ["pan", "tilt_rate"], Plan(s, head))
+    windy = short_scenario(duration=0.05, overrides=[
+        "disturbances=[{type='wind', direction=[1.0, 0.0, 0.0], signal={type='constant', value=3.0}}]"])
+    assert not batchable(head, ["pan"], Plan(windy, head))  # wind is a model field
+    turned = short_scenario(duration=0.05, overrides=[
+        "disturbances=[{type='torque', body='tilt_link', axis=[0.0, 0.0, 1.0], frame='body', "
+        "signal={type='constant', value=0.3}}]"])
+    assert not batchable(head, ["pan"], Plan(turned, head))  # a body-frame load reads the body's pose
+    assert not make_plant("ackermann_car").batchable  # the Magic Formula between mj_step1 and mj_step2
+    assert not make_plant("pan_tilt", backend="ideal").batchable
+    assert make_plant("ackermann_car").state_address("speed") is None  # computed from the state
+
+    arm = "examples/two_link_arm/arm.xml"
+    user = make_plant(arm)
+    assert user.batchable and user.state_address("joint:elbow") == ("qpos", 1)
+    user.reader("sensor:elbow_angle")  # a sensor is one substep old after mj_step: mj_forward after it
+    assert not user.batchable and user.state_address("sensor:elbow_angle") is None
+
+    # One run alone steps its own plant; a run that captures frames too.
+    pairs = [(s, c) for c in list(s.controllers)[:2]]
+    alone = sim_loop.ClosedLoop([sim_loop.RunSetup("pid", s, make_plant("pan_tilt"), Plan(s, head),
+                                                 runner.build_controllers(s, "pid"))])
+    assert alone.physics == []
+    setups = [sim_loop.RunSetup(c, s, make_plant("pan_tilt"), Plan(s, head), runner.build_controllers(s, c))
+              for _, c in pairs]
+    assert [p.runs for p in sim_loop.ClosedLoop(setups).physics] == [[0, 1]]
+    setups[1].frames = runner._new_frames(s, setups[1].plant, 50.0)
+    with_frames = sim_loop.ClosedLoop(setups)
+    assert with_frames.physics == []  # one run left: not worth a batch
