@@ -35,8 +35,9 @@ def json_safe(value):
     return value
 
 
-def write_json(path: str | Path, document, *, indent: int = 2) -> None:
-    """Write ``document`` as JSON (NaN as null), atomically, ending in a newline."""
+def write_json(path: str | Path, document, *, indent: int | None = 2) -> None:
+    """Write ``document`` as JSON (NaN as null), atomically, ending in a newline
+    (``indent`` None: on one line)."""
     write_atomic(path, json.dumps(json_safe(document), indent=indent) + "\n")
 
 

@@ -23,6 +23,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ecpid.compiled import inline
+
 
 class Controller(ABC):
     """A discrete-time single-input single-output controller: ``u = update(setpoint,
@@ -88,6 +90,20 @@ class MultiLoopController(ABC):
         if not np.all(limits[:, 0] < limits[:, 1]):
             raise ValueError(f"actuator limits: each low must be below its high, got {limits.tolist()}")
         self.actuator_limits = limits
+
+
+@inline
+def maximum(a: float, b: float) -> float:
+    """``numpy.maximum`` of two floats, for kernels: a nan operand is the result, and on
+    a tie (0.0 and -0.0) the second operand, as numpy 2 gives."""
+    return a if (a > b or a != a) else b
+
+
+@inline
+def minimum(a: float, b: float) -> float:
+    """``numpy.minimum`` of two floats, for kernels: a nan operand is the result, and on
+    a tie the second operand, as numpy 2 gives."""
+    return a if (a < b or a != a) else b
 
 
 class Bank(ABC):

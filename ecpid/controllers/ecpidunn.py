@@ -12,7 +12,7 @@ import numpy as np
 
 from ecpid.checks import check_finite, check_limits, check_positive
 from ecpid.compiled import inline, kernel
-from ecpid.controllers.base import Bank, Controller
+from ecpid.controllers.base import Bank, Controller, maximum, minimum
 from ecpid.controllers.networks import (ACTIVATIONS, DenseStack, ZeroStateLSTMStack, check_weights,
                                         init_dense, init_lstm)
 
@@ -193,22 +193,12 @@ def _check_gain_limits(gain_limits):
 
 # The law per lane, after the network, as compiled kernels (``ecpid.compiled``): the
 # arithmetic of Algorithm 1 and of the authors' code in scalar form, operation for
-# operation; ``_max``/``_min`` are np.maximum/np.minimum (nan propagates).
+# operation; ``maximum``/``minimum`` are np.maximum/np.minimum (nan propagates).
 #: Columns of a bank's parameter matrix, per lane.
 (_KP0, _KI0, _KD0, _DT, _INV_DT, _INV_TAU, _TAU_OVER_DT, _DT_OVER_TAU, _LOW, _HIGH, _CLAMPED,
  _GAIN_LOW, _GAIN_HIGH) = (0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 14)
 #: Columns of a bank's state matrix (paper mode), per lane.
 _U_PREV, _E_PREV, _INTEGRAL, _DIVERGED_FLAG = range(4)
-
-
-@inline
-def _max(a: float, b: float) -> float:
-    return a if (a >= b or a != a) else b
-
-
-@inline
-def _min(a: float, b: float) -> float:
-    return a if (a <= b or a != a) else b
 
 
 @inline
@@ -218,9 +208,9 @@ def _gains(j: int, rho: np.ndarray, factor: float, P: np.ndarray, signals: np.nd
     ki = rho[j, 1] * factor + P[j, _KI0]
     kd = rho[j, 2] * factor + P[j, _KD0]
     if P[j, _CLAMPED] != 0.0:
-        kp = _min(_max(kp, P[j, _GAIN_LOW]), P[j, _GAIN_HIGH])
-        ki = _min(_max(ki, P[j, _GAIN_LOW + 1]), P[j, _GAIN_HIGH + 1])
-        kd = _min(_max(kd, P[j, _GAIN_LOW + 2]), P[j, _GAIN_HIGH + 2])
+        kp = minimum(maximum(kp, P[j, _GAIN_LOW]), P[j, _GAIN_HIGH])
+        ki = minimum(maximum(ki, P[j, _GAIN_LOW + 1]), P[j, _GAIN_HIGH + 1])
+        kd = minimum(maximum(kd, P[j, _GAIN_LOW + 2]), P[j, _GAIN_HIGH + 2])
     signals[j, 3] = kp
     signals[j, 4] = ki
     signals[j, 5] = kd
@@ -242,7 +232,7 @@ def reference_law(e: np.ndarray, rho: np.ndarray, P: np.ndarray, u: np.ndarray, 
         d = kd * P[j, _TAU_OVER_DT] * ej
         uj = p + i + d
         if uj > P[j, _HIGH] or uj < P[j, _LOW]:
-            uj = _min(_max(uj, P[j, _LOW]), P[j, _HIGH])
+            uj = minimum(maximum(uj, P[j, _LOW]), P[j, _HIGH])
         u[j] = uj
         signals[j, 0] = p
         signals[j, 1] = i
@@ -282,7 +272,7 @@ def paper_law(e: np.ndarray, x: np.ndarray, rho: np.ndarray, P: np.ndarray, S: n
                 fraction = fraction if fraction > 0.0 else 0.0  # max(0, f), nan -> 0
                 integral = held_integral + fraction * ej * P[j, _DT]
                 i = ki_tau * integral
-            uj = _min(_max(p + i + d, low), high)
+            uj = minimum(maximum(p + i + d, low), high)
         signals[j, 0] = p
         signals[j, 1] = i
         signals[j, 2] = d

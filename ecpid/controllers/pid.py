@@ -10,7 +10,8 @@ import math
 import numpy as np
 
 from ecpid.checks import check_finite, check_limits, check_positive
-from ecpid.controllers.base import Bank, Controller
+from ecpid.compiled import kernel
+from ecpid.controllers.base import Bank, Controller, maximum, minimum
 
 PRESETS = {
     "textbook": dict(derivative_on="error", derivative_filter=0.0, anti_windup="none",
@@ -185,15 +186,12 @@ class PIDBank(Bank):
         self._on_measurement = column(lambda c: c._on_measurement, bool)
         self._clamping = column(lambda c: c._clamping, bool)
         self._bumpless = column(lambda c: c.bumpless, bool)
-        self._any_clamping = bool(self._clamping.any())
-        self._all_clamping = bool(self._clamping.all())
         self._any_bumpless = bool(self._bumpless.any())
         n = self.n
         self._integral = np.zeros(n)     # the integral term i itself (actuator units)
         self._derivative = np.zeros(n)   # the filtered derivative term d
         self._source_prev = np.zeros(n)  # previous derivative source sample
-        self._error, self._source, self._p, self._i, self._u = (np.zeros(n) for _ in range(5))
-        self._work = np.zeros(n)
+        self._u = np.zeros(n)
         self.reset()
 
     def reset(self) -> None:
@@ -204,55 +202,46 @@ class PIDBank(Bank):
         self.signals[:] = 0.0
 
     def update(self, setpoints, measurements, observed=None):
-        e, source, p, i, u, work = self._error, self._source, self._p, self._i, self._u, self._work
-        np.subtract(setpoints, measurements, e)
-        np.negative(measurements, source)
-        np.copyto(source, e, where=~self._on_measurement)
-        if self._unstarted:  # bumpless lanes start the derivative from their first sample
-            np.copyto(self._source_prev, source, where=self._bumpless)
-            self._unstarted = False
-        d = self._derivative
-        np.subtract(source, self._source_prev, work)
-        np.multiply(self._d_gain, work, work)
-        np.multiply(self._d_decay, d, d)
-        np.add(d, work, d)
-        np.copyto(self._source_prev, source)
-        np.multiply(self._kp, e, p)
-        np.multiply(self._ki_dt, e, i)
-        np.add(self._integral, i, i)
-        np.add(p, i, u)
-        np.add(u, d, u)
-        high, low = self._high, self._low
-        above, below = u > high, u < low
-        saturated = above | below
-        if saturated.any():
-            self._saturate(saturated, above, below, p, i, d, u)
-        else:
-            np.copyto(self._integral, i)
-        signals = self.signals
-        signals[:, 0] = p
-        signals[:, 1] = i
-        signals[:, 2] = d
-        return u
+        _pid_law(setpoints, measurements, self._unstarted, self._on_measurement, self._bumpless, self._clamping,
+                 self._kp, self._ki_dt, self._d_decay, self._d_gain, self._back_gain, self._low, self._high,
+                 self._integral, self._derivative, self._source_prev, self.signals, self._u)
+        self._unstarted = False
+        return self._u
 
-    def _saturate(self, saturated, above, below, p, i, d, u) -> None:
-        """The saturated lanes' anti-windup (``PID.update``'s two branches)."""
-        integral, high, low = self._integral, self._high, self._low
-        if self._any_clamping:
-            clamp = saturated & self._clamping
-            # Integrate no further than to where u reaches the limit it exceeds.
-            up = clamp & above & (i > integral)
-            down = clamp & below & (i < integral)
-            if up.any():
-                np.copyto(i, np.maximum(integral, high - p - d), where=up)
-            if down.any():
-                np.copyto(i, np.minimum(integral, low - p - d), where=down)
-            clamped = np.minimum(np.maximum(p + i + d, low), high)
-            np.copyto(u, clamped, where=clamp)
-        if not self._all_clamping:
-            back = saturated & ~self._clamping
-            if back.any():
-                limited = np.minimum(np.maximum(u, low), high)
-                np.copyto(integral, i + self._back_gain * (limited - u), where=back)
-                np.copyto(u, limited, where=back)
-        np.copyto(integral, i, where=~saturated | (saturated & self._clamping))
+
+@kernel
+def _pid_law(setpoints, measurements, unstarted, on_measurement, bumpless, clamping, kp, ki_dt, d_decay, d_gain,
+             back_gain, low, high, integral, derivative, source_prev, signals, u):
+    """One step of every lane's PID law (``PIDBank``): its state (``integral``,
+    ``derivative``, ``source_prev``) advanced, its terms into ``signals`` and its command
+    into ``u``. The operations of numpy's array form, lane by lane in the same order, so
+    the same numbers bit for bit (``tests/controllers/test_pid.py``)."""
+    for j in range(len(u)):
+        e = setpoints[j] - measurements[j]
+        source = -measurements[j] if on_measurement[j] else e
+        if unstarted and bumpless[j]:  # a bumpless lane starts its derivative from its first sample
+            source_prev[j] = source
+        d = d_decay[j] * derivative[j] + d_gain[j] * (source - source_prev[j])
+        derivative[j] = d
+        source_prev[j] = source
+        p = kp[j] * e
+        i = integral[j] + ki_dt[j] * e
+        command = p + i + d
+        above, below = command > high[j], command < low[j]
+        if not (above or below):
+            integral[j] = i
+        elif clamping[j]:  # integrate no further than to where u reaches the limit it exceeds
+            if above and i > integral[j]:
+                i = maximum(integral[j], high[j] - p - d)
+            elif below and i < integral[j]:
+                i = minimum(integral[j], low[j] - p - d)
+            command = minimum(maximum(p + i + d, low[j]), high[j])
+            integral[j] = i
+        else:  # back-calculation
+            limited = minimum(maximum(command, low[j]), high[j])
+            integral[j] = i + back_gain[j] * (limited - command)
+            command = limited
+        signals[j, 0] = p
+        signals[j, 1] = i
+        signals[j, 2] = d
+        u[j] = command

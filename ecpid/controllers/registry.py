@@ -9,6 +9,7 @@ the runner passes). Problems are ``ValueError`` whose text starts with the key a
 
 from __future__ import annotations
 
+import functools
 import importlib.metadata
 import inspect
 import sys
@@ -128,7 +129,13 @@ def _check_controller_class(kind: str, cls: type) -> None:
 
 
 def _parameters(kind, search_path=None) -> dict[str, inspect.Parameter]:
-    parameters = inspect.signature(controller_class(kind, search_path)).parameters
+    return dict(_class_parameters(controller_class(kind, search_path)))
+
+
+@functools.lru_cache(maxsize=64)
+def _class_parameters(cls) -> dict[str, inspect.Parameter]:
+    # inspect.signature costs about 0.25 ms a class; a sweep builds thousands of controllers.
+    parameters = inspect.signature(cls).parameters
     return {name: p for name, p in parameters.items()
             if name != "dt" and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)}
 

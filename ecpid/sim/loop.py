@@ -170,6 +170,8 @@ class ClosedLoop:
             if setup.plan.target is not None and b in self._physics_of:
                 self._physics_of[b].follow_mocap(b)
         self._own = [b for b in range(B) if b not in self._physics_of]  # live runs stepping their own plant
+        self._batch_controls = []
+        self._bind_batch_controls()
         # Per physics batch, the loads of its runs that have any: (run, loads(k)).
         self._batch_loads = [[(b, self._plant_steps[b]) for b in physics.runs if self._plant_steps[b] is not None]
                              for physics in self.physics]
@@ -181,7 +183,7 @@ class ClosedLoop:
         self.error = np.zeros((L, B))
         self.commands = np.zeros((L, B))
         self.applied = np.zeros((L, B))
-        self._flat = {name: getattr(self, name).reshape(-1) for name in ("seen", "setpoint", "commands")}
+        self._flat = {name: getattr(self, name).reshape(-1) for name in ("seen", "setpoint", "commands", "applied")}
         self._y = self.measured.reshape(-1)
         self.k = 0
         self.active = list(range(B))
@@ -206,6 +208,22 @@ class ClosedLoop:
             if setup.frames is None and batchable(setup.plant, signals, setup.plan):
                 runs.append((b, setup.plant))
         return runs
+
+    def _bind_batch_controls(self) -> None:
+        """Per physics batch, where its live runs' controls go: ``(ctrl, rows, columns,
+        flat (loop, run) indices, buffer)``, written by one gather and one scatter a step."""
+        self._batch_controls = []
+        for physics in self.physics:
+            rows, columns, flat = [], [], []
+            for b in physics.live:
+                _, indices = self._ctrl[b]
+                for l, i in enumerate(indices):
+                    rows.append(physics.row_of(b))
+                    columns.append(i)
+                    flat.append(l * self.B + b)
+            self._batch_controls.append((physics.field("ctrl"), np.array(rows, dtype=np.int64),
+                                         np.array(columns, dtype=np.int64), np.array(flat, dtype=np.int64),
+                                         np.zeros(len(flat))))
 
     def _reader(self, b: int, signal: str) -> Callable[[], float]:
         """Run b's reader of ``signal``: from its physics batch's state, or its plant."""
@@ -387,10 +405,14 @@ class ClosedLoop:
         for b, l in self._pending:  # a run stopped in loop l: nothing of loop l or later is applied
             self.series["applied"][l:, b, k] = np.nan
         self._pending.clear()
-        for b in self.active:
+        for b in self._own:
             ctrl, indices = self._ctrl[b]
             for l, i in enumerate(indices):
                 ctrl[i] = a.item(l, b)
+        flat = self._flat["applied"]
+        for ctrl, rows, columns, indices, values in self._batch_controls:
+            np.take(flat, indices, out=values)
+            ctrl[rows, columns] = values
 
     def advance(self) -> None:
         """Step every live run's plant over the control period and check it; k += 1."""
@@ -493,6 +515,7 @@ class ClosedLoop:
         self.active = [r for r in self.active if r != b]
         if b in self._physics_of:
             self._physics_of[b].drop(b)
+            self._bind_batch_controls()
         else:
             self._own = [r for r in self._own if r != b]
 

@@ -88,6 +88,14 @@ class PhysicsBatch:
         field, index = self.plants[self._row[b]].state_address(signal)
         return functools.partial(self._fields[field].item, self._row[b], index)
 
+    def field(self, name: str) -> np.ndarray:
+        """The state field ``name`` of every simulation, ``(simulations, ...)``: a live view."""
+        return self._fields[name]
+
+    def row_of(self, b: int) -> int:
+        """Run ``b``'s simulation (row) in the batch."""
+        return self._row[b]
+
     def row(self, b: int, field: str) -> np.ndarray:
         """Run ``b``'s row of the state ``field`` (``ctrl``, ``xfrc_applied``, ...): a live view."""
         return self._fields[field][self._row[b]]

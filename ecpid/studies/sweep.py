@@ -466,7 +466,9 @@ def sweep(
                         document = _document(task, outcome.why)
                         lost += 1
                     elif document["error"] is None:
-                        write_json(runs_dir / f"{task.key}.json", document, indent=1)
+                        # One line: json's C encoder (with indent it takes its Python one,
+                        # about 1 ms more a run).
+                        write_json(runs_dir / f"{task.key}.json", document, indent=None)
                         computed += 1
                     else:  # not stored: the next run of the sweep tries it again
                         failed += 1

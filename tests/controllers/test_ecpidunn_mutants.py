@@ -1,5 +1,5 @@
 """ecpid.controllers.ecpidunn and .networks, pinned where mutation testing found them
-unwatched: the ``_max``/``_min`` helpers (nan on either side), the gain clamp at values
+unwatched: the ``maximum``/``minimum`` helpers of ``controllers.base`` (nan on either side), the gain clamp at values
 below, at, inside and above distinct per-gain limits, the authors' law and Algorithm 1's
 kernel (anti-windup in every direction, the diverged lane) on hand-chosen rho against
 the formulas written out plainly here, tau != 1, the bank's lanes against the single
@@ -15,7 +15,8 @@ import pytest
 
 from ecpid.controllers import ECPIDUNN
 from ecpid.controllers import ecpidunn as mod
-from ecpid.controllers.ecpidunn import ECPIDUNNBank, _gains, _max, _min, paper_law, reference_law
+from ecpid.controllers.base import maximum, minimum
+from ecpid.controllers.ecpidunn import ECPIDUNNBank, _gains, paper_law, reference_law
 from ecpid.controllers.networks import (DenseStack, ZeroStateLSTMStack, dense_output, init_dense,
                                         init_lstm, lstm_output)
 from tests.controllers.test_ecpidunn import literal_lstm, literal_mlp
@@ -45,21 +46,29 @@ def params(lanes: list[dict]) -> np.ndarray:
     return P
 
 
-# ---------------------------------------------------------------- _max / _min
+# ---------------------------------------------------------------- maximum / minimum
 
 
 @pytest.mark.parametrize("a, b, low, high", [
     (1.0, 2.0, 1.0, 2.0), (2.0, 1.0, 1.0, 2.0), (-3.5, -3.5, -3.5, -3.5),
     (-INF, 5.0, -INF, 5.0), (INF, -INF, -INF, INF), (0.25, -1e300, -1e300, 0.25)])
 def test_max_min_of_numbers(a, b, low, high):
-    """``_max``/``_min`` give the larger/smaller operand whichever side it is on."""
-    assert _max(a, b) == high and _min(a, b) == low
+    """``maximum``/``minimum`` give the larger/smaller operand whichever side it is on."""
+    assert maximum(a, b) == high and minimum(a, b) == low
+
+
+@pytest.mark.parametrize("a, b", [(0.0, -0.0), (-0.0, 0.0), (2.0, 2.0)])
+def test_max_min_of_a_tie_are_numpys_bit_for_bit(a, b):
+    """On a tie (zeros of either sign) the second operand, as np.maximum/np.minimum give."""
+    for ours, theirs in ((maximum, np.maximum), (minimum, np.minimum)):
+        assert np.float64(ours(a, b)).tobytes() == theirs(np.float64(a), np.float64(b)).tobytes()
+        assert np.float64(ours(a, b)).tobytes() == theirs(np.array([a] * 9), np.array([b] * 9))[4].tobytes()
 
 
 @pytest.mark.parametrize("a, b", [(NAN, 1.0), (1.0, NAN), (NAN, -INF), (INF, NAN), (NAN, NAN)])
 def test_max_min_propagate_nan_from_either_side(a, b):
     """As np.maximum/np.minimum: a nan operand on either side gives nan."""
-    assert math.isnan(_max(a, b)) and math.isnan(_min(a, b))
+    assert math.isnan(maximum(a, b)) and math.isnan(minimum(a, b))
     assert math.isnan(np.maximum(a, b)) and math.isnan(np.minimum(a, b))
 
 

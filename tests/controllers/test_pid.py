@@ -215,3 +215,88 @@ def test_finite_inputs_give_finite_outputs(gains, dt, preset, steps):
         u = pid.update(s, m)
         assert type(u) is float and math.isfinite(u)
         assert np.all(np.isfinite(pid.signals))
+
+
+# --- the bank's kernel against numpy's array form ------------------------------------------------
+
+def _numpy_update(bank, state, setpoints, measurements):
+    """The bank's step as numpy array code (how ``PIDBank.update`` was written before
+    its kernel): ``state`` holds integral, derivative, source_prev and unstarted."""
+    integral, d, source_prev = state["integral"], state["derivative"], state["source_prev"]
+    e = setpoints - measurements
+    source = -measurements
+    np.copyto(source, e, where=~bank._on_measurement)
+    if state["unstarted"]:
+        np.copyto(source_prev, source, where=bank._bumpless)
+        state["unstarted"] = False
+    work = bank._d_gain * (source - source_prev)
+    np.multiply(bank._d_decay, d, d)
+    np.add(d, work, d)
+    np.copyto(source_prev, source)
+    p = bank._kp * e
+    i = integral + bank._ki_dt * e
+    u = p + i
+    np.add(u, d, u)
+    high, low, clamping = bank._high, bank._low, bank._clamping
+    above, below = u > high, u < low
+    saturated = above | below
+    if saturated.any():
+        clamp = saturated & clamping
+        up = clamp & above & (i > integral)
+        down = clamp & below & (i < integral)
+        np.copyto(i, np.maximum(integral, high - p - d), where=up)
+        np.copyto(i, np.minimum(integral, low - p - d), where=down)
+        np.copyto(u, np.minimum(np.maximum(p + i + d, low), high), where=clamp)
+        back = saturated & ~clamping
+        limited = np.minimum(np.maximum(u, low), high)
+        np.copyto(integral, i + bank._back_gain * (limited - u), where=back)
+        np.copyto(u, limited, where=back)
+        np.copyto(integral, i, where=~saturated | clamp)
+    else:
+        np.copyto(integral, i)
+    return u, np.stack([p, i, d], axis=1)
+
+
+LANE_OPTIONS = [
+    dict(preset="textbook"),
+    dict(preset="fair", output_limits=(-0.5, 0.4)),
+    dict(preset="textbook", anti_windup="clamping", output_limits=(-0.3, 0.3)),
+    dict(preset="textbook", anti_windup="back_calculation", output_limits=(-0.4, 0.6)),
+    dict(preset="textbook", output_limits=(-0.2, 0.2)),  # saturated without anti-windup
+    dict(preset="fair", derivative_filter=0.0, bumpless=False, output_limits=(-1.0, 1.0)),
+    dict(preset="fair", derivative_on="error", anti_windup="back_calculation", tracking_time=0.05,
+         output_limits=(-0.7, 0.2)),
+]
+
+
+@pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "interpreted"])
+@settings(max_examples=40, deadline=None)
+@given(gains=st.lists(st.tuples(st.floats(0.0, 20.0), st.floats(0.0, 20.0), st.floats(0.0, 2.0)),
+                      min_size=len(LANE_OPTIONS), max_size=len(LANE_OPTIONS)),
+       seed=st.integers(0, 2**31))
+def test_the_banks_kernel_computes_what_numpy_did_bit_for_bit(compiled, gains, seed):
+    from ecpid.compiled import kernel_named
+    from ecpid.controllers import pid as pid_module
+
+    law = kernel_named("ecpid.controllers.pid", "_pid_law")
+    run = law.compiled() if compiled else law.py_func
+    bank = pid_module.PIDBank([PID(kp, ki, kd, dt=0.01, **options)
+                               for (kp, ki, kd), options in zip(gains, LANE_OPTIONS)])
+    n = bank.n
+    state = {"integral": np.zeros(n), "derivative": np.zeros(n), "source_prev": np.zeros(n), "unstarted": True}
+    rng = np.random.default_rng(seed)
+    unstarted = bank._any_bumpless
+    for k in range(80):
+        setpoints = rng.choice([0.0, 0.5, -1.0, 3.0], n) + 0.01 * rng.standard_normal(n)
+        measurements = rng.standard_normal(n) * (1e3 if k == 50 else 1.0)
+        if k == 70:
+            measurements[2] = np.nan  # a lane gone non-finite stays so, the others go on
+        expected_u, expected_signals = _numpy_update(bank, state, setpoints, measurements)
+        run(setpoints, measurements, unstarted, bank._on_measurement, bank._bumpless, bank._clamping, bank._kp,
+            bank._ki_dt, bank._d_decay, bank._d_gain, bank._back_gain, bank._low, bank._high, bank._integral,
+            bank._derivative, bank._source_prev, bank.signals, bank._u)
+        unstarted = False
+        assert bank._u.tobytes() == expected_u.tobytes(), k
+        assert bank.signals.tobytes() == expected_signals.tobytes(), k
+        for name in ("integral", "derivative", "source_prev"):
+            assert getattr(bank, f"_{name}").tobytes() == state[name].tobytes(), (k, name)
