@@ -82,10 +82,12 @@ defaults). Design, sources and reasoning: docs/design.md, section ecpid.plants.a
   </default>
 
   <asset>
+    <!-- Small textures: they look the same in renders, and every run copies its model
+         (at 256 and 512 px they were 2 MB of each copy). -->
     <texture name="sky" type="skybox" builtin="gradient" rgb1="0.55 0.7 0.9" rgb2="0.1 0.15 0.25"
-             width="256" height="256"/>
+             width="64" height="64"/>
     <texture name="grid" type="2d" builtin="checker" rgb1="0.35 0.37 0.4" rgb2="0.3 0.32 0.35"
-             width="512" height="512"/>
+             width="128" height="128"/>
     <material name="grid" texture="grid" texrepeat="1 1" texuniform="true"/>
   </asset>
 
