@@ -371,7 +371,7 @@ class ClosedLoop:
                 for entry in self.lanes:
                     self._update_bank(entry, k, failures)
         self.series["command"][:, :, k] = u
-        if not _all_finite(u):  # a stopped run's commands may stay nan: only live runs are told
+        if not _all_finite(u, self._live):  # a stopped run's commands may stay nan: only live runs are told
             finite = np.isfinite(u)
             for b in np.flatnonzero(~finite.all(axis=0) & self._live).tolist():
                 l = int(np.flatnonzero(~finite[:, b])[0])
@@ -584,12 +584,12 @@ def _sense(k, measured, live, seen, setpoint, error, planned, sensor_add, delay,
 
 
 @kernel
-def _all_finite(values) -> bool:
-    """Whether every entry of the 2-d ``values`` is finite."""
+def _all_finite(values, live) -> bool:
+    """Whether every entry of the 2-d ``values`` in a ``live`` column (run) is finite."""
     rows, columns = values.shape
     for i in range(rows):
         for j in range(columns):
-            if not math.isfinite(values[i, j]):
+            if live[j] and not math.isfinite(values[i, j]):
                 return False
     return True
 

@@ -60,12 +60,22 @@ class Task:
 
 def run_config(scenario, controller: str) -> dict:
     """The full resolved configuration of one run: what its hash is taken of."""
+    return run_configs(scenario, [controller])[controller]
+
+
+def run_configs(scenario, controllers: Sequence[str]) -> dict[str, dict]:
+    """:func:`run_config` of each of ``controllers`` on ``scenario`` (dumped once: about
+    1 ms a dump, and a sweep has a run per controller and seed)."""
     dump = scenario.model_dump(mode="json")
+    return {controller: _run_config(scenario, dump, controller) for controller in controllers}
+
+
+def _run_config(scenario, dump: dict, controller: str) -> dict:
     # A run of one controller reads no other controller's entry (but the one that drives
     # the rest of its loops): leaving the others out lets a sweep over one controller's
     # options compute the other controllers once.
     used = dict.fromkeys(entry for entry, _ in scenario.drivers(controller).values())
-    dump["controllers"] = {name: dump["controllers"][name] for name in (controller, *used)}
+    dump = {**dump, "controllers": {name: dump["controllers"][name] for name in (controller, *used)}}
     # The versions, and the package's source and shipped models: an edited plant or
     # controller is never served a stale stored run.
     config = {"scenario": dump, "controllers": [controller], "ecpid_version": __version__,
@@ -158,8 +168,7 @@ def plan_sweep(
                                   source=source, key=key, argument=argument)
             for seed in seed_list:
                 seeded = loaded if seed is None else with_seed(loaded, int(seed))
-                for name in names:
-                    config = run_config(seeded, name)
+                for name, config in run_configs(seeded, names).items():
                     tasks.append(Task(len(tasks), run_hash(config), values, seeded.seed, name, seeded, config))
             bar.update(1)
     finally:
