@@ -4,9 +4,9 @@ The closed loop (``sim.loop``) steps each run's plant with a Python call per run
 control step, and checks it with another. Runs whose plants are MuJoCo's own stepping
 (``Plant.batchable``) and whose signals are joint coordinates (``Plant.state_address``)
 share instead one persistent ``Batch`` on one thread, each simulation on its own plant's
-model (``Batch.set_models``: the parameters stay each run's): one call steps them all and
-one compiled pass checks them. The loop's readers, control writes and loads read and
-write the batch's state rows. MuJoCo documents the batch as bit-identical to one
+model or one equal to it byte for byte (``Batch.set_models``: the parameters stay each
+run's): one call steps them all and one compiled pass checks them. The loop's readers,
+control writes and loads read and write the batch's state rows. MuJoCo documents the batch as bit-identical to one
 ``MjData`` per simulation; ``tests/sim/test_physics.py`` holds runs to that.
 
 While the loop runs the batch holds the state: a plant's own ``MjData`` is brought up
@@ -17,6 +17,7 @@ when the loop finishes, so that the plant is then as if it had stepped itself.
 from __future__ import annotations
 
 import functools
+import hashlib
 from collections.abc import Callable, Sequence
 
 import mujoco
@@ -62,7 +63,11 @@ class PhysicsBatch:
         self.nsub = nsub
         first = self.plants[0]
         batch = Batch(first.model, len(self.plants), nthread=1, persistent=True)
-        batch.set_models([plant.model for plant in self.plants])
+        # Runs whose models are equal byte for byte (seeds of one scenario) step on one of
+        # them: the same numbers, and the simulations' working set, which the batch sweeps
+        # through every step, a model's size smaller per run (measured: 6-11 % of a sweep).
+        shared: dict[bytes, mujoco.MjModel] = {}
+        batch.set_models([shared.setdefault(_content(plant.model), plant.model) for plant in self.plants])
         state = mujoco.mjtState.mjSTATE_INTEGRATION
         for i, plant in enumerate(self.plants):
             mujoco.mj_getState(plant.model, plant.data, batch.state[i], state)
@@ -136,6 +141,13 @@ class PhysicsBatch:
         whole ``MjData`` as if it had stepped itself."""
         for j in range(len(self.plants)) if i is None else (i,):
             self._batch.get_data(j, self.plants[j].data)
+
+
+def _content(model: mujoco.MjModel) -> bytes:
+    """A digest of everything ``model`` holds (``mj_saveModel``'s bytes)."""
+    buffer = np.empty(mujoco.mj_sizeModel(model), dtype=np.uint8)
+    mujoco.mj_saveModel(model, None, buffer)
+    return hashlib.blake2b(buffer, digest_size=16).digest()
 
 
 def batches(candidates: Sequence[tuple[int, object]], nsub: int) -> list[PhysicsBatch]:

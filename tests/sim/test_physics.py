@@ -88,7 +88,9 @@ def test_a_world_force_noise_delays_and_a_randomised_model_keep_each_runs_number
     pairs = _pairs("pan_tilt_step", (3, 4), ["duration=1.5", disturbances])
     masses = {runner.resolved_model_params(s)["tilt_mass"] for s, _ in pairs}
     assert len(masses) == 2  # each seed its own model
-    _same_runs(monkeypatch, pairs)
+    loop, _ = _same_runs(monkeypatch, pairs)
+    (physics,) = loop.physics
+    assert len({id(m) for m in physics._batch.models}) == 2  # the equal models of a seed's runs: one
 
 
 @pytest.mark.parametrize("initial, reason", [
