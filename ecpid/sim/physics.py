@@ -118,7 +118,8 @@ class PhysicsBatch:
         for row, source in self._mocap:
             row[:] = source
         ids = self._ids
-        self._batch.step(ids, nstep=self.nsub)
+        # None while every simulation is live: the batch then validates no ids (~5 us a step).
+        self._batch.step(None if len(ids) == len(self.plants) else ids, nstep=self.nsub)
         if _check(self._qpos, self._qvel, self._warnings, BAD_WARNING_INDICES, self._rate_dofs, self._max_rate,
                   ids, self._passed):
             return []
