@@ -7,7 +7,8 @@ controls, three ways, and prints the time per run and control step (us): the bar
 read and a finite check per run (what the closed loop does around the physics); and a
 persistent ``Batch`` on one and on two threads with the same writes, reads and check on
 its bound arrays. Also whether the batch's sensor data equal the loop's bit for bit.
-docs/design.md (section ``ecpid.sim.loop``) records the figures and what adopting it means.
+The closed loop steps such runs in a ``Batch`` (``ecpid.sim.physics``; docs/design.md, section
+``ecpid.sim.loop``).
 """
 
 from __future__ import annotations

@@ -182,8 +182,11 @@ class Ray(Backend):
             self._started = False
 
 
-def open_backend(name: str, jobs: int) -> Backend:
-    """The backend ``name`` (``local`` or ``ray``) with ``jobs`` workers."""
+def open_backend(name: str, jobs: int | None) -> Backend:
+    """The backend ``name`` (``local`` or ``ray``) with ``jobs`` workers (None: every core
+    this process may use, :func:`default_jobs`)."""
+    if jobs is None:
+        jobs = default_jobs()
     if name == "ray":
         return Ray(jobs)
     if name == "local":

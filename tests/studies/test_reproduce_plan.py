@@ -109,3 +109,22 @@ def test_reproduce_takes_settings_or_their_options_not_both(tmp_path):
     with pytest.raises(ConfigError) as caught:
         plan.reproduce(out=tmp_path, seeds=0)  # the options are checked like make_settings's
     assert caught.value.argument == "seeds" and not any(tmp_path.iterdir())
+
+
+def test_the_direct_runs_share_every_core_by_default():
+    """``jobs`` None (``ecpid reproduce`` without --jobs) is every core: a pool of
+    ``default_jobs()`` workers that computes the direct runs, each as it does alone."""
+    import ecpid
+    from ecpid.studies.backends import InProcess, ProcessPool, default_jobs, open_backend
+
+    with open_backend("local", None) as pool:
+        assert isinstance(pool, InProcess) if default_jobs() == 1 else pool.jobs == default_jobs()
+        assert isinstance(pool, (InProcess, ProcessPool))
+    scenario = ecpid.load_scenario("pan_tilt_step", ["duration=0.3"])
+    tasks = {("run", seed): ("run", scenario.model_copy(update={"seed": seed}), False) for seed in (0, 1, 2)}
+    done = plan.compute_all(tasks, make_settings(quick=True))
+    assert list(done) == list(tasks)
+    for key, task in tasks.items():
+        alone = plan.compute(task)
+        assert {name: run.metrics for name, run in done[key].runs.items()} == \
+               {name: run.metrics for name, run in alone.runs.items()}
