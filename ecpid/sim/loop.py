@@ -170,7 +170,6 @@ class ClosedLoop:
             if setup.plan.target is not None and b in self._physics_of:
                 self._physics_of[b].follow_mocap(b)
         self._own = [b for b in range(B) if b not in self._physics_of]  # live runs stepping their own plant
-        self._batch_controls = []
         self._bind_batch_controls()
         # Per physics batch, the loads of its runs that have any: (run, loads(k)).
         self._batch_loads = [[(b, self._plant_steps[b]) for b in physics.runs if self._plant_steps[b] is not None]
