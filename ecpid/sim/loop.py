@@ -4,8 +4,9 @@ One implementation serves the runner (controllers decide every loop), the enviro
 (an agent decides the loops left to it) and lockstep batches (many runs at once). Each
 run is its own plant (its own ``MjData`` or twin), plan and controllers; the built-in
 controllers of all runs advance as banks (``controllers.base.Bank``: one array
-operation for every lane), a user's class once per controller. A run's numbers never
-depend on what it is batched with.
+operation for every lane), a user's class once per controller; runs of MuJoCo plants
+that allow it step in one ``mujoco.batch.Batch`` (``sim.physics``). A run's numbers
+never depend on what it is batched with.
 
 Timing convention: at control step k (time ``t_k = k * control_period``) the sensors
 are read, the controllers compute ``u_k``, and ``u_k`` is held on the actuators over
