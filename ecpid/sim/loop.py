@@ -161,8 +161,8 @@ class ClosedLoop:
         self._ctrl = []
         for b, setup in enumerate(self.setups):
             plant, s = setup.plant, setup.scenario
-            ctrl = plant.ctrl if b not in self._physics_of else self._physics_of[b].row(b, "ctrl")
-            self._ctrl.append((ctrl, [plant.actuator_index(s.loops[name].actuator) for name in self.loop_names]))
+            # A run of a physics batch has its controls written by _batch_controls instead.
+            self._ctrl.append((plant.ctrl, [plant.actuator_index(s.loops[name].actuator) for name in self.loop_names]))
         self._plant_steps = [self._plant_step(b) for b in range(B)]
         self._checks = [setup.plant.check for setup in self.setups]
         self._targets = [(setup.plant.set_target, setup.plan.target) for setup in self.setups

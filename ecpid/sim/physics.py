@@ -6,8 +6,9 @@ control step, and checks it with another. Runs whose plants are MuJoCo's own ste
 share instead one persistent ``Batch`` on one thread, each simulation on its own plant's
 model or one equal to it byte for byte (``Batch.set_models``: the parameters stay each
 run's): one call steps them all and one compiled pass checks them. The loop's readers,
-control writes and loads read and write the batch's state rows. MuJoCo documents the batch as bit-identical to one
-``MjData`` per simulation; ``tests/sim/test_physics.py`` holds runs to that.
+control writes and loads read and write the batch's state rows. MuJoCo documents the
+batch as bit-identical to one ``MjData`` per simulation; ``tests/sim/test_physics.py``
+holds runs to that.
 
 While the loop runs the batch holds the state: a plant's own ``MjData`` is brought up
 to date (:meth:`PhysicsBatch.sync`) when its run fails a check, for the reason, and
@@ -45,11 +46,11 @@ def batchable(plant, signals: Sequence[str], plan) -> bool:
 
 
 def layout(plant) -> tuple:
-    """What runs must share to be simulations of one batch: the plant's kind and the
-    sizes of what its ``MjData`` holds."""
+    """What runs must share to be simulations of one batch: the plant's kind, the sizes
+    of what its ``MjData`` holds and the rate bound its check applies."""
     m = plant.model
     return (type(plant), m.nq, m.nv, m.nu, m.na, m.nbody, m.nmocap, m.nuserdata, m.neq, m.nplugin,
-            m.nhistory, m.nsensordata)
+            m.nhistory, m.nsensordata, tuple(np.asarray(plant._rate_dofs).tolist()), float(plant._max_rate))
 
 
 class PhysicsBatch:
@@ -64,8 +65,9 @@ class PhysicsBatch:
         first = self.plants[0]
         batch = Batch(first.model, len(self.plants), nthread=1, persistent=True)
         # Runs whose models are equal byte for byte (seeds of one scenario) step on one of
-        # them: the same numbers, and the simulations' working set, which the batch sweeps
-        # through every step, a model's size smaller per run (measured: 6-11 % of a sweep).
+        # them: the same numbers, and the simulations' working set, which the batch goes
+        # through every step, a model's size smaller per run (5-11 % of a pan-tilt sweep,
+        # measured in alternation).
         shared: dict[bytes, mujoco.MjModel] = {}
         batch.set_models([shared.setdefault(_content(plant.model), plant.model) for plant in self.plants])
         state = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -76,11 +78,8 @@ class PhysicsBatch:
                                                             "xfrc_applied", "qfrc_applied")}
         self._qpos, self._qvel = self._fields["qpos"], self._fields["qvel"]
         self._warnings = batch.warning
-        self._rate_dofs = np.asarray(first._rate_dofs, dtype=np.int64)
+        self._rate_dofs = np.asarray(first._rate_dofs, dtype=np.int64)  # the same for all (layout)
         self._max_rate = float(first._max_rate)
-        if any(not np.array_equal(p._rate_dofs, self._rate_dofs) or p._max_rate != self._max_rate
-               for p in self.plants):
-            raise ValueError("the plants of one physics batch bound the same rates")
         self._ids = np.arange(len(self.plants), dtype=np.int64)
         self._passed = np.ones(len(self.plants), dtype=np.bool_)
         self._row = {b: i for i, b in enumerate(self.runs)}

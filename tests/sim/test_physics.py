@@ -13,7 +13,7 @@ import ecpid
 from ecpid.experiment import runner
 from ecpid.plants.registry import make_plant
 from ecpid.sim import loop as sim_loop
-from ecpid.sim.physics import batchable
+from ecpid.sim.physics import batchable, layout
 from ecpid.sim.plan import Plan
 
 
@@ -138,6 +138,9 @@ def test_which_runs_share_a_physics_batch(short_scenario, tmp_path):
     setups = [sim_loop.RunSetup(c, s, make_plant("pan_tilt"), Plan(s, head), runner.build_controllers(s, c))
               for _, c in pairs]
     assert [p.runs for p in sim_loop.ClosedLoop(setups).physics] == [[0, 1]]
+    bounded = make_plant("pan_tilt")
+    bounded._max_rate = 50.0  # a check of its own: a batch of its own
+    assert layout(bounded) != layout(head) and layout(make_plant("pan_tilt")) == layout(head)
     setups[1].frames = runner._new_frames(s, setups[1].plant, 50.0)
     with_frames = sim_loop.ClosedLoop(setups)
     assert with_frames.physics == []  # one run left: not worth a batch
