@@ -25,7 +25,7 @@ from ecpid.plants import registry as _plants
 from ecpid.recording.options import FRAME_RATE, check_view
 from ecpid.resources import memory_limit
 from ecpid.sim.loop import ClosedLoop, RunSetup
-from ecpid.sim.plan import Plan
+from ecpid.sim.plan import Plan, random_streams
 from ecpid.sim.results import Frames, ScenarioResult
 from ecpid.sim.schema import Randomize, Scenario
 from ecpid.sim.seeds import derive_seed
@@ -377,10 +377,15 @@ def resolved_model_params(scenario: Scenario) -> dict[str, float | str]:
     return params
 
 
+def _takes_seed(scenario: Scenario, spec: dict) -> bool:
+    """Whether the class of factory dict ``spec`` takes a ``seed`` option."""
+    return "seed" in _controllers.controller_options(spec["kind"], scenario.folder)
+
+
 def controller_spec(scenario: Scenario, controller: str, loop: str) -> dict:
     """The factory dict of one controller on one loop, with its network seed resolved."""
     spec = scenario.controller_spec(controller, loop)
-    if "seed" in _controllers.controller_options(spec["kind"], scenario.folder):
+    if _takes_seed(scenario, spec):
         pinned = spec.get("seed")
         spec["seed"] = (derive_seed(int(pinned), loop) if pinned is not None
                         else derive_seed(scenario.seed, "controller", controller, loop))
@@ -390,11 +395,26 @@ def controller_spec(scenario: Scenario, controller: str, loop: str) -> dict:
 def multi_loop_spec(scenario: Scenario, controller: str) -> dict:
     """The factory dict of a multi-loop controller, with its seed (if it takes one) resolved."""
     spec = scenario.multi_loop_spec(controller)
-    if "seed" in _controllers.controller_options(spec["kind"], scenario.folder):
+    if _takes_seed(scenario, spec):
         pinned = spec.get("seed")
         spec["seed"] = (derive_seed(int(pinned), "multi") if pinned is not None
                         else derive_seed(scenario.seed, "controller", controller))
     return spec
+
+
+def random_parts(scenario: Scenario, controller: str) -> list[str]:
+    """What draws on the scenario's seed in a run of ``controller``, named by its place in
+    the scenario: the plan's random streams (``sim.plan.random_streams``), randomised model
+    parameters, and each controller entry the run uses whose class takes a seed that the
+    entry does not pin. Empty: the run is the same, bit for bit, at every seed."""
+    parts = random_streams(scenario)
+    parts += [f"disturbances[{j}] (randomize)" for j, d in enumerate(scenario.disturbances)
+              if isinstance(d, Randomize)]
+    for loop, (entry, is_multi) in scenario.drivers(controller).items():
+        spec = scenario.multi_loop_spec(entry) if is_multi else scenario.controller_spec(entry, loop)
+        if _takes_seed(scenario, spec) and spec.get("seed") is None:
+            parts.append(f"controllers.{entry}" if is_multi else f"controllers.{entry} (loop {loop})")
+    return list(dict.fromkeys(parts))
 
 
 def frame_substeps(scenario: Scenario, frame_rate: float) -> int:

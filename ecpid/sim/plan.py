@@ -13,7 +13,27 @@ from ecpid.sim.schema import (
     ActuatorDelay, ActuatorNoise, ActuatorOffset, Force, JointTorque, Scenario, SensorDelay,
     SensorNoise, TargetSetpoint, Torque, Wind,
 )
+
+#: The disturbances that carry a signal (``signal``), and the noises.
+_SIGNALLED = (ActuatorOffset, Wind, JointTorque, Force, Torque)
+_NOISES = (SensorNoise, ActuatorNoise)
 from ecpid.sim.seeds import derive_seed
+
+
+def random_streams(scenario: Scenario) -> list[str]:
+    """The parts of ``scenario``'s plan that draw from its seed (noise, a random signal of
+    the target, a setpoint or a disturbance), named by their place in the scenario; empty
+    when the plan is the same at every seed."""
+    s = scenario
+    parts = []
+    if s.target is not None:
+        parts += [f"target.{axis}" for axis, signal in (("lateral", s.target.lateral),
+                                                       ("vertical", s.target.vertical)) if signal.random]
+    parts += [f"loops.{name}.setpoint" for name, loop in s.loops.items()
+              if not isinstance(loop.setpoint, TargetSetpoint) and loop.setpoint.random]
+    parts += [f"disturbances[{j}] ({d.type})" for j, d in enumerate(s.disturbances)
+              if isinstance(d, _NOISES) or (isinstance(d, _SIGNALLED) and d.signal.random)]
+    return parts
 
 
 class Plan:
@@ -55,7 +75,7 @@ class Plan:
         joint_torque: dict[int, np.ndarray] = {}  # dof -> (n,) generalised force
         for j, d in enumerate(s.disturbances):
             rng = np.random.default_rng(derive_seed(s.seed, "disturbance", str(j)))
-            if isinstance(d, (SensorNoise, ActuatorNoise)):
+            if isinstance(d, _NOISES):
                 target = self.sensor_add if isinstance(d, SensorNoise) else self.actuator_add
                 target[names.index(d.loop)] += d.std * rng.standard_normal(n)
             elif isinstance(d, ActuatorOffset):

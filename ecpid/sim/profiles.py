@@ -12,7 +12,7 @@ Values are in the unit of whatever the signal drives (SI); a setpoint may say
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal, Union
+from typing import Annotated, ClassVar, Literal, Union
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -24,6 +24,9 @@ class _Signal(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     unit: Literal["si", "deg"] = "si"
+
+    #: Whether ``sample`` draws from its ``rng`` (a signal that does is different at each seed).
+    random: ClassVar[bool] = False
 
     def sample(self, t: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
         """Values at times ``t`` (s); ``rng`` feeds random signals."""
@@ -142,6 +145,8 @@ class Gaussian(_Signal):
     type: Literal["gaussian"]
     std: Annotated[float, Field(ge=0.0)]
     mean: float = 0.0
+
+    random: ClassVar[bool] = True
 
     def _sample(self, t, rng):
         if rng is None:

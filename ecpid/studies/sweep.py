@@ -5,7 +5,8 @@ each point is loaded like ``load_scenario`` with the point's values as overrides
 validated before anything runs. Each finished run is stored at once under
 ``<out>/<name>/runs/<hash>.json``, keyed by its full resolved configuration, so running
 the same sweep again computes only what is missing (:class:`SweepResult` describes the
-files and the table).
+files and the table). The configuration of a run with no random parts
+(``experiment.runner.random_parts``) leaves out the seed: its seeds share one run.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from ecpid.files import output_folder, write_json, write_parquet
 from ecpid.resources import __version__, mujoco_version, source_digest
 from ecpid.sim.loading import override_texts, toml_value
 from ecpid.sim.results import ControllerRun, ScenarioResult
-from ecpid.experiment.runner import run_batch, run_scenario, select_controllers, with_seed
+from ecpid.experiment.runner import random_parts, run_batch, run_scenario, select_controllers, with_seed
 from ecpid.sim.scenario import load_scenario
 from ecpid.studies.backends import BACKENDS, Lost, default_jobs, import_ray, open_backend
 from ecpid.text import progress_bar
@@ -76,6 +77,10 @@ def _run_config(scenario, dump: dict, controller: str) -> dict:
     # options compute the other controllers once.
     used = dict.fromkeys(entry for entry, _ in scenario.drivers(controller).values())
     dump = {**dump, "controllers": {name: dump["controllers"][name] for name in (controller, *used)}}
+    # A run with no random parts is the same at every seed: without its seed the seeds of
+    # a sweep share one configuration, so one run (and one stored document) serves them.
+    if not random_parts(scenario, controller):
+        del dump["seed"]
     # The versions, and the package's source and shipped models: an edited plant or
     # controller is never served a stale stored run.
     config = {"scenario": dump, "controllers": [controller], "ecpid_version": __version__,
@@ -487,9 +492,10 @@ def sweep(
         finally:
             bar.close()
 
+    # A shared run (no random parts) was computed at one of its seeds: each row is at its own.
     runs = [SweepRun(dict(t.values), t.seed, t.controller, t.key,
                      None if documents[t.index]["results"] is None
-                     else ScenarioResult.from_dict(documents[t.index]["results"], t.scenario),
+                     else ScenarioResult.from_dict({**documents[t.index]["results"], "seed": t.seed}, t.scenario),
                      documents[t.index]["error"]) for t in tasks]
     loops: list[str] = []
     for task in tasks:

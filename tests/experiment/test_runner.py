@@ -8,7 +8,7 @@ import pytest
 
 from ecpid.errors import ConfigError
 from ecpid.recording.paths import loop_entity
-from ecpid.experiment.runner import (controller_spec, frame_every, frame_substeps, resolved_model_params, run_scenario,
+from ecpid.experiment.runner import (controller_spec, random_parts, frame_every, frame_substeps, resolved_model_params, run_scenario,
                               select_controllers, with_seed)
 from ecpid.sim.scenario import load_scenario
 
@@ -296,3 +296,70 @@ def test_frame_spacing(short_scenario, period, timestep, rate, substeps, every):
     frames = run_scenario(s, ["pid"], frame_rate=rate).runs["pid"].frames
     assert np.all(np.diff(frames.time[:frames.count]) <= max(1.0 / rate, s.timestep) + 1e-9)
     assert frames.count == len(frames.time)  # preallocated exactly
+
+
+# ------------------------------------------------------------------ what draws on the seed
+
+USER_CONTROLLERS = """
+import numpy as np
+
+
+class Dithered:
+    \"\"\"A P controller with seeded dither: a controller with random parts takes a seed.\"\"\"
+
+    def __init__(self, dt: float, kp: float = 1.0, seed: int = 0):
+        self.kp, self.rng = kp, np.random.default_rng(seed)
+
+    def update(self, setpoint, measured):
+        return self.kp * (setpoint - measured) + 0.01 * self.rng.standard_normal()
+
+    def reset(self):
+        pass
+
+
+class Proportional:
+    def __init__(self, dt: float, kp: float = 1.0):
+        self.kp = kp
+
+    def update(self, setpoint, measured):
+        return self.kp * (setpoint - measured)
+
+    def reset(self):
+        pass
+"""
+
+
+def test_random_parts_name_what_draws_on_the_seed(short_scenario, tmp_path):
+    (tmp_path / "user_controllers.py").write_text(USER_CONTROLLERS)
+    s = short_scenario(extra="[controllers.dithered]\nkind = \"user_controllers:Dithered\"\n"
+                             "[controllers.pinned]\nkind = \"user_controllers:Dithered\"\nseed = 4\n"
+                             "[controllers.proportional]\nkind = \"user_controllers:Proportional\"\n"
+                             "[controllers.ecpidunn_pinned]\nkind = \"ecpidunn\"\nseed = 5\n")
+    assert random_parts(s, "pid") == random_parts(s, "pid_aw") == random_parts(s, "proportional") == []
+    assert random_parts(s, "ecpidunn") == ["controllers.ecpidunn (loop pan)", "controllers.ecpidunn (loop tilt)"]
+    assert random_parts(s, "dithered") == ["controllers.dithered (loop pan)", "controllers.dithered (loop tilt)"]
+    assert random_parts(s, "pinned") == random_parts(s, "ecpidunn_pinned") == []  # the scenario seed is out
+    noisy = short_scenario(extra='[[disturbances]]\ntype = "randomize"\nparam = "pan_damping"\nlow = 0.2\nhigh = 0.4\n'
+                                 '[[disturbances]]\ntype = "sensor_noise"\nloop = "tilt"\nstd = 0.01\n')
+    assert random_parts(noisy, "pid") == ["disturbances[1] (sensor_noise)", "disturbances[0] (randomize)"]
+    # What is named is what makes two seeds differ; with nothing named they are the same run.
+    for scenario, name in [(s, "pid"), (s, "proportional"), (s, "pinned"), (s, "dithered"), (s, "ecpidunn"),
+                           (noisy, "pid")]:
+        runs = [run_scenario(scenario, [name], seed=seed).runs[name] for seed in (0, 1)]
+        same = all(_bits(runs[0].loops[loop].measured) == _bits(runs[1].loops[loop].measured)
+                   for loop in scenario.loops)
+        assert same == (not random_parts(scenario, name)), name
+
+
+@pytest.mark.parametrize("name", ["pan_tilt_step", "pan_tilt_paper", "pan_tilt_disturbed", "ackermann_step",
+                                  "ackermann_paper", "ackermann_paper_disturbed"])
+def test_the_shipped_runs_without_random_parts_are_the_same_at_every_seed(name):
+    """The runs a sweep or a study shares over its seeds (``studies.sweep``, ``studies.tune``)
+    are bit for bit the same run; the others differ."""
+    scenario = load_scenario(name, {"duration": 2.0})
+    runs = [run_scenario(scenario, seed=seed) for seed in (0, 1)]
+    for controller in scenario.controllers:
+        a, b = (r.runs[controller] for r in runs)
+        same = all(_bits(getattr(a.loops[loop], series)) == _bits(getattr(b.loops[loop], series))
+                   for loop in scenario.loops for series in ("measured", "command"))
+        assert same == (not random_parts(scenario, controller)), controller

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ecpid.plants.registry import make_plant
-from ecpid.sim.plan import Plan
+from ecpid.sim.plan import Plan, random_streams
 from ecpid.sim.seeds import derive_seed
 
 
@@ -146,3 +146,36 @@ def test_random_signals_draw_from_their_own_streams_and_add_up(short_scenario, p
     (body, offset, axis, values), = plan.body_frame
     assert (body, offset) == (tilt_link, 3) and axis.tolist() == [0.0, 0.0, 1.0]
     np.testing.assert_array_equal(values, drawn("disturbance", "7"))
+
+
+GAUSS = "{type='gaussian', std=0.5}"
+STEP = "{type='steps', times=[0.5], values=[0.3]}"
+
+
+@pytest.mark.parametrize("disturbances, overrides, parts", [
+    ("[]", [], []),
+    (f"[{{type='actuator_offset', loop='tilt', signal={STEP}}}, {{type='sensor_delay', loop='pan', steps=2}}, "
+     f"{{type='wind', direction=[1.0, 0.0, 0.0], signal={STEP}}}, {{type='randomize', param='pan_damping', low=0.1, high=0.2}}]",
+     [], []),  # randomize is not the plan's (experiment.runner.random_parts)
+    ("[{type='sensor_noise', loop='pan', std=0.01}]", [], ["disturbances[0] (sensor_noise)"]),
+    ("[{type='actuator_delay', loop='pan', steps=1}, {type='actuator_noise', loop='tilt', std=0.01}]", [],
+     ["disturbances[1] (actuator_noise)"]),
+    (f"[{{type='actuator_offset', loop='pan', signal={GAUSS}}}, {{type='wind', direction=[1.0, 0.0, 0.0], signal={GAUSS}}}, "
+     f"{{type='joint_torque', joint='pan', signal={GAUSS}}}, {{type='force', body='tilt_link', axis=[1.0, 0.0, 0.0], signal={GAUSS}}}, "
+     f"{{type='torque', body='tilt_link', axis=[1.0, 0.0, 0.0], frame='body', signal={GAUSS}}}]", [],
+     [f"disturbances[{j}] ({kind})" for j, kind in enumerate(["actuator_offset", "wind", "joint_torque", "force", "torque"])]),
+    ("[]", [f"loops.tilt.setpoint={GAUSS}"], ["loops.tilt.setpoint"]),
+    ("[]", [f"target={{lateral={GAUSS}, vertical={STEP}}}"], ["target.lateral"]),
+])
+def test_random_streams_name_what_draws_on_the_seed(short_scenario, plant, disturbances, overrides, parts):
+    """Exactly the parts named differ between two seeds' plans: a plan without random
+    streams is the same at every seed, bit for bit."""
+    s, plan = _plan(short_scenario, plant, disturbances, overrides=overrides)
+    assert random_streams(s) == parts
+    other = Plan(s.model_copy(update={"seed": s.seed + 1}), plant)
+    arrays = ["setpoint", "sensor_add", "actuator_add", "world_wrench", "joint_torque"]
+    same = [np.array_equal(getattr(plan, a), getattr(other, a)) for a in arrays]
+    same += [np.array_equal(plan.target, other.target) if plan.target is not None else True,
+             np.array_equal(plan.wind, other.wind) if plan.wind is not None else True,
+             all(np.array_equal(a[3], b[3]) for a, b in zip(plan.body_frame, other.body_frame))]
+    assert all(same) == (not parts)

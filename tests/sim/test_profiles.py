@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from pydantic import TypeAdapter, ValidationError
 
-from ecpid.sim.profiles import Constant, Gaussian, Impulse, Piecewise, Signal, Sinusoid, Steps
+from ecpid.sim.profiles import SIGNAL_TYPES, Constant, Gaussian, Impulse, Piecewise, Signal, Sinusoid, Steps
 
 T = np.arange(10) * 0.1  # a 1 s grid at 10 Hz
 SIGNAL = TypeAdapter(Signal)
@@ -80,3 +80,25 @@ def test_gaussian_noise_has_its_mean_and_standard_deviation_and_needs_a_generato
     np.testing.assert_array_equal(values, 1.5 + 0.2 * np.random.default_rng(0).standard_normal(20000))
     with pytest.raises(ValueError, match="^a gaussian signal needs a random generator$"):
         noise.sample(T)
+
+
+# One signal of each type; a new type must be added here (the test below checks the list).
+EXAMPLES = {
+    "constant": {"value": 1.0},
+    "steps": {"times": [0.2], "values": [1.0]},
+    "piecewise": {"values": [0.0, 1.0]},
+    "sinusoid": {"amplitude": 1.0, "omega": 2.0},
+    "impulse": {"magnitude": 1.0, "start": 0.1, "width": 0.2},
+    "gaussian": {"std": 0.5},
+}
+
+
+def test_a_signal_is_random_exactly_when_its_values_depend_on_the_generator():
+    """``random`` is what lets a run without random parts share one run over its seeds
+    (``experiment.runner.random_parts``): a signal that draws and is not marked would give
+    every seed the first seed's numbers."""
+    assert sorted(EXAMPLES) == sorted(SIGNAL_TYPES)
+    for kind, fields in EXAMPLES.items():
+        signal = SIGNAL.validate_python({"type": kind, **fields})
+        first, second = (signal.sample(T, np.random.default_rng(seed)) for seed in (0, 1))
+        assert signal.random == (not np.array_equal(first, second)), kind

@@ -176,11 +176,17 @@ def test_each_scenario_runs_once_for_every_claim_and_a_rerun_computes_nothing(au
     path, result = audited
     # one scenario on two plants: one sweep each, every claim's controllers over the seeds
     assert {s.folder.name for s in result.sweeps.values()} == {"pan_only-ideal", "pan_only-mujoco"}
-    assert result.computed == 2 * SEEDS * 3 and result.cached == 0  # pid, ecpidunn, ecpidunn_ref
+    # ecpidunn and ecpidunn_ref at each seed; pid (no random parts) once for all of them
+    runs = 2 * (2 * SEEDS + 1)
+    assert result.computed == runs and result.cached == 0
+    for sweep in result.sweeps.values():
+        pid = [r for r in sweep.runs if r.controller == "pid"]
+        assert len(pid) == SEEDS and len({r.hash for r in pid}) == 1
+        assert sorted(r.seed for r in pid) == sorted({r.seed for r in sweep.runs})
     before = result.files["verdicts"].read_text()
     assert main(["audit", str(path), "--out", str(result.folder.parent), "--quiet", "--jobs", "1"]) == 0
     out = capsys.readouterr().out
-    assert f"(0 runs computed, {2 * SEEDS * 3} stored before)" in out
+    assert f"(0 runs computed, {runs} stored before)" in out
     assert "lower-rms (ecpidunn_ref)  holds only on the ideal twin" in out
     assert result.files["verdicts"].read_text() == before
 

@@ -309,3 +309,24 @@ def test_a_point_that_does_not_load_is_reported_as_plain_fields(scenario_file):
     assert loaded is None
     message, source, key, argument = names
     assert key == "duration" and source == str(scenario_file) and argument is None and "greater than 0" in message
+
+
+def test_seeds_share_the_run_of_a_controller_without_random_parts(write_scenario, tmp_path):
+    """Without noise the PID is the same run at every seed: computed once, stored once,
+    its row at each seed that seed's (``experiment.runner.random_parts``); the network
+    controller is computed at each seed."""
+    path = write_scenario(duration=0.5)
+    result = run_sweep(path, seeds=[0, 1, 2], controllers=CONTROLLERS, jobs=1, out=tmp_path)
+    assert (result.computed, result.cached) == (1 + 3, 0)
+    assert len(list((result.folder / "runs").glob("*.json"))) == 4
+    pid = [r for r in result.runs if r.controller == "pid"]
+    assert len({r.hash for r in pid}) == 1 and len({r.hash for r in result.runs}) == 4
+    for run in result.runs:
+        assert run.result.seed == run.seed
+        alone = run_scenario(load_scenario(str(path)), [run.controller], seed=run.seed).runs[run.controller]
+        stored = {loop: {k: v for k, v in m.items() if v is not None} for loop, m in run.run.metrics.items()}
+        assert stored == {loop: {k: v for k, v in m.items() if v == v} for loop, m in alone.metrics.items()}  # NaN: null
+    # With noise the PID's seeds are three runs.
+    noisy = run_sweep(write_scenario(name="noisy", duration=0.5, extra=NOISE), seeds=[0, 1, 2],
+                      controllers=["pid"], jobs=1, out=tmp_path)
+    assert noisy.computed == 3 and len({r.hash for r in noisy.runs}) == 3

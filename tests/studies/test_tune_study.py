@@ -95,6 +95,28 @@ def test_overlay_round_trips_through_run(tmp_path):
     assert len(history) == 4
 
 
+def test_a_candidate_without_random_parts_runs_once_for_all_its_seeds(tmp_path, monkeypatch):
+    """The PID is the same run at every seed of this noiseless step: each trial (and the
+    default-versus-tuned check) runs it once, and every seed has its score, bit for bit;
+    EC-PIDUNN's networks differ by seed, so it runs at each."""
+    real_run, sizes = tuning.run_batch, []
+
+    def counted(runs, **kwargs):
+        sizes.append(len(runs))
+        return real_run(runs, **kwargs)
+
+    monkeypatch.setattr(tuning, "run_batch", counted)
+    result = tuning.tune("pan_tilt_step", "pid_aw", trials=3, out=tmp_path / "pid", **{**STUDY, "seeds": 3})
+    assert sizes == [1] * 5  # three trials, the default and the tuned
+    for trial in _trials(tmp_path / "pid", result.study_name):
+        assert trial.user_attrs["scores"] == [trial.value] * 3
+    s = load_scenario("pan_tilt_step", [*SHORT, "seed=2"], overlays=[result.overlay_path])
+    assert score(s, run_scenario(s, ["pid_aw_tuned"]).runs["pid_aw_tuned"], "step") == result.tuned.scores[2]
+    sizes.clear()
+    tuning.tune("pan_tilt_step", "ecpidunn_ref", trials=2, out=tmp_path / "net", **{**STUDY, "seeds": 3})
+    assert sizes == [3] * 4
+
+
 def test_diverging_and_failing_trials_do_not_stop_the_study(tmp_path, monkeypatch):
     real_run, calls = tuning.run_batch, []
 

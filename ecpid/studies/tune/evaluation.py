@@ -4,8 +4,10 @@ A trial runs the scenario at seeds ``0..K-1`` (the scenario's seed is overridden
 value is the median of the K scores (``statistics.median_high``: for an even K the upper
 middle value, so half the seeds diverging scores as diverged). For EC-PIDUNN the seed
 draws the untrained network's weights, so the result describes the method, not one lucky
-draw; PID runs differ only in the scenario's noise. The runs are made by
-``study.evaluate`` and ``study.TrialRunner``; this module needs no simulation.
+draw; PID runs differ only in the scenario's noise, and a candidate with no random parts
+(``Runner.alike``) runs at the first seed only, its score standing for every seed. The
+runs are made by ``study.evaluate`` and ``study.TrialRunner``; this module needs no
+simulation.
 """
 
 from __future__ import annotations
@@ -13,8 +15,8 @@ from __future__ import annotations
 import math
 import statistics
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 from ecpid.studies.backends import Backend, InProcess, ProcessPool
 
@@ -67,9 +69,14 @@ def collect(seeds: list[int], scored: list[Scored], wall_s: float = 0.0) -> Eval
                       errors=[r.error for r in scored], metrics=[r.metrics for r in scored], wall_s=wall_s)
 
 
-#: What runs candidates: ``(candidate tables, seeds) -> Scored`` per (table, seed) pair, in
-#: order (a picklable object, for worker processes).
-Runner = Callable[[list[tuple[dict, int]]], list[Scored]]
+class Runner(Protocol):
+    """What runs candidates (a picklable object, for worker processes)."""
+
+    def __call__(self, pairs: list[tuple[dict, int]]) -> list[Scored]:
+        """The score of each (candidate table, seed) pair, in order."""
+
+    def alike(self, entry: dict) -> bool:
+        """Whether candidate ``entry``'s runs are the same at every seed (run once)."""
 
 # Each worker process holds one runner, sent once when it starts.
 _WORKER: Runner | None = None
@@ -99,6 +106,7 @@ class Workers(Backend):
     def __init__(self, processes: int, runner: Runner, seeds: list[int]):
         self.seeds = list(seeds)
         self.processes = processes
+        self.runner = runner
         if processes > 1:
             self.pool = ProcessPool(processes, initializer=_init_worker, initargs=(runner,))
             self.fn = _worker_run
@@ -108,13 +116,15 @@ class Workers(Backend):
     def map(self, entries: list[dict]) -> list[Evaluation]:
         """The evaluations of ``entries``, in their order."""
         started = time.perf_counter()
-        pairs = [(entry, seed) for entry in entries for seed in self.seeds]
+        # A candidate whose runs are alike at every seed runs at the first one only.
+        seeds = [self.seeds[:1] if self.runner.alike(entry) else self.seeds for entry in entries]
+        pairs = [(entry, seed) for entry, run in zip(entries, seeds) for seed in run]
         size = -(-len(pairs) // self.processes)
         chunks = [pairs[i:i + size] for i in range(0, len(pairs), size)]
-        scored = [r for chunk in self.pool.map(self.fn, chunks) for r in chunk]
+        scored = iter([r for chunk in self.pool.map(self.fn, chunks) for r in chunk])
         wall = time.perf_counter() - started
         k = len(self.seeds)
-        return [collect(self.seeds, scored[i * k:(i + 1) * k], wall) for i in range(len(entries))]
+        return [collect(self.seeds, [next(scored) for _ in run] * (k // len(run)), wall) for run in seeds]
 
     def close(self, *, clean: bool) -> None:
         """End the workers: wait for them if ``clean``, else terminate them."""

@@ -27,7 +27,7 @@ from ecpid.errors import ConfigError, argument_error
 from ecpid.files import output_folder, write_atomic, write_json
 from ecpid.resources import __version__, mujoco_version
 from ecpid.sim.loading import override_texts
-from ecpid.experiment.runner import run_batch, with_seed
+from ecpid.experiment.runner import random_parts, run_batch, with_seed
 from ecpid.studies.backends import default_jobs
 from ecpid.sim.scenario import load_scenario
 from ecpid.sim.schema import ControllerEntry, Scenario
@@ -85,7 +85,10 @@ def evaluate(scenario: Scenario, controller: str, seeds: Sequence[int], objectiv
     the runs. A run that raises scores ``ERROR_SCORE`` with its error kept; a Ctrl-C
     raises KeyboardInterrupt (a partial run is not a result)."""
     started = time.perf_counter()
-    scored = score_runs([(scenario, controller, int(seed)) for seed in seeds], objective)
+    if random_parts(scenario, controller):
+        scored = score_runs([(scenario, controller, int(seed)) for seed in seeds], objective)
+    else:  # the same run at every seed
+        scored = score_runs([(scenario, controller, int(seeds[0]))], objective) * len(seeds)
     return collect(list(seeds), scored, time.perf_counter() - started)
 
 
@@ -118,13 +121,21 @@ class TrialRunner:
 
     def __call__(self, pairs: list[tuple[dict, int]]) -> list[Scored]:
         """The pairs' scores, in order; a bad value fails its runs, not the call."""
-        runs = []
-        for entry, seed in pairs:
-            candidate = ControllerEntry.model_validate(entry)  # values are checked when the run builds it
-            scenario = self.scenario.model_copy(
-                update={"controllers": {**self.scenario.controllers, self.name: candidate}})
-            runs.append((scenario, self.name, seed))
-        return score_runs(runs, self.objective)
+        return score_runs([(self._candidate(entry), self.name, seed) for entry, seed in pairs], self.objective)
+
+    def alike(self, entry: dict) -> bool:
+        """Whether the candidate's runs are the same at every seed (it has no random parts:
+        ``experiment.runner.random_parts``); False for a table that does not validate,
+        whose runs then fail one by one."""
+        try:
+            return not random_parts(self._candidate(entry), self.name)
+        except (ValueError, ConfigError):
+            return False
+
+    def _candidate(self, entry: dict) -> Scenario:
+        """The scenario with ``entry`` as controller ``name``."""
+        candidate = ControllerEntry.model_validate(entry)  # values are checked when the run builds it
+        return self.scenario.model_copy(update={"controllers": {**self.scenario.controllers, self.name: candidate}})
 
 
 def tune(
