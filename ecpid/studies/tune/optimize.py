@@ -29,6 +29,9 @@ from ecpid.text import progress_bar
 
 #: TPE's random start-up trials (Optuna's default).
 N_STARTUP_TRIALS = 10
+#: Seconds between rewrites of ``trials.csv`` while a study runs: it reads every trial
+#: from the storage, about as long as a short trial's runs.
+HISTORY_INTERVAL_S = 1.0
 
 
 def sampler(seed: int, slot: int):
@@ -68,8 +71,9 @@ def optimize(study, storage, space, evaluate: Callable[[list[dict]], list[Evalua
     ``study`` is the Optuna study in ``storage`` (``open_study``), ``space`` its
     ``space.SearchSpace``; ``evaluate`` maps candidate tables (``space.entry``) to their
     evaluations, in order; ``seeds`` are the ones they run at.
-    ``trials.csv`` is rewritten at ``history_path`` after each batch and on the way
-    out. A Ctrl-C fails the trials in flight and propagates.
+    ``trials.csv`` is rewritten at ``history_path`` after a batch at most every
+    ``HISTORY_INTERVAL_S``, and on the way out. A Ctrl-C fails the trials in flight and
+    propagates.
     """
     from optuna.storages import fail_stale_trials  # slow to import: only a study loads it
     from optuna.trial import TrialState
@@ -79,6 +83,7 @@ def optimize(study, storage, space, evaluate: Callable[[list[dict]], list[Evalua
     heartbeat = Heartbeat(storage)
     in_flight: list = []
     shield = InterruptShield()
+    written = -HISTORY_INTERVAL_S
     try:
         while True:
             with shield:  # a Ctrl-C here waits for the database write to finish
@@ -113,7 +118,9 @@ def optimize(study, storage, space, evaluate: Callable[[list[dict]], list[Evalua
                     study.tell(trial, evaluation.value)
                     heartbeat.discard(trial._trial_id)
                 in_flight = []
-                write_history(history_rows(study, space, seeds), history_path)
+                if time.monotonic() - written >= HISTORY_INTERVAL_S:
+                    write_history(history_rows(study, space, seeds), history_path)
+                    written = time.monotonic()
     finally:
         for trial in in_flight:  # interrupted: these are not results
             with contextlib.suppress(Exception):
