@@ -5,10 +5,13 @@ Usage: ``python benchmarks/bench_floor.py [SCENARIO ...] [--seeds 10] [--repeats
 
 - ``sweep``: the wall time of ``ecpid.sweep`` from nothing stored (seeds 0..N-1, every
   controller, one job, validation to written table);
-- ``floor``: MuJoCo's own stepping on the same trajectories: each run replayed through
-  bare ``mj_step`` with the controls it applied (the Magic Formula car: every physics
-  step's tyre controls and spin damping as the run computed them, so the tyre law's
-  arithmetic is all the floor leaves out), summed over the runs;
+- ``floor``: MuJoCo's own stepping on the same trajectories: each run the sweep computes
+  replayed through bare ``mj_step`` with the controls it applied (the Magic Formula car:
+  every physics step's tyre controls and spin damping as the run computed them, so the
+  tyre law's arithmetic is all the floor leaves out), summed over the runs. A controller
+  without random parts is one run for all the seeds (``experiment.runner.random_parts``):
+  the sweep computes it once, and so does the floor; ``every row`` is the floor of one
+  run per row, what the sweep would step without that sharing;
 - ``Plant.step``: the same runs stepped by the plant adapter (for the car, the compiled
   tyre kernel between ``mj_step1`` and ``mj_step2``), from the recorded loop controls.
 
@@ -26,25 +29,26 @@ import mujoco
 import numpy as np
 
 import ecpid
-from ecpid.experiment.runner import make_run_plant, resolved_model_params, run_batch
+from ecpid.experiment.runner import make_run_plant, random_parts, resolved_model_params, run_batch
 from ecpid.plants.tyres import tyre_step
 
 
 def trajectories(scenario_name: str, seeds: int):
-    """Per run: (scenario, plant, loop controls per control step, tyre inputs per physics
-    step or None, control steps replayed)."""
+    """Per run the sweep computes: (scenario, plant, loop controls per control step, tyre
+    inputs per physics step or None, control steps replayed, rows it stands for)."""
     runs = []
     for seed in range(seeds):
         scenario = ecpid.load_scenario(scenario_name, {"seed": seed})
-        pairs = [(scenario, name) for name in scenario.controllers]
+        shared = [name for name in scenario.controllers if not random_parts(scenario, name)]
+        pairs = [(scenario, name) for name in scenario.controllers if seed == 0 or name not in shared]
         for (s, name), result in zip(pairs, run_batch(pairs)):
             run = result.runs[name]
             steps = run.steps_done - 1 if run.diverged else run.steps_done
             applied = np.stack([run.loops[loop].applied[:steps] for loop in s.loops], axis=1)
             plant = make_run_plant(s, resolved_model_params(s))
-            runs.append([s, plant, applied, None, steps])
+            runs.append([s, plant, applied, None, steps, seeds if name in shared else 1])
     for entry in runs:  # record every physics step's tyre controls (the car on the Magic Formula)
-        s, plant, applied, _, steps = entry
+        s, plant, applied, _, steps, _ = entry
         if not getattr(plant, "_tyres", False):
             continue
         indices = [plant.actuator_index(s.loops[loop].actuator) for loop in s.loops]
@@ -64,38 +68,40 @@ def trajectories(scenario_name: str, seeds: int):
     return runs
 
 
-def floor(runs) -> float:
-    """Seconds of bare ``mj_step`` replaying every run."""
-    total = 0.0
-    for s, plant, applied, tyres, steps in runs:
-        indices = [plant.actuator_index(s.loops[loop].actuator) for loop in s.loops]
-        plant.reset(**s.initial)
-        m, d, nsub = plant.model, plant.data, s.control_substeps
-        step = mujoco.mj_step
-        if tyres is None:
-            started = time.perf_counter()
-            for k in range(steps):
-                d.ctrl[indices] = applied[k]
-                step(m, d, nstep=nsub)
-            total += time.perf_counter() - started
-            continue
-        ctrl, damping = plant._tyre_ctrl, plant._spin_damping
+def floor(runs, rows: bool = False) -> float:
+    """Seconds of bare ``mj_step`` replaying every run (once per row it stands for if ``rows``)."""
+    return sum(replay(run) * (run[5] if rows else 1) for run in runs)
+
+
+def replay(run) -> float:
+    """Seconds of bare ``mj_step`` replaying one run."""
+    s, plant, applied, tyres, steps, _ = run
+    indices = [plant.actuator_index(s.loops[loop].actuator) for loop in s.loops]
+    plant.reset(**s.initial)
+    m, d, nsub = plant.model, plant.data, s.control_substeps
+    step = mujoco.mj_step
+    if tyres is None:
         started = time.perf_counter()
         for k in range(steps):
             d.ctrl[indices] = applied[k]
-            for j in range(nsub):
-                row = tyres[k * nsub + j]
-                ctrl[:] = row[:12]
-                damping[:] = row[12:]
-                step(m, d)
-        total += time.perf_counter() - started
-    return total
+            step(m, d, nstep=nsub)
+        return time.perf_counter() - started
+    ctrl, damping = plant._tyre_ctrl, plant._spin_damping
+    started = time.perf_counter()
+    for k in range(steps):
+        d.ctrl[indices] = applied[k]
+        for j in range(nsub):
+            row = tyres[k * nsub + j]
+            ctrl[:] = row[:12]
+            damping[:] = row[12:]
+            step(m, d)
+    return time.perf_counter() - started
 
 
 def plant_steps(runs) -> float:
     """Seconds of ``Plant.step`` over the same runs, from the recorded loop controls."""
     total = 0.0
-    for s, plant, applied, _, steps in runs:
+    for s, plant, applied, _, steps, _ in runs:
         indices = [plant.actuator_index(s.loops[loop].actuator) for loop in s.loops]
         plant.reset(**s.initial)
         ctrl, nsub, step = plant.ctrl, s.control_substeps, plant.step
@@ -124,14 +130,16 @@ def main() -> None:
     for name in args.scenarios:
         runs = trajectories(name, args.seeds)
         plant_steps(runs[:2])  # compile and warm up
-        sweeps, floors, plants = [], [], []
+        sweeps, floors, plants, every = [], [], [], []
         for _ in range(args.repeats):
             sweeps.append(sweep_time(name, args.seeds))
             floors.append(floor(runs))
             plants.append(plant_steps(runs))
-        s, f, p = min(sweeps), min(floors), min(plants)
-        print(f"{name}: {len(runs)} runs; sweep {s:.2f} s, floor {f:.2f} s, Plant.step {p:.2f} s; "
-              f"sweep / floor {s / f:.3f} (target <= 1.3), Plant.step / floor {p / f:.3f}")
+            every.append(floor(runs, rows=True))
+        s, f, p, e = min(sweeps), min(floors), min(plants), min(every)
+        print(f"{name}: {len(runs)} runs for {sum(run[5] for run in runs)} rows; sweep {s:.2f} s, floor {f:.2f} s, "
+              f"Plant.step {p:.2f} s, every row {e:.2f} s; sweep / floor {s / f:.3f} (target <= 1.3), "
+              f"Plant.step / floor {p / f:.3f}, sweep / every row {s / e:.3f}")
 
 
 if __name__ == "__main__":

@@ -81,6 +81,7 @@ class _Lanes:
         self.setpoints, self.measurements = np.zeros(shape), np.zeros(shape)
         self.observations = None if observed is None else np.zeros((shape[0], len(observed[0])))
         self.each = isinstance(bank, Each)
+        self.live = True  # a lane's run is live (a bank of stopped runs computes nothing)
 
 
 class ClosedLoop:
@@ -352,7 +353,7 @@ class ClosedLoop:
                self._sensor_add[k], self._sensor_delay, self._angle_loop,
                series["measured"], series["setpoint"], series["error"])
         for entry in self.lanes:
-            if entry.observed is not None:
+            if entry.observed is not None and entry.live:
                 obs = entry.observations
                 for j, readers in enumerate(entry.observed):
                     obs[j] = [read() for read in readers]
@@ -369,7 +370,8 @@ class ClosedLoop:
         if self.lanes:
             with np.errstate(all="ignore"):  # a diverging lane's arithmetic: its nan is checked below
                 for entry in self.lanes:
-                    self._update_bank(entry, k, failures)
+                    if entry.live:
+                        self._update_bank(entry, k, failures)
         self.series["command"][:, :, k] = u
         if not _all_finite(u, self._live):  # a stopped run's commands may stay nan: only live runs are told
             finite = np.isfinite(u)
@@ -513,6 +515,8 @@ class ClosedLoop:
     def _drop(self, b: int) -> None:
         self._live[b] = False
         self.active = [r for r in self.active if r != b]
+        for entry in self.lanes:  # what a stopped run's lanes compute is never used (finish: NaN)
+            entry.live = entry.live and bool(self._live[entry.runs].any())
         if b in self._physics_of:
             self._physics_of[b].drop(b)
             self._bind_batch_controls()

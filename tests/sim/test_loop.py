@@ -742,3 +742,30 @@ kind = "pid"
     assert c.command[0] == pytest.approx(4.0 * 0.1) and c.internal_names == ("p", "i", "d")
     for name in "ab":
         np.testing.assert_allclose(run.loops[name].command, 0.5 * run.loops[name].error, rtol=1e-15)
+
+
+def test_a_bank_whose_runs_have_all_stopped_computes_nothing(monkeypatch):
+    """Paper-mode EC-PIDUNN diverges within a second of pan_tilt_step's step: from then on
+    its bank (both seeds' lanes) is not updated while the PID's run goes on, and each
+    run still has its numbers alone, bit for bit."""
+    from ecpid.controllers.ecpidunn import ECPIDUNNBank
+
+    calls = []
+    update = ECPIDUNNBank.update
+
+    def counted(self, *args):
+        calls.append(1)
+        return update(self, *args)
+
+    scenarios = [ecpid.load_scenario("pan_tilt_step", {"duration": 3.0, "seed": seed}) for seed in (0, 1)]
+    monkeypatch.setattr(ECPIDUNNBank, "update", counted)
+    results = run_batch([(scenarios[0], "pid"), (scenarios[0], "ecpidunn"), (scenarios[1], "ecpidunn")])
+    pid, *networks = (r.runs[name] for r, name in zip(results, ["pid", "ecpidunn", "ecpidunn"]))
+    assert all(run.diverged for run in networks) and not pid.diverged and pid.steps_done == 300
+    assert len(calls) == max(run.steps_done for run in networks) < 100
+    for scenario, run in zip(scenarios, networks):
+        alone = run_batch([(scenario, "ecpidunn")])[0].runs["ecpidunn"]
+        for loop in scenario.loops:
+            for series in ("measured", "command", "applied", "internals"):
+                a, b = getattr(run.loops[loop], series), getattr(alone.loops[loop], series)
+                assert a.tobytes() == b.tobytes(), (loop, series)
