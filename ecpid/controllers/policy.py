@@ -314,6 +314,14 @@ class Policy(MultiLoopController):
         self._reset = getattr(self.act, "reset", None)
 
     @staticmethod
+    def draws_unseeded(options) -> bool:
+        """Whether a policy of these scenario options may draw random numbers without the
+        scenario's seed: a ``module:callable`` may (it is given none), a saved ``.npz``
+        network does not. ``experiment.runner.random_parts`` then never shares its runs
+        over seeds."""
+        return not str(options.get("policy", "")).endswith(".npz")
+
+    @staticmethod
     def sources(options, search_path=None) -> dict[str, Path]:
         """The files a policy of these scenario options reads (a cache of its results
         is keyed by their content): its ``.npz`` file or its module."""

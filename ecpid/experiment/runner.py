@@ -406,13 +406,15 @@ def random_parts(scenario: Scenario, controller: str) -> list[str]:
     """What draws on the scenario's seed in a run of ``controller``, named by its place in
     the scenario: the plan's random streams (``sim.plan.random_streams``), randomised model
     parameters, and each controller entry the run uses whose class takes a seed that the
-    entry does not pin. Empty: the run is the same, bit for bit, at every seed."""
+    entry does not pin, or that may draw without one (a class's ``draws_unseeded(options)``,
+    as a policy callable). Empty: the run is the same, bit for bit, at every seed."""
     parts = random_streams(scenario)
     parts += [f"disturbances[{j}] (randomize)" for j, d in enumerate(scenario.disturbances)
               if isinstance(d, Randomize)]
     for loop, (entry, is_multi) in scenario.drivers(controller).items():
         spec = scenario.multi_loop_spec(entry) if is_multi else scenario.controller_spec(entry, loop)
-        if _takes_seed(scenario, spec) and spec.get("seed") is None:
+        unseeded = getattr(_controllers.controller_class(spec["kind"], scenario.folder), "draws_unseeded", None)
+        if (_takes_seed(scenario, spec) and spec.get("seed") is None) or (unseeded is not None and unseeded(spec)):
             parts.append(f"controllers.{entry}" if is_multi else f"controllers.{entry} (loop {loop})")
     return list(dict.fromkeys(parts))
 

@@ -317,6 +317,13 @@ class Dithered:
         pass
 
 
+_RNG = np.random.default_rng()
+
+
+def jittery(observation):  # a policy callable drawing without the scenario's seed (given none)
+    return -observation[1::3][:2] + 0.01 * _RNG.standard_normal(2)
+
+
 class Proportional:
     def __init__(self, dt: float, kp: float = 1.0):
         self.kp = kp
@@ -334,17 +341,20 @@ def test_random_parts_name_what_draws_on_the_seed(short_scenario, tmp_path):
     s = short_scenario(extra="[controllers.dithered]\nkind = \"user_controllers:Dithered\"\n"
                              "[controllers.pinned]\nkind = \"user_controllers:Dithered\"\nseed = 4\n"
                              "[controllers.proportional]\nkind = \"user_controllers:Proportional\"\n"
-                             "[controllers.ecpidunn_pinned]\nkind = \"ecpidunn\"\nseed = 5\n")
+                             "[controllers.ecpidunn_pinned]\nkind = \"ecpidunn\"\nseed = 5\n"
+                             "[controllers.jittery]\nkind = \"policy\"\npolicy = \"user_controllers:jittery\"\n"
+                             "drives = [\"pan\", \"tilt\"]\n")
     assert random_parts(s, "pid") == random_parts(s, "pid_aw") == random_parts(s, "proportional") == []
     assert random_parts(s, "ecpidunn") == ["controllers.ecpidunn (loop pan)", "controllers.ecpidunn (loop tilt)"]
     assert random_parts(s, "dithered") == ["controllers.dithered (loop pan)", "controllers.dithered (loop tilt)"]
     assert random_parts(s, "pinned") == random_parts(s, "ecpidunn_pinned") == []  # the scenario seed is out
+    assert random_parts(s, "jittery") == ["controllers.jittery"]  # a callable may draw on its own
     noisy = short_scenario(extra='[[disturbances]]\ntype = "randomize"\nparam = "pan_damping"\nlow = 0.2\nhigh = 0.4\n'
                                  '[[disturbances]]\ntype = "sensor_noise"\nloop = "tilt"\nstd = 0.01\n')
     assert random_parts(noisy, "pid") == ["disturbances[1] (sensor_noise)", "disturbances[0] (randomize)"]
     # What is named is what makes two seeds differ; with nothing named they are the same run.
     for scenario, name in [(s, "pid"), (s, "proportional"), (s, "pinned"), (s, "dithered"), (s, "ecpidunn"),
-                           (noisy, "pid")]:
+                           (s, "jittery"), (noisy, "pid")]:
         runs = [run_scenario(scenario, [name], seed=seed).runs[name] for seed in (0, 1)]
         same = all(_bits(runs[0].loops[loop].measured) == _bits(runs[1].loops[loop].measured)
                    for loop in scenario.loops)
@@ -352,7 +362,8 @@ def test_random_parts_name_what_draws_on_the_seed(short_scenario, tmp_path):
 
 
 @pytest.mark.parametrize("name", ["pan_tilt_step", "pan_tilt_paper", "pan_tilt_disturbed", "ackermann_step",
-                                  "ackermann_paper", "ackermann_paper_disturbed"])
+                                  "ackermann_paper", "ackermann_paper_disturbed",
+                                  "examples/trained_policy/pan_tilt_policy.toml"])  # a saved policy: the same
 def test_the_shipped_runs_without_random_parts_are_the_same_at_every_seed(name):
     """The runs a sweep or a study shares over its seeds (``studies.sweep``, ``studies.tune``)
     are bit for bit the same run; the others differ."""

@@ -72,7 +72,7 @@ def optimize(study, storage, space, evaluate: Callable[[list[dict]], list[Evalua
     ``space.SearchSpace``; ``evaluate`` maps candidate tables (``space.entry``) to their
     evaluations, in order; ``seeds`` are the ones they run at.
     ``trials.csv`` is rewritten at ``history_path`` after a batch at most every
-    ``HISTORY_INTERVAL_S``, and on the way out. A Ctrl-C fails the trials in flight and
+    ``HISTORY_INTERVAL_S``, and at the end (interrupted or not). A Ctrl-C fails the trials in flight and
     propagates.
     """
     from optuna.storages import fail_stale_trials  # slow to import: only a study loads it
@@ -84,6 +84,7 @@ def optimize(study, storage, space, evaluate: Callable[[list[dict]], list[Evalua
     in_flight: list = []
     shield = InterruptShield()
     written = -HISTORY_INTERVAL_S
+    complete = 0
     try:
         while True:
             with shield:  # a Ctrl-C here waits for the database write to finish
@@ -93,6 +94,7 @@ def optimize(study, storage, space, evaluate: Callable[[list[dict]], list[Evalua
                 running = sum(t.state == TrialState.RUNNING for t in existing)
                 bar.update(min(complete, trials) - bar.n)  # update, not refresh: keeps the bar's delay
                 if complete >= trials:
+                    write_history(history_rows(study, space, seeds), history_path)  # its error is the study's
                     break
                 room = trials - complete - running
                 if room <= 0:  # the rest are running elsewhere; wait for them (or their heartbeat to stop)
@@ -127,5 +129,6 @@ def optimize(study, storage, space, evaluate: Callable[[list[dict]], list[Evalua
                 study.tell(trial, state=TrialState.FAIL)
         heartbeat.close()
         bar.close()
-        with contextlib.suppress(Exception):
-            write_history(history_rows(study, space, seeds), history_path)
+        if in_flight or complete < trials:  # interrupted or failed: what is stored so far
+            with contextlib.suppress(Exception):
+                write_history(history_rows(study, space, seeds), history_path)
