@@ -7,8 +7,10 @@ import textwrap
 
 import pytest
 
+import ecpid
 from ecpid.errors import ConfigError
 from ecpid.studies.audit.loading import load_claims
+from ecpid.studies.backends import InProcess, ProcessPool, default_jobs, open_backend
 from ecpid.studies.reproduce import plan
 from ecpid.studies.reproduce.settings import make_settings
 from ecpid.studies.reproduce.studies import studies_of
@@ -114,9 +116,6 @@ def test_reproduce_takes_settings_or_their_options_not_both(tmp_path):
 def test_the_direct_runs_share_every_core_by_default():
     """``jobs`` None (``ecpid reproduce`` without --jobs) is every core: a pool of
     ``default_jobs()`` workers that computes the direct runs, each as it does alone."""
-    import ecpid
-    from ecpid.studies.backends import InProcess, ProcessPool, default_jobs, open_backend
-
     with open_backend("local", None) as pool:
         assert isinstance(pool, InProcess) if default_jobs() == 1 else pool.jobs == default_jobs()
         assert isinstance(pool, (InProcess, ProcessPool))

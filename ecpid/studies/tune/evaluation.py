@@ -63,8 +63,16 @@ class Scored:
     metrics: dict
 
 
+def run_seeds(seeds: list[int], alike: bool) -> list[int]:
+    """The seeds a candidate runs at: the first only if its runs are ``alike`` at every seed."""
+    return list(seeds[:1] if alike else seeds)
+
+
 def collect(seeds: list[int], scored: list[Scored], wall_s: float = 0.0) -> Evaluation:
-    """The evaluation of a candidate from its runs at ``seeds``, in seed order."""
+    """The evaluation of a candidate from its runs at ``seeds``, in seed order, or from
+    its one run for all of them (:func:`run_seeds`)."""
+    if len(scored) == 1:
+        scored = scored * len(seeds)
     return Evaluation(seeds=list(seeds), scores=[r.score for r in scored], diverged=[r.diverged for r in scored],
                       errors=[r.error for r in scored], metrics=[r.metrics for r in scored], wall_s=wall_s)
 
@@ -116,15 +124,13 @@ class Workers(Backend):
     def map(self, entries: list[dict]) -> list[Evaluation]:
         """The evaluations of ``entries``, in their order."""
         started = time.perf_counter()
-        # A candidate whose runs are alike at every seed runs at the first one only.
-        seeds = [self.seeds[:1] if self.runner.alike(entry) else self.seeds for entry in entries]
+        seeds = [run_seeds(self.seeds, self.runner.alike(entry)) for entry in entries]
         pairs = [(entry, seed) for entry, run in zip(entries, seeds) for seed in run]
         size = -(-len(pairs) // self.processes)
         chunks = [pairs[i:i + size] for i in range(0, len(pairs), size)]
         scored = iter([r for chunk in self.pool.map(self.fn, chunks) for r in chunk])
         wall = time.perf_counter() - started
-        k = len(self.seeds)
-        return [collect(self.seeds, [next(scored) for _ in run] * (k // len(run)), wall) for run in seeds]
+        return [collect(self.seeds, [next(scored) for _ in run], wall) for run in seeds]
 
     def close(self, *, clean: bool) -> None:
         """End the workers: wait for them if ``clean``, else terminate them."""

@@ -72,8 +72,8 @@ def optimize(study, storage, space, evaluate: Callable[[list[dict]], list[Evalua
     ``space.SearchSpace``; ``evaluate`` maps candidate tables (``space.entry``) to their
     evaluations, in order; ``seeds`` are the ones they run at.
     ``trials.csv`` is rewritten at ``history_path`` after a batch at most every
-    ``HISTORY_INTERVAL_S``, and at the end (interrupted or not). A Ctrl-C fails the trials in flight and
-    propagates.
+    ``HISTORY_INTERVAL_S``, and at the end (interrupted or not). A Ctrl-C fails the
+    trials in flight and propagates.
     """
     from optuna.storages import fail_stale_trials  # slow to import: only a study loads it
     from optuna.trial import TrialState

@@ -32,7 +32,7 @@ from ecpid.studies.backends import default_jobs
 from ecpid.sim.scenario import load_scenario
 from ecpid.sim.schema import ControllerEntry, Scenario
 from ecpid.studies.tune.defaults import DEFAULT_OBJECTIVE, DEFAULT_OUT, DEFAULT_SEEDS, DEFAULT_TRIALS
-from ecpid.studies.tune.evaluation import Evaluation, Scored, Workers, collect
+from ecpid.studies.tune.evaluation import Evaluation, Scored, Workers, collect, run_seeds
 from ecpid.studies.tune.objectives import ERROR_SCORE, check_objective, score
 from ecpid.studies.tune.optimize import open_study, optimize
 from ecpid.studies.tune.outputs import COMPARISON_METRICS, evaluation_summary, overlay_text
@@ -85,10 +85,8 @@ def evaluate(scenario: Scenario, controller: str, seeds: Sequence[int], objectiv
     the runs. A run that raises scores ``ERROR_SCORE`` with its error kept; a Ctrl-C
     raises KeyboardInterrupt (a partial run is not a result)."""
     started = time.perf_counter()
-    if random_parts(scenario, controller):
-        scored = score_runs([(scenario, controller, int(seed)) for seed in seeds], objective)
-    else:  # the same run at every seed
-        scored = score_runs([(scenario, controller, int(seeds[0]))], objective) * len(seeds)
+    run = run_seeds(list(seeds), alike=not random_parts(scenario, controller))
+    scored = score_runs([(scenario, controller, int(seed)) for seed in run], objective)
     return collect(list(seeds), scored, time.perf_counter() - started)
 
 
