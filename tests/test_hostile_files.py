@@ -4,7 +4,8 @@ Only scenario files (and the overlays and claims files that name scenarios) run 
 ``kind = "module:Class"`` imports that module, like a ``conftest.py``. Everything else
 ecpid reads is data: ``results.json`` and the sweep store ``runs/<hash>.json`` (JSON),
 ``traces.parquet`` (pyarrow), recordings (Rerun's own reader, in Rust) and the tuning
-storage (Optuna's RDBStorage on SQLite: JSON strings in tables). Each test plants a
+storage (Optuna's journal file: JSON lines; or its RDBStorage on SQLite: JSON strings
+in tables). Each test plants a
 file of one kind crafted to leave a marker file if anything imported the module it
 names or unpickled the payload it carries, makes ecpid read it, and checks the marker
 is absent.
@@ -120,27 +121,64 @@ def test_a_recording_is_never_parsed_by_ecpid(hostile, tmp_path):
         rr.chunk.RrdReader(disguised).store()
 
 
-def test_the_tuning_storage_is_read_as_data(hostile, write_scenario, tmp_path):
-    from ecpid.studies.tune.study import tune
+LACED_KEYS = ("cma:optimizer", "cma:optimizer:0", "tpe:relative_params:0")
 
-    marker, payload, module = hostile
-    path = str(write_scenario(duration=0.2))
-    options = dict(controller="pid_aw", trials=1, seeds=1, out=tmp_path / "tune", progress=False)
-    first = tune(path, **options)
-    database = first.folder / "study.db"
-    laced = json.dumps(payload.hex())
-    with sqlite3.connect(database) as db:  # what Optuna's samplers and the study's attrs read back
+
+def _lace_journal(path, laced_value, module):
+    """The first trial's and the study's system attributes, and a user attribute, set to
+    ``laced_value`` in the journal file at ``path`` (lines added after the trial's creation)."""
+    lines = path.read_text().splitlines()
+    at = next(i for i, line in enumerate(lines) if json.loads(line)["op_code"] == 4) + 1  # CREATE_TRIAL
+    worker = json.loads(lines[at - 1])["worker_id"]
+    added = []
+    for key in (*LACED_KEYS, f"{module}:Evil"):
+        added.append({"op_code": 9, "worker_id": worker, "trial_id": 0, "system_attr": {key: laced_value}})
+        added.append({"op_code": 3, "worker_id": worker, "study_id": 0, "system_attr": {key: laced_value}})
+    added.append({"op_code": 8, "worker_id": worker, "trial_id": 0, "user_attr": {"pickle": laced_value}})
+    lines[at:at] = [json.dumps(entry) for entry in added]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _lace_database(path, laced_value, module):
+    """The same attributes planted in the SQLite database at ``path``."""
+    laced = json.dumps(laced_value)
+    with sqlite3.connect(path) as db:  # what Optuna's samplers and the study's attrs read back
         (trial,) = db.execute("SELECT trial_id FROM trials").fetchone()
         (study,) = db.execute("SELECT study_id FROM studies").fetchone()
-        for key in ("cma:optimizer", "cma:optimizer:0", "tpe:relative_params:0", f"{module}:Evil"):
+        for key in (*LACED_KEYS, f"{module}:Evil"):
             db.execute("INSERT INTO trial_system_attributes (trial_id, key, value_json) VALUES (?, ?, ?)",
                        (trial, key, laced))
             db.execute("INSERT INTO study_system_attributes (study_id, key, value_json) VALUES (?, ?, ?)",
                        (study, key, laced))
         db.execute("INSERT INTO trial_user_attributes (trial_id, key, value_json) VALUES (?, ?, ?)",
                    (trial, "pickle", laced))
+
+
+@pytest.mark.parametrize("backend", ["journal", "sqlite"])
+def test_the_tuning_storage_is_read_as_data(hostile, write_scenario, tmp_path, backend):
+    import optuna  # what a study loads (slow): only these tests need it
+
+    from ecpid.studies.tune.storage import open_storage
+    from ecpid.studies.tune.study import tune
+
+    marker, payload, module = hostile
+    path = str(write_scenario(duration=0.2))
+    database = tmp_path / "study.db"
+    storage = None if backend == "journal" else f"sqlite:///{database}"
+    options = dict(controller="pid_aw", trials=1, seeds=1, out=tmp_path / "tune", storage=storage,
+                   progress=False)
+    first = tune(path, **options)
+    if backend == "journal":
+        _lace_journal(first.folder / "study.journal", payload.hex(), module)
+    else:
+        _lace_database(database, payload.hex(), module)
     again = tune(path, **{**options, "trials": 2})  # continues the laced study
     assert again.trials_finished == 2
+    storage = open_storage(again.storage)
+    read = optuna.load_study(study_name=again.study_name, storage=storage)
+    assert read.trials[0].user_attrs["pickle"] == payload.hex()  # the laced values were read
+    assert read.trials[0].system_attrs["cma:optimizer"] == payload.hex()
+    assert storage.get_study_system_attrs(read._study_id)["cma:optimizer"] == payload.hex()
 
 
 def test_the_planted_payloads_do_leave_the_marker_when_run(tmp_path, monkeypatch):

@@ -56,8 +56,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help=f"finished trials in total, including earlier runs (default: {DEFAULT_TRIALS})")
     p.add_argument("--seeds", type=int, default=DEFAULT_SEEDS, metavar="K",
                    help=f"each trial is the median over seeds 0..K-1 (default: {DEFAULT_SEEDS})")
-    p.add_argument("--storage", metavar="URL",
-                   help="Optuna storage URL (default: sqlite:///DIR/<study>/study.db)")
+    p.add_argument("--storage", metavar="FILE|URL",
+                   help="Optuna storage: a journal file, or a database URL such as "
+                        "sqlite:///study.db (default: DIR/<study>/study.journal)")
     p.add_argument("--study", metavar="NAME", help="study name (default: <scenario>-<name>-<objective>)")
     p.add_argument("--jobs", type=int, default=1, metavar="N",
                    help="trials asked of TPE at a time: part of what the study finds (default: 1)")

@@ -2,6 +2,7 @@
 arguments it refuses, and ``ecpid tune`` on the command line."""
 
 import signal
+import sqlite3
 import subprocess
 import sys
 import time
@@ -17,8 +18,10 @@ from ecpid.errors import ConfigError
 from ecpid.experiment.runner import run_scenario
 from ecpid.sim.scenario import load_scenario
 from ecpid.studies.tune import study as tuning
+from ecpid.studies.tune.evaluation import Workers
+from ecpid.studies.tune.journal import HEARTBEAT_ATTR
 from ecpid.studies.tune.objectives import DIVERGED_SCORE, ERROR_SCORE, score
-from ecpid.studies.tune.storage import default_storage
+from ecpid.studies.tune.storage import GRACE_PERIOD_S, default_storage, open_storage
 
 # pan_tilt_step cut to 3 s: one trial at one seed is a single run of about 0.05 s.
 SHORT = ["duration=3"]
@@ -26,7 +29,7 @@ STUDY = dict(objective="step", seeds=1, overrides=SHORT, workers=1)
 
 
 def _study(out, name):
-    return optuna.load_study(study_name=name, storage=default_storage(Path(out) / name))
+    return optuna.load_study(study_name=name, storage=open_storage(default_storage(Path(out) / name)))
 
 
 def _trials(out, name):
@@ -65,6 +68,53 @@ def test_resumed_study_continues_without_repeating(tmp_path):
         tuning.tune("pan_tilt_step", "pid_aw", trials=8, out=tmp_path / "split",
                     **{**STUDY, "seeds": 2})
     assert error.value.argument == "study"
+
+
+@pytest.mark.parametrize("backend", ["journal", "sqlite"])
+def test_a_trial_left_running_by_a_killed_process_is_failed_and_its_slot_tried_again(tmp_path, backend):
+    """Heartbeats in either storage. The SQLite study sits where ecpid stored studies
+    before the journal became the default, and resumes there with no storage named."""
+    name = "pan_tilt_step-pid_aw_tuned-step"
+    database = tmp_path / name / "study.db"
+    storage = None if backend == "journal" else f"sqlite:///{database}"
+    first = tuning.tune("pan_tilt_step", "pid_aw", trials=2, out=tmp_path, storage=storage, **STUDY)
+    opened = open_storage(first.storage)
+    study = optuna.load_study(study_name=name, storage=opened)
+    orphan = study.ask()  # what a killed process leaves: RUNNING, its heartbeat stopped
+    opened.record_heartbeat(orphan._trial_id)
+    assert opened._get_stale_trial_ids(study._study_id) == []  # a fresh heartbeat: alive
+    if backend == "journal":
+        opened.set_trial_system_attr(orphan._trial_id, HEARTBEAT_ATTR, time.time() - GRACE_PERIOD_S - 1)
+    else:
+        with sqlite3.connect(database) as db:
+            db.execute("UPDATE trial_heartbeats SET heartbeat = datetime('now', ?) WHERE trial_id = ?",
+                       (f"-{GRACE_PERIOD_S + 1} seconds", orphan._trial_id))
+    assert opened._get_stale_trial_ids(study._study_id) == [orphan._trial_id]
+
+    again = tuning.tune("pan_tilt_step", "pid_aw", trials=3, out=tmp_path, **STUDY)  # storage by default
+    assert again.storage == first.storage and again.trials_finished == 3
+    trials = _trials(tmp_path, name)
+    assert [t.state.name for t in trials] == ["COMPLETE", "COMPLETE", "FAIL", "COMPLETE"]
+    assert (tmp_path / name / "study.journal").exists() == (backend == "journal")
+
+
+@pytest.mark.slow  # worker processes
+def test_a_call_of_one_run_makes_it_in_the_calling_process(monkeypatch):
+    base = load_scenario("pan_tilt_step", SHORT)
+    runner = tuning.TrialRunner(base, "pid_tuned", "step")
+    here = []  # the pairs of each call run in this process (the workers import their own class)
+    original = tuning.TrialRunner.__call__
+    monkeypatch.setattr(tuning.TrialRunner, "__call__",
+                        lambda self, pairs: here.append(len(pairs)) or original(self, pairs))
+    pid = base.controllers["pid_tuned"].model_dump(mode="json")
+    ecpidunn = base.controllers["ecpidunn_tuned"].model_dump(mode="json")
+    with Workers(2, runner, [0, 1, 2]) as pool:
+        (alike,) = pool.map([pid])  # no random parts: one run for the three seeds
+        assert here == [1]
+        (differ,) = pool.map([ecpidunn])  # three seeds' networks: three runs, in the workers
+        assert here == [1]
+    assert alike.scores == [alike.scores[0]] * 3
+    assert differ.seeds == [0, 1, 2] and len(set(differ.scores)) == 3
 
 
 @pytest.mark.slow  # worker processes
@@ -171,7 +221,7 @@ def test_bad_arguments_are_refused_by_name(tmp_path, kwargs, argument, message):
     with pytest.raises(ConfigError, match=message) as error:
         tuning.tune("pan_tilt_step", **kwargs)
     assert error.value.argument == argument and error.value.key is None
-    assert not list(tmp_path.glob("*/study.db"))  # refused before a study was made
+    assert not list(tmp_path.glob("*/study.*"))  # refused before a study was made
 
 
 def test_cli_names_the_flag_at_fault(capsys):

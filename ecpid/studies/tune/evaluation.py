@@ -105,7 +105,8 @@ class Workers(Backend):
     """``processes`` worker processes (the sweeps' local pool), or the calling process for
     one, that run candidate tables at ``seeds`` with ``runner``: the runs of all the
     tables of a call are shared out among them, so a trial's seeds use every core
-    whatever the number of trials in flight (and each run's numbers are its own).
+    whatever the number of trials in flight (and each run's numbers are its own). A call
+    of a single run makes it in the calling process.
 
     A context manager, like the backends: leaving it by an exception (Ctrl-C) ends the
     workers at once, leaving it normally lets them finish.
@@ -126,9 +127,12 @@ class Workers(Backend):
         started = time.perf_counter()
         seeds = [run_seeds(self.seeds, self.runner.alike(entry)) for entry in entries]
         pairs = [(entry, seed) for entry, run in zip(entries, seeds) for seed in run]
-        size = -(-len(pairs) // self.processes)
-        chunks = [pairs[i:i + size] for i in range(0, len(pairs), size)]
-        scored = iter([r for chunk in self.pool.map(self.fn, chunks) for r in chunk])
+        if len(pairs) == 1:  # one run gains nothing from a worker: it runs here, without the round trip
+            scored = iter(self.runner(pairs))
+        else:
+            size = -(-len(pairs) // self.processes)
+            chunks = [pairs[i:i + size] for i in range(0, len(pairs), size)]
+            scored = iter([r for chunk in self.pool.map(self.fn, chunks) for r in chunk])
         wall = time.perf_counter() - started
         return [collect(self.seeds, [next(scored) for _ in run], wall) for run in seeds]
 

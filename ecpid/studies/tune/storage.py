@@ -1,11 +1,12 @@
 """Where a study lives: the Optuna storage, heartbeats of running trials, and a Ctrl-C shield.
 
-The storage is any SQLAlchemy URL Optuna's ``RDBStorage`` takes (``sqlite:///path.db``,
-``postgresql://...``), by default ``sqlite:///<folder>/study.db``. Several processes or
-machines can work on one study by pointing at one database (a server such as PostgreSQL
-for machines; SQLite, opened here in write-ahead-log mode, only on a local disk). A trial
-left RUNNING by a killed process is failed once its heartbeat is older than
-``GRACE_PERIOD_S``.
+The storage is a journal file (Optuna's ``JournalStorage``: JSON lines appended under
+a file lock), by default ``<folder>/study.journal``, or any SQLAlchemy URL Optuna's
+``RDBStorage`` takes (``sqlite:///path.db``, ``postgresql://...``). A trial costs the
+journal about a fifth of what it costs SQLite through SQLAlchemy. Several processes
+can work on one study through one journal file on a local disk (or one database; a
+server such as PostgreSQL for several machines). A trial left RUNNING by a killed process is failed once its heartbeat is
+older than ``GRACE_PERIOD_S``.
 """
 
 from __future__ import annotations
@@ -25,13 +26,39 @@ GRACE_PERIOD_S = 60
 
 
 def default_storage(folder: Path) -> str:
-    """The storage URL of a study written into ``folder``: ``sqlite:///<folder>/study.db``."""
-    return f"sqlite:///{(Path(folder) / 'study.db').resolve()}"
+    """The storage of a study written into ``folder``: the journal file
+    ``<folder>/study.journal``, or the SQLite URL of ``<folder>/study.db`` where a study
+    that an earlier ecpid stored in SQLite is there and no journal is, so that it resumes."""
+    folder = Path(folder).resolve()
+    journal, database = folder / "study.journal", folder / "study.db"
+    if database.exists() and not journal.exists():
+        return f"sqlite:///{database}"
+    return str(journal)
 
 
-def open_storage(url: str):
-    """Optuna ``RDBStorage`` at ``url`` with heartbeats; ConfigError on argument
-    ``storage`` if it cannot open."""
+def is_url(storage: str) -> bool:
+    """Whether ``storage`` is a database URL (``scheme://...``), not a journal file path."""
+    return "://" in storage
+
+
+def open_storage(storage: str):
+    """The Optuna storage ``storage`` names (a journal file path or a database URL),
+    with heartbeats; ConfigError on argument ``storage`` if it cannot open."""
+    if not is_url(storage):
+        from ecpid.studies.tune.journal import HeartbeatJournalStorage  # imports optuna: only a study loads it
+
+        try:
+            return HeartbeatJournalStorage(storage, heartbeat_interval=HEARTBEAT_INTERVAL_S,
+                                           grace_period=GRACE_PERIOD_S)
+        except Exception as error:
+            raise ConfigError(f"cannot open storage '{storage}' as a journal file ({type(error).__name__}: "
+                              f"{error}); a database is named by a URL such as sqlite:///study.db",
+                              argument="storage") from None
+    return _open_database(storage)
+
+
+def _open_database(url: str):
+    """Optuna ``RDBStorage`` at ``url`` with heartbeats (SQLite in write-ahead-log mode)."""
     import optuna  # slow to import: only a study loads it
 
     sqlite = url.startswith("sqlite")

@@ -164,8 +164,9 @@ def tune(
     seeds ``0..seeds-1``; ``jobs`` trials are asked of TPE at a time (it sets what the study
     finds), their runs shared out among ``workers`` processes (default: every core; it
     changes only how fast); ``sampler_seed`` seeds TPE.
-    The study is ``study`` (default ``<scenario>-<name>-<objective>``) in ``storage`` (an
-    SQLAlchemy URL, default ``sqlite:///<out>/<study>/study.db``); the tuned controller is
+    The study is ``study`` (default ``<scenario>-<name>-<objective>``) in ``storage`` (a
+    journal file path or an SQLAlchemy URL, default ``<out>/<study>/study.journal``:
+    ``storage.default_storage``); the tuned controller is
     ``name`` (default ``<controller>_tuned``). The overlay's header records ``command``, by
     default the ``ecpid tune`` command line of these arguments (:func:`tune_command`).
     ``params`` names the values searched (``<loop>.kp``, ``tau``, a user class's option;
@@ -195,18 +196,18 @@ def tune(
     seed_list = list(range(seeds))
     study_name = study or f"{base.name}-{name}-{objective}"
     folder = _study_folder(out, study_name)
-    storage_url = storage or default_storage(folder)
+    storage = storage or default_storage(folder)
     quiet_optuna()
-    rdb = open_storage(storage_url)
+    opened = open_storage(storage)
 
     settings = {"scenario": base.name, "scenario_fingerprint": _fingerprint(base, controller),
                 "controller": controller, "name": name, "objective": objective, "seeds": seed_list,
                 "space": space.describe()}
-    optuna_study = open_study(rdb, study_name, settings, sampler_seed)
+    optuna_study = open_study(opened, study_name, settings, sampler_seed)
     runner = TrialRunner(base, name, objective)
     history_path = folder / "trials.csv"
     with Workers(workers or default_jobs(), runner, seed_list) as pool:
-        optimize(optuna_study, rdb, space, pool.map, trials=trials, jobs=jobs, sampler_seed=sampler_seed,
+        optimize(optuna_study, opened, space, pool.map, trials=trials, jobs=jobs, sampler_seed=sampler_seed,
                  seeds=seed_list, history_path=history_path, progress=progress)
 
     best = optuna_study.best_trial
@@ -234,14 +235,14 @@ def tune(
     replay = load_scenario(scenario, texts, overlays=[*overlays, overlay_path])
     tuned = evaluate(replay, name, seed_list, objective)
     result = TuneResult(
-        study_name=study_name, storage=storage_url, folder=folder, scenario=base.name,
+        study_name=study_name, storage=storage, folder=folder, scenario=base.name,
         controller=controller, name=name, objective=objective, seeds=seed_list, loops=list(base.loops),
         trials_finished=finished, best_number=best.number, best_value=float(best.value),
         best_params=space.values(best.params), entry=entry, overlay_path=overlay_path,
         history_path=history_path, summary_path=folder / "summary.json", default=default, tuned=tuned,
         all_diverged=all_diverged)
     summary = {
-        "study": study_name, "storage": storage_url, **settings, "trials_finished": finished,
+        "study": study_name, "storage": storage, **settings, "trials_finished": finished,
         "sampler_seed": sampler_seed, "all_trials_diverged": all_diverged,
         "best": {"number": best.number, "value": best.value, "params": result.best_params},
         "default": evaluation_summary(default, result.loops),
