@@ -4,13 +4,16 @@ that controller's ``[expect]`` bounds and the divergence rule together, through
 
 A scenario runs once per test process (an xdist worker is one) for each seed and
 plant: its first item runs every controller whose item was selected, the others read
-that result. The plugin's entry module (``ecpid.testing.plugin``) imports this one
+that result. Under ``--ecpid-seeds``, a controller with no random parts
+(``experiment.runner.random_parts``) is the same run at every seed: it runs once, at
+the first of its seeds to be checked, and each of its seed items checks that run. The plugin's entry module (``ecpid.testing.plugin``) imports this one
 only when scenario files are collected.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import re
 from collections.abc import Sequence
 from pathlib import Path
@@ -19,7 +22,7 @@ import numpy as np
 import pytest
 
 from ecpid.errors import ConfigError
-from ecpid.experiment.runner import run_scenario
+from ecpid.experiment.runner import random_parts, run_scenario
 from ecpid.sim.expectations import check_expectations, describe_failure, expectation_bounds
 from ecpid.sim.loading import read_scenario
 from ecpid.sim.results import ScenarioResult
@@ -124,8 +127,11 @@ class ScenarioItem(pytest.Item):
             return
         bounds = sum(len(b) for b in expectation_bounds(self.scenario, self.controller).values())
         checks = "the divergence rule" + (f" and {bounds} metric bound{'s' * (bounds != 1)}" if bounds else "")
-        lines = [f"{self.controller} on {self.scenario.name} (seed {result.seed}, plant {self.scenario.plant}): "
+        seed = result.seed if self.seed is None else self.seed
+        lines = [f"{self.controller} on {self.scenario.name} (seed {seed}, plant {self.scenario.plant}): "
                  f"{len(failures)} of {bounds + 1} check{'s' * bool(bounds)} failed ({checks})"]
+        if seed != result.seed:
+            lines[0] += f"; no random parts: the same run at every seed, made at seed {result.seed}"
         if bounds and result.runs[self.controller].diverged and failures[0].metric == "diverged":
             lines[0] += "; a diverged run has no metrics, so its bounds were not checked"
         lines += [f"  {describe_failure(result, f)}" for f in failures]
@@ -134,14 +140,22 @@ class ScenarioItem(pytest.Item):
             lines.append(self._record(Path(record)))
         raise ExpectationsUnmet("\n".join(lines))
 
+    @functools.cached_property
+    def alike(self) -> bool:
+        """Whether this seed item's run is the same at every seed (no random parts)."""
+        return self.seed is not None and not random_parts(self.scenario, self.controller)
+
     def _result(self) -> ScenarioResult:
         """The scenario's result for this item's seed: run once per process, with every
-        controller of this file and seed selected in this session."""
+        controller of this file and seed selected in this session; the file's controllers
+        alike at every seed run once, together, at the first seed checked."""
         cache = self.config.stash.setdefault(_RESULTS, {})
-        key = (str(self.path), self.seed, self.scenario.plant)
+        key = (str(self.path), "every seed" if self.alike else self.seed, self.scenario.plant)
         if key not in cache:
-            names = [i.controller for i in self.session.items
-                     if isinstance(i, ScenarioItem) and i.parent is self.parent and i.seed == self.seed]
+            names = list(dict.fromkeys(
+                i.controller for i in self.session.items
+                if isinstance(i, ScenarioItem) and i.parent is self.parent and i.alike == self.alike
+                and (self.alike or i.seed == self.seed)))
             try:
                 result = run_scenario(self.scenario, names or [self.controller], seed=self.seed)
             except ConfigError as error:  # refused (memory): every item of it says so

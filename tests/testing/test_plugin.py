@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-import ecpid.testing.scenarios  # noqa: F401  imported once here, not again by each inner pytest run
+import ecpid.testing.scenarios  # imported once here, not again by each inner pytest run
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -151,6 +151,48 @@ def test_a_seed_and_the_plant_are_in_the_failure(pytester):
     result.stdout.fnmatch_lines_random([
         "pid on unmet (seed 0, plant ideal): 2 of 4 checks failed*",
         "pid on unmet (seed 1, plant ideal): 2 of 4 checks failed*",
+    ])
+
+
+JITTER = """
+[controllers.jitter]
+kind = "blowup:Jitter"
+"""
+
+JITTER_CLASS = '''
+
+class Jitter:
+    """A small command drawn from its seed: a controller with random parts."""
+
+    def __init__(self, *, dt, seed=0):
+        self.seed = seed
+        self.reset()
+
+    def reset(self):
+        import random
+        self.draw = random.Random(self.seed)
+
+    def update(self, setpoint, measurement):
+        return 1e-3 * self.draw.random()
+'''
+
+
+def test_a_controller_alike_at_every_seed_runs_once_for_its_seed_items(pytester, monkeypatch):
+    path = write(pytester.path, "unmet", UNMET + "[expect.blowup]\ndiverged = true\n")
+    path.write_text(path.read_text().replace("[expect.pid.pan]", JITTER + "[expect.pid.pan]"))
+    (pytester.path / "blowup.py").write_text(BLOWUP + JITTER_CLASS)
+    calls = []
+    run = ecpid.testing.scenarios.run_scenario
+    monkeypatch.setattr(ecpid.testing.scenarios, "run_scenario", lambda scenario, names, *, seed, **kw:
+                        calls.append((tuple(sorted(names)), seed)) or run(scenario, names, seed=seed, **kw))
+    result = pytester.runpytest(*QUIET, "--ecpid", "--ecpid-seeds", "3")
+    result.assert_outcomes(passed=6, failed=3)  # blowup and jitter pass, pid fails its bounds
+    # pid and blowup (no random parts) once for their six items; jitter at each seed.
+    assert sorted(calls) == [(("blowup", "pid"), 0), (("jitter",), 0), (("jitter",), 1), (("jitter",), 2)]
+    result.stdout.fnmatch_lines_random([
+        "pid on unmet (seed 0, plant mujoco): 2 of 4 checks failed (the divergence rule and 3 metric bounds)",
+        "pid on unmet (seed 2, plant mujoco): 2 of 4 checks failed (the divergence rule and 3 metric bounds); "
+        "no random parts: the same run at every seed, made at seed 0",
     ])
 
 
