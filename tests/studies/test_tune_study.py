@@ -233,6 +233,23 @@ def test_cli_names_the_flag_at_fault(capsys):
     assert "ecpid: error: --sampler-seed: must be an integer >= 0" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # two processes, about 5 s
+def test_two_processes_share_one_study_through_its_journal(tmp_path):
+    args = [sys.executable, "-m", "ecpid", "tune", "pan_tilt_step", "--controller", "pid_aw", "--objective",
+            "step", "--seeds", "1", "--set", "duration=3", "--trials", "12", "--workers", "1", "--quiet",
+            "--out", str(tmp_path)]
+    procs = [subprocess.Popen([*args, "--sampler-seed", str(seed)], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for seed in (0, 1)]
+    for proc in procs:
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode == 0, err
+    trials = _trials(tmp_path, "pan_tilt_step-pid_aw_tuned-step")
+    # Each counted the other's trials: 12 in all, none lost or left running.
+    assert [t.number for t in trials] == list(range(12))
+    assert all(t.state.name == "COMPLETE" for t in trials)
+    assert len({tuple(sorted(t.params.items())) for t in trials}) == 12
+
+
 @pytest.mark.slow  # subprocesses, about 5 s
 def test_cli_interrupt_then_resume(tmp_path):
     args = [sys.executable, "-m", "ecpid", "tune", "pan_tilt_step", "--controller", "pid_aw",

@@ -24,7 +24,7 @@ from ecpid.errors import ConfigError
 from ecpid.sim.seeds import derive_seed
 from ecpid.studies.tune.evaluation import Evaluation
 from ecpid.studies.tune.outputs import history_rows, write_history
-from ecpid.studies.tune.storage import HEARTBEAT_INTERVAL_S, Heartbeat, InterruptShield
+from ecpid.studies.tune.storage import Heartbeat, InterruptShield
 from ecpid.text import progress_bar
 
 #: TPE's random start-up trials (Optuna's default).
@@ -32,6 +32,8 @@ N_STARTUP_TRIALS = 10
 #: Seconds between rewrites of ``trials.csv`` while a study runs: it reads every trial
 #: from the storage, about as long as a short trial's runs.
 HISTORY_INTERVAL_S = 1.0
+#: Seconds between looks at the storage while the study's last trials run in other processes.
+WAIT_INTERVAL_S = 1.0
 
 
 def sampler(seed: int, slot: int):
@@ -98,7 +100,7 @@ def optimize(study, storage, space, evaluate: Callable[[list[dict]], list[Evalua
                     break
                 room = trials - complete - running
                 if room <= 0:  # the rest are running elsewhere; wait for them (or their heartbeat to stop)
-                    time.sleep(HEARTBEAT_INTERVAL_S)
+                    time.sleep(WAIT_INTERVAL_S)
                     continue
                 if not any(t.user_attrs.get("start") and t.state != TrialState.FAIL for t in existing):
                     study.enqueue_trial(space.start, user_attrs={"start": True})
