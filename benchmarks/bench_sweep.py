@@ -1,7 +1,8 @@
 """Parallel efficiency of ``ecpid sweep`` on the local backend.
 
-Runs the same sweep (default: ``ackermann_step``, seeds 0..5, all four controllers:
-24 runs) from scratch on 1 job (in-process, the serial baseline) and on N jobs (all
+Runs the same sweep (default: ``ackermann_step``, seeds 0..5, every controller; a
+controller without random parts is one run for all the seeds, so the runs counted are
+the ones the sweep computes) from scratch on 1 job (in-process, the serial baseline) and on N jobs (all
 cores by default), and prints
 
     efficiency = T(1 job) / (N * T(N jobs))
@@ -28,13 +29,13 @@ from ecpid.studies.sweep import default_jobs, sweep
 
 
 def time_sweep(scenario: str, seeds: int, jobs: int, overrides: list[str]) -> tuple[float, int]:
-    """Seconds for one sweep from scratch, and its number of runs."""
+    """Seconds for one sweep from scratch, and the number of runs it computed."""
     with tempfile.TemporaryDirectory() as out:
         started = time.perf_counter()
         result = sweep(scenario, seeds=list(range(seeds)), overrides=overrides, jobs=jobs, out=out)
         elapsed = time.perf_counter() - started
-    assert result.computed == len(result.rows) and not any(r["error"] for r in result.rows)
-    return elapsed, len(result.rows)
+    assert not any(r["error"] for r in result.rows)
+    return elapsed, result.computed
 
 
 def _spin(n: int) -> int:
