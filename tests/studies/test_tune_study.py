@@ -5,6 +5,7 @@ import signal
 import sqlite3
 import subprocess
 import sys
+import threading
 import time
 import tomllib
 from pathlib import Path
@@ -21,6 +22,7 @@ from ecpid.studies.tune import study as tuning
 from ecpid.studies.tune.evaluation import Workers
 from ecpid.studies.tune.journal import HEARTBEAT_ATTR
 from ecpid.studies.tune.objectives import DIVERGED_SCORE, ERROR_SCORE, score
+from ecpid.studies.tune.optimize import open_study
 from ecpid.studies.tune.storage import GRACE_PERIOD_S, default_storage, open_storage
 
 # pan_tilt_step cut to 3 s: one trial at one seed is a single run of about 0.05 s.
@@ -233,6 +235,22 @@ def test_cli_names_the_flag_at_fault(capsys):
     assert "ecpid: error: --sampler-seed: must be an integer >= 0" in capsys.readouterr().err
 
 
+def test_the_settings_of_a_study_another_process_is_making_are_waited_for(tmp_path):
+    storage = open_storage(str(tmp_path / "study.journal"))
+    settings = {"objective": "step", "seeds": [0, 1]}
+    made = optuna.create_study(storage=storage, study_name="a")
+    made.set_user_attr("objective", "step")  # the other process has written one of the two
+    rest = threading.Timer(0.3, made.set_user_attr, ("seeds", [0, 1]))
+    rest.start()
+    study = open_study(storage, "a", settings, sampler_seed=0)
+    rest.join()
+    assert study.user_attrs == settings
+    # A setting that never comes (a study made with fewer): refused after the wait.
+    optuna.create_study(storage=storage, study_name="b").set_user_attr("objective", "step")
+    with pytest.raises(ConfigError, match=r"other settings \(seeds\)"):
+        open_study(storage, "b", settings, sampler_seed=0)
+
+
 @pytest.mark.slow  # two processes, about 5 s
 def test_two_processes_share_one_study_through_its_journal(tmp_path):
     args = [sys.executable, "-m", "ecpid", "tune", "pan_tilt_step", "--controller", "pid_aw", "--objective",
@@ -244,10 +262,14 @@ def test_two_processes_share_one_study_through_its_journal(tmp_path):
         _, err = proc.communicate(timeout=120)
         assert proc.returncode == 0, err
     trials = _trials(tmp_path, "pan_tilt_step-pid_aw_tuned-step")
-    # Each counted the other's trials: 12 in all, none lost or left running.
-    assert [t.number for t in trials] == list(range(12))
-    assert all(t.state.name == "COMPLETE" for t in trials)
-    assert len({tuple(sorted(t.params.items())) for t in trials}) == 12
+    seen = [(t.number, t.state.name, t.user_attrs.get("start"), sorted(t.params.items())) for t in trials]
+    # Each counted the other's trials: 12, not 24, none lost or left running. Two races
+    # of processes that share a study are allowed, nothing else: both may take the last
+    # slot at once (13 trials), and both may queue the start trial at once (one repeat).
+    assert 12 <= len(trials) <= 13 and [t.number for t in trials] == list(range(len(trials))), seen
+    assert all(t.state.name == "COMPLETE" for t in trials), seen
+    searched = [tuple(sorted(t.params.items())) for t in trials if not t.user_attrs.get("start")]
+    assert len(set(searched)) == len(searched) and 1 <= len(trials) - len(searched) <= 2, seen
 
 
 @pytest.mark.slow  # subprocesses, about 5 s

@@ -34,6 +34,8 @@ N_STARTUP_TRIALS = 10
 HISTORY_INTERVAL_S = 1.0
 #: Seconds between looks at the storage while the study's last trials run in other processes.
 WAIT_INTERVAL_S = 1.0
+#: Seconds a process waits for the settings of a study another process has just made.
+SETTINGS_WAIT_S = 2.0
 
 
 def sampler(seed: int, slot: int):
@@ -55,6 +57,13 @@ def open_study(storage, name: str, settings: dict, sampler_seed: int):
                                 load_if_exists=True, sampler=sampler(sampler_seed, 0))
     stored = study.user_attrs
     if stored:
+        # Settings are written one by one: a process that made the study at the same
+        # moment may still be writing them. Missing ones are waited for a while; a study
+        # of an earlier ecpid without one of them is refused after that wait.
+        deadline = time.monotonic() + SETTINGS_WAIT_S
+        while any(k not in stored for k in settings) and time.monotonic() < deadline:
+            time.sleep(0.05)
+            stored = study.user_attrs
         differs = [k for k in settings if json.dumps(stored.get(k)) != json.dumps(settings[k])]
         if differs:
             raise ConfigError(f"study '{name}' was made with other settings ({', '.join(differs)}); "
