@@ -6,8 +6,9 @@ A scenario runs once per test process (an xdist worker is one) for each seed and
 plant: its first item runs every controller whose item was selected, the others read
 that result. Under ``--ecpid-seeds``, a controller with no random parts
 (``experiment.runner.random_parts``) is the same run at every seed: it runs once, at
-the first of its seeds to be checked, and each of its seed items checks that run. The plugin's entry module (``ecpid.testing.plugin``) imports this one
-only when scenario files are collected.
+the first of its seeds to be checked, and each of its seed items checks that run. The
+plugin's entry module (``ecpid.testing.plugin``) imports this one only when scenario
+files are collected.
 """
 
 from __future__ import annotations

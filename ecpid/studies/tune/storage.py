@@ -3,10 +3,10 @@
 The storage is a journal file (Optuna's ``JournalStorage``: JSON lines appended under
 a file lock), by default ``<folder>/study.journal``, or any SQLAlchemy URL Optuna's
 ``RDBStorage`` takes (``sqlite:///path.db``, ``postgresql://...``). A trial costs the
-journal about a fifth of what it costs SQLite through SQLAlchemy. Several processes
-can work on one study through one journal file on a local disk (or one database; a
-server such as PostgreSQL for several machines). A trial left RUNNING by a killed process is failed once its heartbeat is
-older than ``GRACE_PERIOD_S``.
+journal several times less than SQLite through SQLAlchemy (docs/design.md). Several
+processes can work on one study through one journal file on a local disk (or one
+database; a server such as PostgreSQL for several machines). A trial left RUNNING by a
+killed process is failed once its heartbeat is older than ``GRACE_PERIOD_S``.
 """
 
 from __future__ import annotations
@@ -36,15 +36,10 @@ def default_storage(folder: Path) -> str:
     return str(journal)
 
 
-def is_url(storage: str) -> bool:
-    """Whether ``storage`` is a database URL (``scheme://...``), not a journal file path."""
-    return "://" in storage
-
-
 def open_storage(storage: str):
     """The Optuna storage ``storage`` names (a journal file path or a database URL),
     with heartbeats; ConfigError on argument ``storage`` if it cannot open."""
-    if not is_url(storage):
+    if "://" not in storage:  # a path, not a database URL (scheme://...)
         from ecpid.studies.tune.journal import HeartbeatJournalStorage  # imports optuna: only a study loads it
 
         try:
