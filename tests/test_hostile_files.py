@@ -174,11 +174,11 @@ def test_the_tuning_storage_is_read_as_data(hostile, write_scenario, tmp_path, b
         _lace_database(database, payload.hex(), module)
     again = tune(path, **{**options, "trials": 2})  # continues the laced study
     assert again.trials_finished == 2
-    storage = open_storage(again.storage)
-    read = optuna.load_study(study_name=again.study_name, storage=storage)
+    opened = open_storage(again.storage)
+    read = optuna.load_study(study_name=again.study_name, storage=opened)
     assert read.trials[0].user_attrs["pickle"] == payload.hex()  # the laced values were read
     assert read.trials[0].system_attrs["cma:optimizer"] == payload.hex()
-    assert storage.get_study_system_attrs(read._study_id)["cma:optimizer"] == payload.hex()
+    assert opened.get_study_system_attrs(read._study_id)["cma:optimizer"] == payload.hex()
 
 
 def test_the_planted_payloads_do_leave_the_marker_when_run(tmp_path, monkeypatch):

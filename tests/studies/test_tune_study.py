@@ -22,6 +22,8 @@ from ecpid.studies.tune import study as tuning
 from ecpid.studies.tune.evaluation import Workers
 from ecpid.studies.tune.journal import HEARTBEAT_ATTR
 from ecpid.studies.tune.objectives import DIVERGED_SCORE, ERROR_SCORE, score
+from ecpid.studies.tune import optimize as optimize_module
+from ecpid.studies.tune import storage as storage_module
 from ecpid.studies.tune.optimize import open_study
 from ecpid.studies.tune.storage import GRACE_PERIOD_S, default_storage, open_storage
 
@@ -86,9 +88,12 @@ def test_a_trial_left_running_by_a_killed_process_is_failed_and_its_slot_tried_a
     opened.record_heartbeat(orphan._trial_id)
     assert opened._get_stale_trial_ids(study._study_id) == []  # a fresh heartbeat: alive
     if backend == "journal":
+        assert abs(opened.get_trial(orphan._trial_id).system_attrs[HEARTBEAT_ATTR] - time.time()) < 5
         opened.set_trial_system_attr(orphan._trial_id, HEARTBEAT_ATTR, time.time() - GRACE_PERIOD_S - 1)
     else:
         with sqlite3.connect(database) as db:
+            assert db.execute("SELECT COUNT(*) FROM trial_heartbeats WHERE trial_id = ?",
+                              (orphan._trial_id,)).fetchone() == (1,)
             db.execute("UPDATE trial_heartbeats SET heartbeat = datetime('now', ?) WHERE trial_id = ?",
                        (f"-{GRACE_PERIOD_S + 1} seconds", orphan._trial_id))
     assert opened._get_stale_trial_ids(study._study_id) == [orphan._trial_id]
@@ -98,6 +103,24 @@ def test_a_trial_left_running_by_a_killed_process_is_failed_and_its_slot_tried_a
     trials = _trials(tmp_path, name)
     assert [t.state.name for t in trials] == ["COMPLETE", "COMPLETE", "FAIL", "COMPLETE"]
     assert (tmp_path / name / "study.journal").exists() == (backend == "journal")
+
+
+@pytest.mark.filterwarnings("ignore:Heartbeat of storage is supposed to be used with Study.optimize")
+def test_the_heartbeat_keeps_beating_and_a_trial_that_never_beat_goes_stale(tmp_path, monkeypatch):
+    monkeypatch.setattr(storage_module, "HEARTBEAT_INTERVAL_S", 0.05)
+    opened = open_storage(str(tmp_path / "study.journal"))
+    study = optuna.create_study(storage=opened, study_name="s")
+    beating, silent = study.ask(), study.ask()
+    heartbeat = storage_module.Heartbeat(opened)
+    heartbeat.add(beating._trial_id)
+    first = opened.get_trial(beating._trial_id).system_attrs[HEARTBEAT_ATTR]
+    time.sleep(0.3)
+    heartbeat.close()
+    assert opened.get_trial(beating._trial_id).system_attrs[HEARTBEAT_ATTR] > first  # beat again
+    # A trial whose process died before its first beat counts from its start.
+    assert opened._get_stale_trial_ids(study._study_id) == []
+    monkeypatch.setattr(opened, "grace_period", 0.2)
+    assert opened._get_stale_trial_ids(study._study_id) == [silent._trial_id]
 
 
 @pytest.mark.slow  # worker processes
@@ -114,8 +137,9 @@ def test_a_call_of_one_run_makes_it_in_the_calling_process(monkeypatch):
         (alike,) = pool.map([pid])  # no random parts: one run for the three seeds
         assert here == [1]
         (differ,) = pool.map([ecpidunn])  # three seeds' networks: three runs, in the workers
+        twice = pool.map([pid, pid])  # two runs: in the workers
         assert here == [1]
-    assert alike.scores == [alike.scores[0]] * 3
+    assert [e.scores for e in twice] == [alike.scores] * 2  # made here or there: the same numbers
     assert differ.seeds == [0, 1, 2] and len(set(differ.scores)) == 3
 
 
@@ -226,6 +250,20 @@ def test_bad_arguments_are_refused_by_name(tmp_path, kwargs, argument, message):
     assert not list(tmp_path.glob("*/study.*"))  # refused before a study was made
 
 
+def test_a_file_that_is_no_journal_is_refused_and_left_as_it_was(tmp_path):
+    database = tmp_path / "old.db"
+    with sqlite3.connect(database) as db:
+        db.execute("CREATE TABLE t (x)")
+    notes = tmp_path / "notes.txt"
+    notes.write_text("my notes\n")
+    for path, why in [(database, f"it is an SQLite database: name it sqlite:///{database}"),
+                      (notes, "it is not an Optuna journal")]:
+        before = path.read_bytes()
+        with pytest.raises(ConfigError, match=why) as error:
+            tuning.tune("pan_tilt_step", "pid_aw", out=tmp_path / "out", storage=str(path), **STUDY)
+        assert error.value.argument == "storage" and path.read_bytes() == before
+
+
 def test_cli_names_the_flag_at_fault(capsys):
     argv = ["tune", "pan_tilt_step", "--controller", "pidaw"]
     assert run_commands([ecpid.cli.tune], argv) == 2
@@ -235,7 +273,8 @@ def test_cli_names_the_flag_at_fault(capsys):
     assert "ecpid: error: --sampler-seed: must be an integer >= 0" in capsys.readouterr().err
 
 
-def test_the_settings_of_a_study_another_process_is_making_are_waited_for(tmp_path):
+def test_the_settings_of_a_study_another_process_is_making_are_waited_for(tmp_path, monkeypatch):
+    monkeypatch.setattr(optimize_module, "SETTINGS_WAIT_S", 0.5)
     storage = open_storage(str(tmp_path / "study.journal"))
     settings = {"objective": "step", "seeds": [0, 1]}
     made = optuna.create_study(storage=storage, study_name="a")
@@ -249,6 +288,16 @@ def test_the_settings_of_a_study_another_process_is_making_are_waited_for(tmp_pa
     optuna.create_study(storage=storage, study_name="b").set_user_attr("objective", "step")
     with pytest.raises(ConfigError, match=r"other settings \(seeds\)"):
         open_study(storage, "b", settings, sampler_seed=0)
+    # Made, with none written yet: waited for too, not taken over.
+    made = optuna.create_study(storage=storage, study_name="c")
+    written = threading.Timer(0.2, lambda: [made.set_user_attr(k, v) for k, v in {**settings, "seeds": [5]}.items()])
+    written.start()
+    with pytest.raises(ConfigError, match=r"other settings \(seeds\)"):
+        open_study(storage, "c", settings, sampler_seed=0)
+    written.join()
+    # Made by a process that stopped before writing any: these settings are taken.
+    optuna.create_study(storage=storage, study_name="d")
+    assert open_study(storage, "d", settings, sampler_seed=0).user_attrs == settings
 
 
 @pytest.mark.slow  # two processes, about 5 s
@@ -274,8 +323,9 @@ def test_two_processes_share_one_study_through_its_journal(tmp_path):
 
 @pytest.mark.slow  # subprocesses, about 5 s
 def test_cli_interrupt_then_resume(tmp_path):
+    # Two trials at a time: their two runs go to the worker processes, which a Ctrl-C ends.
     args = [sys.executable, "-m", "ecpid", "tune", "pan_tilt_step", "--controller", "pid_aw",
-            "--objective", "step", "--seeds", "1", "--set", "duration=3", "--out", str(tmp_path)]
+            "--objective", "step", "--seeds", "1", "--jobs", "2", "--set", "duration=3", "--out", str(tmp_path)]
     table = tmp_path / "pan_tilt_step-pid_aw_tuned-step" / "trials.csv"
     # A shell that starts pytest in the background ignores SIGINT, and children inherit
     # that; give the command the default handling a terminal's Ctrl-C meets.

@@ -120,14 +120,14 @@ class Workers(Backend):
             self.pool = ProcessPool(processes, initializer=_init_worker, initargs=(runner,))
             self.fn = _worker_run
         else:
-            self.pool, self.fn = InProcess(), runner
+            self.pool, self.fn = InProcess(), None  # every call runs here (map)
 
     def map(self, entries: list[dict]) -> list[Evaluation]:
         """The evaluations of ``entries``, in their order."""
         started = time.perf_counter()
         seeds = [run_seeds(self.seeds, self.runner.alike(entry)) for entry in entries]
         pairs = [(entry, seed) for entry, run in zip(entries, seeds) for seed in run]
-        if len(pairs) == 1:  # one run gains nothing from a worker: it runs here, without the round trip
+        if len(pairs) == 1 or self.processes == 1:  # one run gains nothing from a worker's round trip
             scored = iter(self.runner(pairs))
         else:
             size = -(-len(pairs) // self.processes)

@@ -42,14 +42,29 @@ def open_storage(storage: str):
     if "://" not in storage:  # a path, not a database URL (scheme://...)
         from ecpid.studies.tune.journal import HeartbeatJournalStorage  # imports optuna: only a study loads it
 
+        path = Path(storage).expanduser()
         try:
-            return HeartbeatJournalStorage(storage, heartbeat_interval=HEARTBEAT_INTERVAL_S,
+            _check_journal(path)
+            return HeartbeatJournalStorage(str(path), heartbeat_interval=HEARTBEAT_INTERVAL_S,
                                            grace_period=GRACE_PERIOD_S)
         except Exception as error:
             raise ConfigError(f"cannot open storage '{storage}' as a journal file ({type(error).__name__}: "
                               f"{error}); a database is named by a URL such as sqlite:///study.db",
                               argument="storage") from None
     return _open_database(storage)
+
+
+def _check_journal(path: Path) -> None:
+    """ValueError if ``path`` holds something other than a journal (whose lines are JSON
+    objects): a journal is appended to, and must never be appended to another file."""
+    if not path.is_file():
+        return  # missing (it is made) or a folder (opening says so)
+    with path.open("rb") as file:
+        start = file.read(16)
+    if start.startswith(b"SQLite format 3\0"):
+        raise ValueError(f"it is an SQLite database: name it sqlite:///{path.resolve()}")
+    if start and not start.startswith(b"{"):
+        raise ValueError("it is not an Optuna journal (its lines are JSON objects)")
 
 
 def _open_database(url: str):
