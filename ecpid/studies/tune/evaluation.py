@@ -120,14 +120,15 @@ class Workers(Backend):
             self.pool = ProcessPool(processes, initializer=_init_worker, initargs=(runner,))
             self.fn = _worker_run
         else:
-            self.pool, self.fn = InProcess(), None  # every call runs here (map)
+            self.pool, self.fn = InProcess(), None  # map runs every call here
 
     def map(self, entries: list[dict]) -> list[Evaluation]:
         """The evaluations of ``entries``, in their order."""
         started = time.perf_counter()
         seeds = [run_seeds(self.seeds, self.runner.alike(entry)) for entry in entries]
         pairs = [(entry, seed) for entry, run in zip(entries, seeds) for seed in run]
-        if len(pairs) == 1 or self.processes == 1:  # one run gains nothing from a worker's round trip
+        # Here: a single run gains nothing from a worker's round trip, and one process is this one.
+        if len(pairs) == 1 or self.processes == 1:
             scored = iter(self.runner(pairs))
         else:
             size = -(-len(pairs) // self.processes)
