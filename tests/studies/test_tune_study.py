@@ -105,6 +105,30 @@ def test_a_trial_left_running_by_a_killed_process_is_failed_and_its_slot_tried_a
     assert (tmp_path / name / "study.journal").exists() == (backend == "journal")
 
 
+def test_a_trial_failed_meanwhile_by_another_process_is_not_counted_and_its_slot_tried_again(tmp_path, monkeypatch):
+    # What a process suspended past the grace period meets when it resumes: another one
+    # has failed its trial in flight. Its result is dropped, and the study goes on.
+    name = "pan_tilt_step-pid_aw_tuned-step"
+    original = Workers.map
+    failed = []
+
+    def map_then_fail(self, entries):
+        evaluations = original(self, entries)
+        if not failed:
+            study = _study(tmp_path, name)
+            (trial,) = study.get_trials(states=(optuna.trial.TrialState.RUNNING,))
+            study._storage.set_trial_state_values(trial._trial_id, optuna.trial.TrialState.FAIL)
+            failed.append(trial.number)
+        return evaluations
+
+    monkeypatch.setattr(Workers, "map", map_then_fail)
+    result = tuning.tune("pan_tilt_step", "pid_aw", trials=3, out=tmp_path, **STUDY)
+    assert result.trials_finished == 3 and failed == [0]
+    trials = _trials(tmp_path, name)
+    assert [t.state.name for t in trials] == ["FAIL", "COMPLETE", "COMPLETE", "COMPLETE"]
+    assert "scores" not in trials[0].user_attrs and trials[1].user_attrs["start"]  # the start trial again
+
+
 @pytest.mark.filterwarnings("ignore:Heartbeat of storage is supposed to be used with Study.optimize")
 def test_the_heartbeat_keeps_beating_and_a_trial_that_never_beat_goes_stale(tmp_path, monkeypatch):
     monkeypatch.setattr(storage_module, "HEARTBEAT_INTERVAL_S", 0.05)

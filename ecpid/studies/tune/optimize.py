@@ -94,7 +94,8 @@ def optimize(study, storage, space, evaluate: Callable[[list[dict]], list[Evalua
     ``HISTORY_INTERVAL_S``, and at the end (interrupted or not). A Ctrl-C fails the
     trials in flight and propagates.
     """
-    from optuna.storages import fail_stale_trials  # slow to import: only a study loads it
+    from optuna.exceptions import UpdateFinishedTrialError  # slow to import: only a study loads it
+    from optuna.storages import fail_stale_trials
     from optuna.trial import TrialState
 
     bar = progress_bar(trials, study.study_name, unit="trial", enabled=progress)
@@ -131,13 +132,18 @@ def optimize(study, storage, space, evaluate: Callable[[list[dict]], list[Evalua
             evaluations = evaluate([space.entry(t.params) for t in in_flight])
             with shield:
                 for trial, evaluation in zip(in_flight, evaluations):
-                    trial.set_user_attr("seeds", evaluation.seeds)
-                    trial.set_user_attr("scores", evaluation.scores)
-                    trial.set_user_attr("diverged", evaluation.diverged)
-                    if any(evaluation.errors):
-                        trial.set_user_attr("errors", evaluation.errors)
-                    study.tell(trial, evaluation.value)
                     heartbeat.discard(trial._trial_id)
+                    try:
+                        trial.set_user_attr("seeds", evaluation.seeds)
+                        trial.set_user_attr("scores", evaluation.scores)
+                        trial.set_user_attr("diverged", evaluation.diverged)
+                        if any(evaluation.errors):
+                            trial.set_user_attr("errors", evaluation.errors)
+                    except UpdateFinishedTrialError:
+                        # Failed meanwhile by another process, which saw its heartbeat stop (this
+                        # one was suspended past the grace period): not counted, the slot is tried again.
+                        continue
+                    study.tell(trial, evaluation.value, skip_if_finished=True)
                 in_flight = []
                 if time.monotonic() - written >= HISTORY_INTERVAL_S:
                     write_history(history_rows(study, space, seeds), history_path)
