@@ -13,11 +13,11 @@ from ecpid.sim.schema import (
     ActuatorDelay, ActuatorNoise, ActuatorOffset, Force, JointTorque, Scenario, SensorDelay,
     SensorNoise, TargetSetpoint, Torque, Wind,
 )
+from ecpid.sim.seeds import derive_seed
 
 #: The disturbances that carry a signal (``signal``), and the noises.
 _SIGNALLED = (ActuatorOffset, Wind, JointTorque, Force, Torque)
 _NOISES = (SensorNoise, ActuatorNoise)
-from ecpid.sim.seeds import derive_seed
 
 
 def random_streams(scenario: Scenario) -> list[str]:

@@ -116,11 +116,9 @@ class Workers(Backend):
         self.seeds = list(seeds)
         self.processes = processes
         self.runner = runner
-        if processes > 1:
-            self.pool = ProcessPool(processes, initializer=_init_worker, initargs=(runner,))
-            self.fn = _worker_run
-        else:
-            self.pool, self.fn = InProcess(), None  # map runs every call here
+        # One process is this one: map then runs every call here.
+        self.pool = (ProcessPool(processes, initializer=_init_worker, initargs=(runner,)) if processes > 1
+                     else InProcess())
 
     def map(self, entries: list[dict]) -> list[Evaluation]:
         """The evaluations of ``entries``, in their order."""
@@ -133,7 +131,7 @@ class Workers(Backend):
         else:
             size = -(-len(pairs) // self.processes)
             chunks = [pairs[i:i + size] for i in range(0, len(pairs), size)]
-            scored = iter([r for chunk in self.pool.map(self.fn, chunks) for r in chunk])
+            scored = iter([r for chunk in self.pool.map(_worker_run, chunks) for r in chunk])
         wall = time.perf_counter() - started
         return [collect(self.seeds, [next(scored) for _ in run], wall) for run in seeds]
 

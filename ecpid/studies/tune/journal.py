@@ -30,7 +30,6 @@ class HeartbeatJournalStorage(JournalStorage, BaseHeartbeat):
 
     def __init__(self, path: str, *, heartbeat_interval: int, grace_period: int):
         super().__init__(JournalFileBackend(path))
-        self.path = path
         self.heartbeat_interval = heartbeat_interval
         self.grace_period = grace_period
 

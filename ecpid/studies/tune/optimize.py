@@ -56,21 +56,18 @@ def open_study(storage, name: str, settings: dict, sampler_seed: int):
     try:
         study = optuna.create_study(storage=storage, study_name=name, direction="minimize",
                                     sampler=sampler(sampler_seed, 0))
+        stored = {}  # made here: only its maker writes the settings
     except optuna.exceptions.DuplicatedStudyError:
         study = optuna.load_study(study_name=name, storage=storage, sampler=sampler(sampler_seed, 0))
-    else:  # made here: only its maker writes the settings
-        for key, value in settings.items():
-            study.set_user_attr(key, value)
-        return study
-    # Settings are written one by one: a process that made the study a moment ago may
-    # still be writing them. Missing ones are waited for a while; then a study without
-    # any (its maker stopped first) takes these, and one without some (made by an
-    # earlier ecpid) is refused.
-    stored = study.user_attrs
-    deadline = time.monotonic() + SETTINGS_WAIT_S
-    while any(k not in stored for k in settings) and time.monotonic() < deadline:
-        time.sleep(0.05)
+        # Settings are written one by one: a process that made the study a moment ago may
+        # still be writing them. Missing ones are waited for a while; then a study without
+        # any (its maker stopped first) takes these, and one without some (made by an
+        # earlier ecpid) is refused.
         stored = study.user_attrs
+        deadline = time.monotonic() + SETTINGS_WAIT_S
+        while any(k not in stored for k in settings) and time.monotonic() < deadline:
+            time.sleep(0.05)
+            stored = study.user_attrs
     if not stored:
         for key, value in settings.items():
             study.set_user_attr(key, value)
