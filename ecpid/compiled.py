@@ -14,7 +14,10 @@ at most ``INTERPRETED_SECONDS`` more than compiled from the start. Without numba
 with ``ECPID_COMPILE=0``) a kernel is never compiled. Interpreted and compiled, a kernel
 does the same arithmetic in the same order, so gives the same numbers, bit for bit
 (tests compare both, and runs that switch in the middle): when a kernel compiles changes
-no result.
+no result. A kernel whose loops are slow as Python (a network's matrix products) may name
+an ``interpreted`` twin: whole-array numpy doing the same operations element by element
+in the same order, which its interpreted calls run instead (a test holds the two, and the
+compiled kernel, to the same bits).
 This module imports nothing of ecpid.
 """
 
@@ -56,10 +59,12 @@ def compiling() -> bool:
 class kernel:  # noqa: N801  (used as a decorator)
     """A kernel: called like the function, interpreted until the process has spent
     ``INTERPRETED_SECONDS`` in its kernels and compiled from then on where
-    :func:`compiling`; ``py_func`` is the function itself."""
+    :func:`compiling`; ``py_func`` is the function itself, ``interpreted`` what its
+    interpreted calls run (``py_func`` unless a twin is given: see the module docstring)."""
 
-    def __init__(self, function: Callable):
+    def __init__(self, function: Callable, interpreted: Callable | None = None):
         self.py_func = function
+        self.interpreted = interpreted or function
         self.__doc__ = function.__doc__
         self.__name__ = function.__name__
         self._call: Callable | None = None
@@ -72,7 +77,7 @@ class kernel:  # noqa: N801  (used as a decorator)
             if _interpreted_s < INTERPRETED_SECONDS:
                 started = time.perf_counter()
                 try:
-                    return self.py_func(*args)
+                    return self.interpreted(*args)
                 finally:
                     _interpreted_s += time.perf_counter() - started
             call = self.compiled()
@@ -80,12 +85,12 @@ class kernel:  # noqa: N801  (used as a decorator)
 
     def compiled(self) -> Callable:
         """The kernel as every later call runs it, compiled now if it is not yet:
-        numba's dispatcher (which has ``py_func`` too), or ``py_func`` where not
+        numba's dispatcher (which has ``py_func`` too), or ``interpreted`` where not
         :func:`compiling`."""
         if self._call is None:
             self._call = self._compile()
             namespace = self.py_func.__globals__
-            if self._call is not self.py_func and namespace.get(self.__name__) is self:
+            if self._call is not self.interpreted and namespace.get(self.__name__) is self:
                 # The module's later calls go to numba's dispatcher without this wrapper
                 # (a few hundred ns a call, in per-step loops).
                 namespace[self.__name__] = self._call
@@ -93,7 +98,7 @@ class kernel:  # noqa: N801  (used as a decorator)
 
     def _compile(self) -> Callable:
         if not compiling():
-            return self.py_func
+            return self.interpreted
         # Imported here, when first compiling: see the module docstring.
         from numba import njit
         from numba.extending import register_jitable
@@ -105,6 +110,11 @@ class kernel:  # noqa: N801  (used as a decorator)
                 registered.__ecpid_inline__ = registered.__ecpid_registered__ = True
                 namespace[name] = registered  # compiled callers see the registered helper
         return njit(cache=True)(self.py_func)
+
+
+def kernel_with(interpreted: Callable) -> Callable[[Callable], kernel]:
+    """Mark a kernel (as :class:`kernel` does) whose interpreted calls run ``interpreted``."""
+    return lambda function: kernel(function, interpreted)
 
 
 def kernel_named(module: str, name: str) -> kernel:

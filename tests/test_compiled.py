@@ -64,8 +64,7 @@ def test_the_kernel_evaluates_the_magic_formula():
         assert previous[w] == pytest.approx(along, rel=1e-15)
 
 
-KERNELS_OF_A_BANK = [(ecpidunn, "reference_law"), (ecpidunn, "paper_law"), (networks, "dense_output"),
-                     (networks, "lstm_output")]
+KERNELS_OF_A_BANK = [(ecpidunn, "reference_law"), (ecpidunn, "paper_law"), (networks, "stack_forward")]
 
 
 @pytest.mark.skipif(not compiling(), reason="numba is not installed: kernels run interpreted")
@@ -89,11 +88,62 @@ def test_ecpidunn_kernels_compiled_are_the_interpreted_ones(monkeypatch, mode, n
     compiled = bank()
     outputs = [(compiled.update(sp, y).copy(), compiled.signals.copy()) for sp, y in inputs]
     for module, name in KERNELS_OF_A_BANK:
-        monkeypatch.setattr(module, name, kernel_named(module.__name__, name).py_func)
+        monkeypatch.setattr(module, name, kernel_named(module.__name__, name).interpreted)
     interpreted = bank()
     for (sp, y), (u, signals) in zip(inputs, outputs):
         assert np.array_equal(interpreted.update(sp, y), u, equal_nan=True)
         assert np.array_equal(interpreted.signals, signals, equal_nan=True)
+
+
+def _random_network(rng, lstm):
+    """A random stack (1 to 3 layers, 1 to 7 inputs and lanes, weights and inputs spread
+    over decades, some nan and signed zeros) as ``stack_forward``'s arguments."""
+    from ecpid.controllers.networks import DenseStack, ZeroStateLSTMStack
+
+    lanes, n_in = int(rng.integers(1, 8)), int(rng.integers(1, 8))
+    sizes = [int(rng.integers(1, 25)) for _ in range(int(rng.integers(0, 3)))] + [3]
+    weights = []
+    for _ in range(lanes):
+        n, layers = n_in, []
+        for units in sizes:
+            scale = 10.0 ** rng.uniform(-2, 1)
+            if lstm:
+                layers.append((scale * rng.normal(size=(n, 4 * units)), np.zeros((units, 4 * units)),
+                               scale * rng.normal(size=4 * units)))
+            else:
+                layers.append((scale * rng.normal(size=(n, units)), scale * rng.normal(size=units)))
+            n = units
+        weights.append(layers)
+    x = np.ones((lanes, 1, n_in + 1))
+    x[:, 0, :n_in] = rng.normal(0.0, 3.0, (lanes, n_in)) * (rng.random((lanes, n_in)) < 0.9)
+    x[:, 0, :n_in][rng.random((lanes, n_in)) < 0.05] = -0.0
+    if rng.random() < 0.2:
+        x[0, 0, 0] = math.nan
+    if lstm:
+        net = ZeroStateLSTMStack(weights, inputs=x)
+    else:
+        net = DenseStack(weights, activation=str(rng.choice(networks.ACTIVATIONS)), inputs=x)
+    return net, (net.inputs, net._weights, net._layers, net._lstm, net._code, net._a, net._z, net._t)
+
+
+@pytest.mark.parametrize("lstm", [False, True])
+def test_the_network_kernels_interpreted_twin_is_its_loops_bit_for_bit(lstm):
+    """``stack_forward``'s whole-array twin (what runs before it compiles, and without
+    numba) and its loops as Python give the same outputs, bit for bit, and so does the
+    compiled kernel where numba is installed: random stacks, lanes, activations, nan."""
+    k = kernel_named("ecpid.controllers.networks", "stack_forward")
+    forms = [k.py_func, k.interpreted] + ([k.compiled()] if compiling() else [])
+    rng = np.random.default_rng(7)
+    for _ in range(60):
+        net, args = _random_network(rng, lstm)
+        outputs = []
+        for form in forms:
+            out = np.full((net.lanes, 3), 9.0)
+            form(*args, out)
+            outputs.append(out)
+        for out in outputs[1:]:
+            assert np.array_equal(out.view(np.int64), outputs[0].view(np.int64))
+        assert k.interpreted is not k.py_func
 
 
 @pytest.fixture
@@ -144,7 +194,7 @@ def test_a_runs_numbers_do_not_depend_on_when_its_kernels_compile(fresh_kernels,
     for after in SWITCHES:
         fresh_kernels(after)
         results.append(run_scenario(scenario, seed=5))
-        compiled = [k.__name__ for k in KERNELS if k._call is not None and k._call is not k.py_func]
+        compiled = [k.__name__ for k in KERNELS if k._call is not None and k._call is not k.interpreted]
         assert bool(compiled) == (after < math.inf), (after, compiled)
     assert any(run.diverged for run in results[0].runs.values()) == (name == "pan_tilt_paper")
     for other in results[1:]:

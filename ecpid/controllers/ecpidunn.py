@@ -294,7 +294,7 @@ class ECPIDUNNBank(Bank):
     """The EC-PIDUNN law for many controllers of one ``bank_group`` at once, each lane
     with its own gains, tau, rho0, weights and limits (``ECPIDUNN.update`` is a bank of
     one, so a lane's numbers are those of its controller alone): the networks' forward
-    pass one stacked matrix product per layer, the rest one compiled kernel per step.
+    pass one compiled kernel call, the law another, per step.
 
     Paper mode (Algorithm 1), per lane: ``d_eps = e - u_prev``; rho = network([e,
     u_prev, d_eps, rho_prev]); ``K = K0 + rho d_eps/dt``; ``u = Kp e + Ki/tau I + Kd

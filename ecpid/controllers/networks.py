@@ -4,11 +4,10 @@ Weights use the Keras layout: a dense layer is ``(kernel (n_in, units), bias (un
 LSTM layer ``(kernel (n_in, 4 units), recurrent_kernel (units, 4 units), bias (4 units,))``
 with gates in the order i, f, c, o.
 
-A network reads a preallocated float64 input vector whose last entry is 1 (it carries the
-bias through the matrix product) and returns its 3 outputs as Python floats. The
-constructor folds constants into the weight matrices once; ``forward`` then runs a fixed
-sequence of numpy calls into preallocated buffers (no array is allocated) and finishes the
-3-unit output layer in plain Python floats.
+A network reads a preallocated float64 input buffer whose last entry is 1 (it carries the
+bias through the matrix product) and writes its 3 outputs into a preallocated array. The
+constructor folds constants into the weight matrices once; ``forward`` is then one
+compiled kernel call for every lane (no array is allocated).
 """
 
 from __future__ import annotations
@@ -18,7 +17,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ecpid.compiled import kernel
+from ecpid.compiled import kernel_with
 
 #: Output activations a dense stack accepts (hidden layers are always ReLU).
 ACTIVATIONS = ("relu", "linear", "tanh", "sigmoid")
@@ -90,53 +89,121 @@ def check_weights(weights, network: str, n_in: int, sizes: Sequence[int]) -> lis
     return checked
 
 
-def _augmented(lanes: int, n: int) -> np.ndarray:
-    """A zero ``(lanes, 1, n + 1)`` buffer whose last entry is the constant 1 that
-    multiplies the bias row."""
-    x = np.zeros((lanes, 1, n + 1))
-    x[:, :, n] = 1.0
-    return x
-
-
-#: Output activations as the kernels number them.
+#: Output activations as the kernel numbers them.
 ACTIVATION_CODES = {name: code for code, name in enumerate(ACTIVATIONS)}
 
 
-# The output layers' activations are the scalar functions the networks were first written
-# with: ``math.tanh`` (the C library's; numpy's own tanh differs from it in the last bit
-# for about one input in five) and ReLU as ``0 if x <= 0 else x`` (nan propagates, -0.0
-# becomes 0.0). Compiled kernels (``ecpid.compiled``): one call per layer, not per lane.
+# One kernel evaluates a whole stack for every lane: each layer's products summed in row
+# order, from the first (the bias row last, times the constant 1), one rounding per
+# product and per sum, so the numbers are the same however the lanes are batched,
+# interpreted or compiled, and on every CPU (BLAS's products, which this replaces, are
+# dispatched per CPU and sum in their kernels' orders). Activations are the scalar
+# functions the networks were first written with: ``math.tanh`` (the C library's; numpy's
+# own differs from it in the last bit for about one input in five) and ReLU as
+# ``0 if x <= 0 else x`` (nan propagates, -0.0 becomes 0.0).
 
-@kernel
-def dense_output(z: np.ndarray, code: int, out: np.ndarray) -> None:
-    """The last dense layer's activation ``ACTIVATIONS[code]`` of ``z`` (lanes, 1, 3) into
-    ``out`` (lanes, 3)."""
-    for j in range(z.shape[0]):
-        for k in range(3):
-            a = z[j, 0, k]
-            if code == 0:  # relu
-                a = 0.0 if a <= 0.0 else a
-            elif code == 2:  # tanh
-                a = math.tanh(a)
-            elif code == 3:  # sigmoid, through tanh
-                a = 0.5 + 0.5 * math.tanh(0.5 * a)
-            out[j, k] = a
+def _libm_tanh(values: np.ndarray) -> np.ndarray:
+    """``math.tanh`` of every entry of ``values``, as an array of its shape."""
+    return np.fromiter(map(math.tanh, values.ravel().tolist()), np.float64, values.size).reshape(values.shape)
 
 
-@kernel
-def lstm_output(z: np.ndarray, out: np.ndarray) -> None:
-    """The last zero-state LSTM layer's h from ``z`` (lanes, 1, 9: z_i/2, z_o/2, z_c/4)
-    into ``out`` (lanes, 3): ``(1 + tanh(z_i/2)) (1 + tanh(z_o/2)) relu(z_c/4)``."""
-    for j in range(z.shape[0]):
-        for k in range(3):
-            c = z[j, 0, 6 + k]
-            c = 0.0 if c <= 0.0 else c
-            out[j, k] = (math.tanh(z[j, 0, k]) + 1.0) * (math.tanh(z[j, 0, 3 + k]) + 1.0) * c
+def _forward_arrays(inputs, weights, layers, lstm, code, a, z, t, out):
+    """:func:`stack_forward` as whole-array numpy over the lanes (its interpreted twin):
+    the same operations element by element, in the same order (``add.accumulate`` sums
+    the products row after row)."""
+    lanes, _, n = inputs.shape
+    a[:, :n] = inputs[:, 0, :]
+    count = len(layers)
+    for layer in range(count):
+        rows, cols, offset = (int(v) for v in layers[layer])
+        products = t[:, :rows * cols].reshape(lanes, rows, cols)
+        np.multiply(a[:, :rows, None], weights[:, offset:offset + rows * cols].reshape(lanes, rows, cols), products)
+        np.add.accumulate(products, axis=1, out=products)
+        zl = z[:, :cols]
+        zl[...] = products[:, -1, :]
+        last = layer == count - 1
+        if lstm:
+            width = cols // 3
+            gates, cell = zl[:, :2 * width], zl[:, 2 * width:]
+            gates[...] = _libm_tanh(gates)
+            np.add(gates, 1.0, gates)
+            np.multiply(gates[:, :width], gates[:, width:], gates[:, :width])
+            np.copyto(cell, 0.0, where=cell <= 0.0)
+            np.multiply(gates[:, :width], cell, out if last else a[:, :width])
+        else:
+            width = cols
+            target = out if last else a[:, :cols]
+            if last and code == 2:  # tanh
+                target[...] = _libm_tanh(zl)
+            elif last and code == 3:  # sigmoid, through tanh
+                target[...] = 0.5 + 0.5 * _libm_tanh(0.5 * zl)
+            else:
+                target[...] = zl
+                if not last or code == 0:  # relu
+                    np.copyto(target, 0.0, where=target <= 0.0)
+        if not last:
+            a[:, width] = 1.0
+
+
+@kernel_with(_forward_arrays)
+def stack_forward(inputs, weights, layers, lstm, code, a, z, t, out):
+    """Every lane's network on ``inputs`` ((lanes, 1, n), last entry 1) into ``out``
+    (lanes, 3). Lane j's layer k is the matrix ``weights[j, o:o + r c]`` (r rows, kernel
+    over bias, c columns; ``layers[k] = (r, c, o)``); ``a`` and ``z`` are (lanes, widest
+    layer + 1) buffers, ``t`` one of (lanes, largest r c) for the twin. Dense (``lstm``
+    false): ReLU hidden layers, the output activation ``ACTIVATIONS[code]``. LSTM: the
+    columns are z_i/2, z_o/2, z_c, ``h = (1 + tanh(z_i/2)) (1 + tanh(z_o/2)) relu(z_c)``."""
+    lanes, _, n = inputs.shape
+    count = layers.shape[0]
+    for j in range(lanes):
+        aj, zj, wj = a[j], z[j], weights[j]
+        for i in range(n):
+            aj[i] = inputs[j, 0, i]
+        for layer in range(count):
+            rows, cols, offset = layers[layer, 0], layers[layer, 1], layers[layer, 2]
+            x = aj[0]
+            for k in range(cols):
+                zj[k] = x * wj[offset + k]
+            for i in range(1, rows):
+                x = aj[i]
+                base = offset + i * cols
+                for k in range(cols):
+                    zj[k] = zj[k] + x * wj[base + k]
+            last = layer == count - 1
+            if lstm:
+                width = cols // 3
+                for k in range(width):
+                    c = zj[2 * width + k]
+                    c = 0.0 if c <= 0.0 else c
+                    h = (math.tanh(zj[k]) + 1.0) * (math.tanh(zj[width + k]) + 1.0) * c
+                    if last:
+                        out[j, k] = h
+                    else:
+                        aj[k] = h
+            else:
+                width = cols
+                for k in range(cols):
+                    v = zj[k]
+                    if not last or code == 0:  # relu
+                        v = 0.0 if v <= 0.0 else v
+                    elif code == 2:  # tanh
+                        v = math.tanh(v)
+                    elif code == 3:  # sigmoid, through tanh
+                        v = 0.5 + 0.5 * math.tanh(0.5 * v)
+                    if last:
+                        out[j, k] = v
+                    else:
+                        aj[k] = v
+            if not last:
+                aj[width] = 1.0
 
 
 class _Network:
-    """Hidden layers as stacked matrix products on preallocated buffers, one network per
-    lane (``lanes`` networks of one shape, each with its own weights)."""
+    """Layers as per-lane matrices in one buffer, ``lanes`` networks of one shape, each
+    with its own weights, evaluated by :func:`stack_forward`."""
+
+    _lstm = False
+    _code = 0
 
     def __init__(self, inputs: np.ndarray):
         if inputs.dtype != np.float64 or inputs.ndim != 3 or inputs.shape[1] != 1 \
@@ -145,19 +212,27 @@ class _Network:
         self.inputs = inputs
         self.lanes = inputs.shape[0]
 
-    def _output_layer(self, source: np.ndarray, matrix: np.ndarray, units: int) -> None:
+    def _pack(self, layers: list[list[np.ndarray]], units: int) -> None:
+        """Keep ``layers[k][j]`` (lane j's layer-k matrix) in one buffer; the last layer gives
+        ``units`` outputs, which must be 3."""
         if units != 3:
             raise ValueError(f"the last layer must have 3 units, got {units}")
-        self._last = (source, matrix, np.zeros((self.lanes, 1, matrix.shape[2])))
+        shapes = [matrices[0].shape for matrices in layers]
+        offsets = np.cumsum([0] + [r * c for r, c in shapes])
+        self._weights = np.ascontiguousarray(np.hstack([np.stack([m.ravel() for m in matrices])
+                                                         for matrices in layers]))
+        self._layers = np.array([(r, c, o) for (r, c), o in zip(shapes, offsets)], dtype=np.int64)
+        width = max(max(r, c) for r, c in shapes) + 1
+        self._a, self._z = np.zeros((self.lanes, width)), np.zeros((self.lanes, width))
+        self._t = np.zeros((self.lanes, max(r * c for r, c in shapes)))
         self.outputs = np.zeros((self.lanes, 3))
 
+    def forward(self) -> np.ndarray:
+        """Evaluate every lane's network on ``inputs``; return ``outputs``."""
+        stack_forward(self.inputs, self._weights, self._layers, self._lstm, self._code,
+                      self._a, self._z, self._t, self.outputs)
+        return self.outputs
 
-def _stacked(rows: list[np.ndarray]) -> np.ndarray:
-    """Per-lane matrices (each ``(n_in + 1, units)``: kernel over bias) as one array."""
-    return np.ascontiguousarray(np.stack(rows))
-
-
-# np.maximum in the hidden layers: it propagates nan, as the output layers' ReLU does.
 
 class DenseStack(_Network):
     """Dense layers with ReLU hidden activations and a chosen output activation, one
@@ -171,28 +246,8 @@ class DenseStack(_Network):
             raise ValueError(f"activation must be one of {ACTIVATIONS}, got {activation!r}")
         self.activation = activation
         self._code = ACTIVATION_CODES[activation]
-        self._hidden = []
-        source = inputs
-        layers = len(weights[0])
-        for k in range(layers - 1):
-            matrix = _stacked([np.vstack(lane[k]) for lane in weights])
-            buffer = _augmented(self.lanes, matrix.shape[2])
-            hidden = buffer[:, :, :-1]
-            self._hidden.append((source, matrix, hidden))
-            source = buffer
-        matrix = _stacked([np.vstack(lane[-1]) for lane in weights])
-        self._output_layer(source, matrix, matrix.shape[2])
-
-    def forward(self) -> np.ndarray:
-        """Evaluate every lane's network on ``inputs``; return ``outputs``."""
-        matmul, maximum = np.matmul, np.maximum
-        for source, matrix, hidden in self._hidden:
-            matmul(source, matrix, hidden)
-            maximum(hidden, 0.0, out=hidden)
-        source, matrix, z = self._last
-        matmul(source, matrix, z)
-        dense_output(z, self._code, self.outputs)
-        return self.outputs
+        layers = [[np.vstack(lane[k]) for lane in weights] for k in range(len(weights[0]))]
+        self._pack(layers, layers[-1][0].shape[1])
 
 
 class ZeroStateLSTMStack(_Network):
@@ -207,48 +262,26 @@ class ZeroStateLSTMStack(_Network):
     fills and returns ``outputs`` (``(lanes, 3)``, the last layer's h).
     """
 
+    _lstm = True
+
     def __init__(self, weights: Sequence, *, inputs: np.ndarray):
         super().__init__(inputs)
-        self._hidden = []
-        source = inputs
+        layers = []
         carry = 1.0  # factor the previous layer's output is left scaled by
-        layers = len(weights[0])
-        for k in range(layers):
-            last = k == layers - 1
+        count = len(weights[0])
+        for k in range(count):
+            last = k == count - 1
             matrices = []
             for lane in weights:
-                kernel, _recurrent, bias = lane[k]
-                units = kernel.shape[1] // 4
+                kernel_, _recurrent, bias = lane[k]
+                units = kernel_.shape[1] // 4
                 gate_i, gate_c, gate_o = (slice(g * units, (g + 1) * units) for g in (0, 2, 3))
-                rows = np.vstack([kernel / carry, bias])
+                rows = np.vstack([kernel_ / carry, bias])
                 # Columns z_i/2, z_o/2, z_c: a hidden layer then yields 4 h (undone by the
                 # next layer's kernel / 4); the last one scales z_c by 1/4 (relu is
                 # positively homogeneous) and so yields h itself.
                 matrices.append(np.hstack([0.5 * rows[:, gate_i], 0.5 * rows[:, gate_o],
                                            (0.25 if last else 1.0) * rows[:, gate_c]]))
-            matrix = _stacked(matrices)
-            units = matrix.shape[2] // 3
+            layers.append(matrices)
             carry = 4.0
-            if last:
-                self._output_layer(source, matrix, units)
-                break
-            z = np.zeros((self.lanes, 1, 3 * units))
-            buffer = _augmented(self.lanes, units)
-            self._hidden.append((source, matrix, z, z[:, :, :2 * units], z[:, :, :units],
-                                 z[:, :, units:2 * units], z[:, :, 2 * units:], buffer[:, :, :-1]))
-            source = buffer
-
-    def forward(self) -> np.ndarray:
-        """Evaluate every lane's network on ``inputs``; return ``outputs``."""
-        matmul, multiply = np.matmul, np.multiply
-        for source, matrix, z, gates, gate_in, gate_out, cell, hidden in self._hidden:
-            matmul(source, matrix, z)
-            np.tanh(gates, gates)
-            np.add(gates, 1.0, gates)             # 2 sigmoid(z) for the i and o gates
-            multiply(gate_in, gate_out, gate_in)
-            np.maximum(cell, 0.0, out=cell)
-            multiply(gate_in, cell, hidden)        # 4 h
-        source, matrix, z = self._last
-        matmul(source, matrix, z)
-        lstm_output(z, self.outputs)
-        return self.outputs
+        self._pack(layers, layers[-1][0].shape[1] // 3)

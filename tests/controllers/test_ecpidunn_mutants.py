@@ -17,8 +17,7 @@ from ecpid.controllers import ECPIDUNN
 from ecpid.controllers import ecpidunn as mod
 from ecpid.controllers.base import maximum, minimum
 from ecpid.controllers.ecpidunn import ECPIDUNNBank, _gains, paper_law, reference_law
-from ecpid.controllers.networks import (DenseStack, ZeroStateLSTMStack, dense_output, init_dense,
-                                        init_lstm, lstm_output)
+from ecpid.controllers.networks import DenseStack, ZeroStateLSTMStack, init_dense, init_lstm
 from tests.controllers.test_ecpidunn import literal_lstm, literal_mlp
 
 INF, NAN = math.inf, math.nan
@@ -513,36 +512,52 @@ def test_seeded_initial_weights_reproducible_and_different_per_seed():
         assert not np.array_equal(a[0][0], c[0][0])
 
 
+def one_layer(z, cols):
+    """A dense network of one layer whose pre-activations are ``z`` (lanes, cols) exactly:
+    inputs ``[z..., 1]`` through the identity over a zero bias row."""
+    lanes = z.shape[0]
+    x = np.ones((lanes, 1, cols + 1))
+    x[:, 0, :cols] = z
+    return x, [[(np.eye(cols), np.zeros(cols))] for _ in range(lanes)]
+
+
 def test_dense_output_activations_and_relu_signed_zero():
-    """The output layer: ReLU maps -0.0 and negatives to +0.0, keeps nan; linear keeps
-    -0.0; tanh and sigmoid are math.tanh's."""
-    z = np.array([[[-0.0, -2.0, 1.5]], [[NAN, 0.0, -0.5]]])
-    out = np.full((2, 3), 9.0)
-    dense_output(z, 0, out)
-    assert np.array_equal(bits(out[0]), bits([0.0, 0.0, 1.5]))
-    assert math.isnan(out[1, 0]) and np.array_equal(bits(out[1, 1:]), bits([0.0, 0.0]))
-    dense_output(z, 1, out)
-    assert np.array_equal(bits(out[0]), bits(z[0, 0])) and np.array_equal(bits(out[1, 1:]), bits(z[1, 0, 1:]))
-    dense_output(z, 2, out)
-    # approx: a compiled kernel's tanh may be another libm's (an ulp or so)
-    assert out[0, 1] == pytest.approx(math.tanh(-2.0), rel=1e-15)
-    assert out[0, 2] == pytest.approx(math.tanh(1.5), rel=1e-15)
-    dense_output(z, 3, out)
-    assert out[0, 2] == pytest.approx(0.5 + 0.5 * math.tanh(0.75), rel=1e-15)
-    assert out[0, 2] == pytest.approx(1.0 / (1.0 + math.exp(-1.5)), rel=1e-15)
+    """The output layer: ReLU maps negatives to +0.0 and keeps nan; linear, tanh and
+    sigmoid are the scalar formulas with math.tanh, bit for bit."""
+    z = np.array([[-1.0, -2.0, 1.5], [3.0, 0.25, -0.5]])
+    expected = {"relu": lambda v: 0.0 if v <= 0.0 else v, "linear": lambda v: v,
+                "tanh": math.tanh, "sigmoid": lambda v: 0.5 + 0.5 * math.tanh(0.5 * v)}
+    for activation, law in expected.items():
+        x, weights = one_layer(z, 3)
+        out = DenseStack(weights, activation=activation, inputs=x).forward()
+        want = np.array([[law(v) for v in row] for row in z])
+        assert np.array_equal(bits(out), bits(want)), activation
+    x, weights = one_layer(z, 3)
+    net = DenseStack(weights, activation="relu", inputs=x)
+    assert np.array_equal(bits(net.forward()[0]), bits([0.0, 0.0, 1.5]))
+    x[1, 0, 0] = NAN  # times every weight: nan in each output, which ReLU keeps
+    assert np.all(np.isnan(net.forward()[1]))
 
 
 def test_lstm_output_relu_signed_zero_and_nan():
-    """h = (1 + tanh a)(1 + tanh b) relu(c): a cell of -0.0 gives +0.0, nan stays nan."""
-    z = np.zeros((1, 1, 9))
-    z[0, 0, :3] = [0.3, -0.2, 0.1]
-    z[0, 0, 3:6] = [0.4, 0.5, -0.6]
-    z[0, 0, 6:] = [-0.0, NAN, 0.7]
-    out = np.full((1, 3), 9.0)
-    lstm_output(z, out)
-    assert bits(out[0, 0]) == bits(0.0)
-    assert math.isnan(out[0, 1])
-    assert out[0, 2] == pytest.approx((1 + math.tanh(0.1)) * (1 + math.tanh(-0.6)) * 0.7, rel=1e-15)
+    """h = (1 + tanh a)(1 + tanh b) relu(c) with a, b, c the halved gate and quartered
+    cell pre-activations: a negative cell gives +0.0, nan stays nan, the rest bit for bit."""
+    rng = np.random.default_rng(4)
+    weights = [random_lstm(rng, (3,))]
+    x = inputs_buffer(rng, 1)
+    net = ZeroStateLSTMStack(weights, inputs=x)
+    kernel_, _recurrent, bias = weights[0][0]
+    zi, _zf, zc, zo = np.split(x[0, 0, :6] @ kernel_ + bias, 4)
+    out = net.forward()
+    assert (zc <= 0.0).any() and (zc > 0.0).any()  # both branches of relu
+    for k in range(3):
+        c = zc[k] / 4
+        want = (math.tanh(zi[k] / 2) + 1.0) * (math.tanh(zo[k] / 2) + 1.0) * (0.0 if c <= 0.0 else c)
+        assert out[0, k] == pytest.approx(want, rel=1e-14)
+        if c <= 0.0:
+            assert bits(out[0, k]) == bits(0.0)
+    x[0, 0, 0] = NAN
+    assert np.all(np.isnan(net.forward()))
 
 
 @pytest.mark.parametrize("make", [
