@@ -225,7 +225,7 @@ def _dlqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndar
 
 class LQRBank(Bank):
     """LQRs advanced together, each lane with its own design and state (``LQR.update``
-    is a bank of one): stacked matrix products per step."""
+    is a bank of one): stacked matrix products per step, into buffers made once."""
 
     def __init__(self, controllers):
         first = controllers[0]
@@ -254,6 +254,19 @@ class LQRBank(Bank):
         n = self._A.shape[1]
         self._x = np.zeros((self.n, n))   # the state estimate before this step's outputs
         self._z = np.zeros((self.n, m))   # the integrals of the errors
+        p = self._C.shape[1]
+        # Each step's intermediate values, C-contiguous (lanes, k) arrays as the expressions
+        # they replace made (so the same products, bit for bit), the products' outputs (lanes, k, 1).
+        self._dy, self._innovation = np.zeros((self.n, p)), np.zeros((self.n, p))
+        self._estimate, self._dx = np.zeros((self.n, n)), np.zeros((self.n, n))
+        self._dr, self._du = np.zeros((self.n, m)), np.zeros((self.n, m))
+        self._u, self._u_sat = np.zeros((self.n, m)), np.zeros((self.n, m))
+        self._step_error = np.zeros((self.n, m))
+        self._saturated, self._below = np.zeros((self.n, m), dtype=bool), np.zeros((self.n, m), dtype=bool)
+        self._product_p = np.zeros((self.n, p, 1))
+        self._product_n = [np.zeros((self.n, n, 1)) for _ in range(4)]
+        self._product_m = [np.zeros((self.n, m, 1)) for _ in range(3)]
+        self._feedback, self._integral = self._product_m[1][:, :, 0], self._product_m[2][:, :, 0]
         self.reset()
 
     def reset(self) -> None:
@@ -262,27 +275,52 @@ class LQRBank(Bank):
         self.signals[:] = 0.0
 
     def update(self, setpoints, measurements, observed=None):
-        m = self.m
-        dy = np.concatenate([measurements, observed], axis=1) - self._y0 if observed is not None and \
-            observed.shape[1] else measurements - self._y0
+        m, matmul = self.m, np.matmul
+        dy, estimate, dr, u, u_sat = self._dy, self._estimate, self._dr, self._u, self._u_sat
+        pn, pm = self._product_n, self._product_m
+        dy[:, :m] = measurements
+        if observed is not None and observed.shape[1]:
+            dy[:, m:] = observed
+        np.subtract(dy, self._y0, dy)
         if self._static:
-            x = np.matmul(self._gain, dy[:, :, None])[:, :, 0]
+            matmul(self._gain, dy[:, :, None], pn[0])
+            estimate[...] = pn[0][:, :, 0]
         else:
-            innovation = dy - np.matmul(self._C, self._x[:, :, None])[:, :, 0]
-            x = self._x + np.matmul(self._gain, innovation[:, :, None])[:, :, 0]
-        dr = setpoints - self._y0[:, :m]
-        x_r = np.matmul(self._Nx, dr[:, :, None])[:, :, 0]
-        u_r = np.matmul(self._Nu, dr[:, :, None])[:, :, 0]
-        feedback = -np.matmul(self._Kx, (x - x_r)[:, :, None])[:, :, 0]
-        integral = -np.matmul(self._Kz, self._z[:, :, None])[:, :, 0] if self._integrating else np.zeros_like(u_r)
-        u = self._u0 + u_r + feedback + integral
-        saturated = (u > self._high) | (u < self._low)
-        u_sat = np.minimum(np.maximum(u, self._low), self._high)
+            innovation = self._innovation
+            matmul(self._C, self._x[:, :, None], self._product_p)
+            np.subtract(dy, self._product_p[:, :, 0], innovation)
+            matmul(self._gain, innovation[:, :, None], pn[0])
+            np.add(self._x, pn[0][:, :, 0], estimate)
+        np.subtract(setpoints, self._y0[:, :m], dr)
+        matmul(self._Nx, dr[:, :, None], pn[1])
+        matmul(self._Nu, dr[:, :, None], pm[0])
+        np.subtract(estimate, pn[1][:, :, 0], self._dx)
+        feedback, integral = self._feedback, self._integral
+        matmul(self._Kx, self._dx[:, :, None], pm[1])
+        np.negative(feedback, feedback)
+        if self._integrating:
+            matmul(self._Kz, self._z[:, :, None], pm[2])
+            np.negative(integral, integral)
+        np.add(self._u0, pm[0][:, :, 0], u)
+        np.add(u, feedback, u)
+        np.add(u, integral, u)
+        saturated = self._saturated
+        np.greater(u, self._high, saturated)
+        np.less(u, self._low, self._below)
+        np.logical_or(saturated, self._below, saturated)
+        np.maximum(u, self._low, out=u_sat)
+        np.minimum(u_sat, self._high, out=u_sat)
         if self._integrating:  # the integrals stop while their loop is saturated
-            self._z += np.where(saturated, 0.0, self._dt * (setpoints - measurements))
+            step = self._step_error
+            np.subtract(setpoints, measurements, step)
+            np.multiply(self._dt, step, step)
+            np.copyto(step, 0.0, where=saturated)
+            np.add(self._z, step, self._z)
         if not self._static:
-            self._x = np.matmul(self._A, x[:, :, None])[:, :, 0] + \
-                np.matmul(self._B, (u_sat - self._u0)[:, :, None])[:, :, 0]
+            np.subtract(u_sat, self._u0, self._du)
+            matmul(self._A, estimate[:, :, None], pn[2])
+            matmul(self._B, self._du[:, :, None], pn[3])
+            np.add(pn[2][:, :, 0], pn[3][:, :, 0], self._x)
         signals = self.signals
         signals[:, 0::2] = feedback
         signals[:, 1::2] = integral
