@@ -31,7 +31,8 @@ Two things this script does that plain ``mutmut run`` would not, so always run i
   the source it finds and keeps the machine code in ``__pycache__``, keyed by the file's
   time stamp, and the compilation itself costs 1-2 s per kernel.
 - mutmut 3 leaves every decorated function alone (a decorator may have side effects).
-  ecpid's two decorators, ``@kernel`` and ``@inline`` (``ecpid.compiled``), have none, and
+  ecpid's decorators, ``@kernel``, ``@kernel_with(twin)`` and ``@inline``
+  (``ecpid.compiled``), have none, and
   the car's tyre law and EC-PIDUNN's laws are written under them; the script lets mutmut
   mutate such functions: the trampoline keeps the decorator, each mutant is the plain
   function (patches of ``mutmut.mutation.file_mutation``, written for mutmut 3.10).
@@ -58,20 +59,26 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 EQUIVALENT = ROOT / "benchmarks" / "mutation_equivalent.txt"
-#: The decorators of ``ecpid.compiled``: they wrap or mark a function and do nothing else.
-OWN_DECORATORS = ("kernel", "inline")
+#: The decorators of ``ecpid.compiled``: they wrap or mark a function and do nothing else
+#: (``kernel_with(twin)`` is called with the kernel's interpreted twin).
+OWN_DECORATORS = ("kernel", "kernel_with", "inline")
 #: How mutmut's exit codes read here (its own names, with timeouts counted as killed).
 KILLED = ("killed", "timeout", "caught by type check", "segfault")
 
 
 def _patch_mutmut() -> None:
-    """Let mutmut mutate functions decorated with ``@kernel`` / ``@inline`` only."""
+    """Let mutmut mutate functions decorated with ``@kernel`` / ``@kernel_with(...)`` /
+    ``@inline`` only."""
     import libcst as cst
     from mutmut.mutation import file_mutation
 
+    def name(decorator: cst.BaseExpression) -> str | None:
+        if isinstance(decorator, cst.Call):
+            decorator = decorator.func
+        return decorator.value if isinstance(decorator, cst.Name) else None
+
     def own(function: cst.FunctionDef) -> bool:
-        return bool(function.decorators) and all(
-            isinstance(d.decorator, cst.Name) and d.decorator.value in OWN_DECORATORS for d in function.decorators)
+        return bool(function.decorators) and all(name(d.decorator) in OWN_DECORATORS for d in function.decorators)
 
     skip = file_mutation.MutationVisitor._skip_node_and_children
 

@@ -114,9 +114,20 @@ def _random_network(rng, lstm):
                 layers.append((scale * rng.normal(size=(n, units)), scale * rng.normal(size=units)))
             n = units
         weights.append(layers)
+    # Half the time the last layer's first output (an LSTM's first cell) has -0.0 weights
+    # and bias: over inputs >= 0 its pre-activation is exactly -0.0, which ReLU makes +0.0.
+    signed_zero = rng.random() < 0.5
+    if signed_zero:
+        column = 2 * sizes[-1] if lstm else 0
+        for layers in weights:
+            layers[-1][0][:, column] = -0.0
+            layers[-1][-1][column] = -0.0
     x = np.ones((lanes, 1, n_in + 1))
     x[:, 0, :n_in] = rng.normal(0.0, 3.0, (lanes, n_in)) * (rng.random((lanes, n_in)) < 0.9)
-    x[:, 0, :n_in][rng.random((lanes, n_in)) < 0.05] = -0.0
+    if signed_zero and len(sizes) == 1:  # the inputs are the last layer's
+        x[:, 0, :n_in] = np.abs(x[:, 0, :n_in])
+    else:
+        x[:, 0, :n_in][rng.random((lanes, n_in)) < 0.05] = -0.0
     if rng.random() < 0.2:
         x[0, 0, 0] = math.nan
     if lstm:
@@ -130,7 +141,8 @@ def _random_network(rng, lstm):
 def test_the_network_kernels_interpreted_twin_is_its_loops_bit_for_bit(lstm):
     """``stack_forward``'s whole-array twin (what runs before it compiles, and without
     numba) and its loops as Python give the same outputs, bit for bit, and so does the
-    compiled kernel where numba is installed: random stacks, lanes, activations, nan."""
+    compiled kernel where numba is installed: random stacks, lanes, activations, nan,
+    exact -0.0 pre-activations."""
     k = kernel_named("ecpid.controllers.networks", "stack_forward")
     forms = [k.py_func, k.interpreted] + ([k.compiled()] if compiling() else [])
     rng = np.random.default_rng(7)
@@ -143,7 +155,7 @@ def test_the_network_kernels_interpreted_twin_is_its_loops_bit_for_bit(lstm):
             outputs.append(out)
         for out in outputs[1:]:
             assert np.array_equal(out.view(np.int64), outputs[0].view(np.int64))
-        assert k.interpreted is not k.py_func
+    assert k.interpreted is not k.py_func
 
 
 @pytest.fixture

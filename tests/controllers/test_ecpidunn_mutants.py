@@ -539,6 +539,28 @@ def test_dense_output_activations_and_relu_signed_zero():
     assert np.all(np.isnan(net.forward()[1]))
 
 
+def test_relu_maps_an_exact_negative_zero_to_positive_zero():
+    """A pre-activation of exactly -0.0 (every product -0.0: positive inputs through -0.0
+    weights) leaves ReLU as +0.0, in the dense output layer, a dense hidden layer and an
+    LSTM cell, and linear keeps it -0.0: the sign is part of the numbers."""
+    off = np.full((3, 3), -0.0)
+    np.fill_diagonal(off, 1.0)
+    x = np.ones((1, 1, 4))
+    x[0, 0, :3] = [-0.0, 2.0, 0.5]
+    dense = [[(off, np.full(3, -0.0))]]
+    assert np.array_equal(bits(DenseStack(dense, activation="relu", inputs=x).forward()[0]), bits([0.0, 2.0, 0.5]))
+    assert np.array_equal(bits(DenseStack(dense, activation="linear", inputs=x).forward()[0]), bits([-0.0, 2.0, 0.5]))
+    # Hidden ReLU: +0.0 then times -1 is -0.0 (a -0.0 kept by the hidden layer would give +0.0).
+    hidden = [[(off, np.full(3, -0.0)), (-np.eye(3), np.full(3, -0.0))]]
+    assert bits(DenseStack(hidden, activation="linear", inputs=x).forward()[0, 0]) == bits(-0.0)
+    # LSTM: an input of 1 through -0.0 cell weights and bias; the gates are positive.
+    kernel_, bias = np.full((1, 12), 0.3), np.full(12, 0.1)
+    kernel_[:, 6:9], bias[6:9] = -0.0, -0.0
+    lstm = [[(kernel_, np.zeros((3, 12)), bias)]]
+    out = ZeroStateLSTMStack(lstm, inputs=np.ones((1, 1, 2))).forward()
+    assert np.array_equal(bits(out[0]), bits([0.0, 0.0, 0.0]))
+
+
 def test_lstm_output_relu_signed_zero_and_nan():
     """h = (1 + tanh a)(1 + tanh b) relu(c) with a, b, c the halved gate and quartered
     cell pre-activations: a negative cell gives +0.0, nan stays nan, the rest bit for bit."""
