@@ -563,7 +563,8 @@ def test_relu_maps_an_exact_negative_zero_to_positive_zero():
 
 def test_lstm_output_relu_signed_zero_and_nan():
     """h = (1 + tanh a)(1 + tanh b) relu(c) with a, b, c the halved gate and quartered
-    cell pre-activations: a negative cell gives +0.0, nan stays nan, the rest bit for bit."""
+    cell pre-activations: a negative cell gives +0.0 exactly, nan stays nan, the rest
+    within 1e-14 (the literal pre-activations are BLAS's sums, in another order)."""
     rng = np.random.default_rng(4)
     weights = [random_lstm(rng, (3,))]
     x = inputs_buffer(rng, 1)
