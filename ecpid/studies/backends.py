@@ -114,7 +114,10 @@ class ProcessPool(Backend):
         if not clean:  # interrupted: running workers would otherwise finish their runs
             for process in list((getattr(self._pool, "_processes", None) or {}).values()):
                 process.terminate()
-        self._pool.shutdown(wait=clean, cancel_futures=True)
+        # Wait even so (the workers are ended: milliseconds): a manager thread left running
+        # closes its wake-up pipe while the interpreter's exit hook writes to it, which
+        # CPython 3.11 does not lock, and a traceback follows the last line printed.
+        self._pool.shutdown(wait=True, cancel_futures=True)
 
 
 def import_ray():
