@@ -152,7 +152,13 @@ def stack_forward(inputs, weights, layers, lstm, code, a, z, t, out):
     over bias, c columns; ``layers[k] = (r, c, o)``); ``a`` and ``z`` are (lanes, widest
     layer + 1) buffers, ``t`` one of (lanes, largest r c) for the twin. Dense (``lstm``
     false): ReLU hidden layers, the output activation ``ACTIVATIONS[code]``. LSTM: the
-    columns are z_i/2, z_o/2, z_c, ``h = (1 + tanh(z_i/2)) (1 + tanh(z_o/2)) relu(z_c)``."""
+    columns are z_i/2, z_o/2, z_c, ``h = (1 + tanh(z_i/2)) (1 + tanh(z_o/2)) relu(z_c)``.
+
+    Two shortcuts give the same numbers as doing it all (the weights are finite): a row
+    whose input is exactly 0 adds products 0 w = +-0.0, which change a sum only in its
+    zero's sign, so it is skipped where the activation does not see that sign (ReLU,
+    sigmoid and LSTM layers: ReLU makes -0.0 +0.0, tanh(+-0) + 1 = 1); and an LSTM cell
+    with ``z_c <= 0`` and gates not nan has ``h = 0.0`` without its two tanh."""
     lanes, _, n = inputs.shape
     count = layers.shape[0]
     for j in range(lanes):
@@ -161,21 +167,28 @@ def stack_forward(inputs, weights, layers, lstm, code, a, z, t, out):
             aj[i] = inputs[j, 0, i]
         for layer in range(count):
             rows, cols, offset = layers[layer, 0], layers[layer, 1], layers[layer, 2]
+            last = layer == count - 1
+            signed = last and not lstm and (code == 1 or code == 2)  # linear, tanh: a zero's sign shows
             x = aj[0]
             for k in range(cols):
                 zj[k] = x * wj[offset + k]
             for i in range(1, rows):
                 x = aj[i]
+                if x == 0.0 and not signed:
+                    continue
                 base = offset + i * cols
                 for k in range(cols):
                     zj[k] = zj[k] + x * wj[base + k]
-            last = layer == count - 1
             if lstm:
                 width = cols // 3
                 for k in range(width):
                     c = zj[2 * width + k]
-                    c = 0.0 if c <= 0.0 else c
-                    h = (math.tanh(zj[k]) + 1.0) * (math.tanh(zj[width + k]) + 1.0) * c
+                    gate_i, gate_o = zj[k], zj[width + k]
+                    if c <= 0.0 and gate_i == gate_i and gate_o == gate_o:  # not nan
+                        h = 0.0
+                    else:
+                        c = 0.0 if c <= 0.0 else c
+                        h = (math.tanh(gate_i) + 1.0) * (math.tanh(gate_o) + 1.0) * c
                     if last:
                         out[j, k] = h
                     else:
@@ -221,6 +234,8 @@ class _Network:
         offsets = np.cumsum([0] + [r * c for r, c in shapes])
         self._weights = np.ascontiguousarray(np.hstack([np.stack([m.ravel() for m in matrices])
                                                          for matrices in layers]))
+        if not np.all(np.isfinite(self._weights)):
+            raise ValueError("weights must be finite")  # the kernel's shortcuts rely on it
         self._layers = np.array([(r, c, o) for (r, c), o in zip(shapes, offsets)], dtype=np.int64)
         width = max(max(r, c) for r, c in shapes) + 1
         self._a, self._z = np.zeros((self.lanes, width)), np.zeros((self.lanes, width))

@@ -13,6 +13,7 @@ import re
 import numpy as np
 import pytest
 
+from ecpid.compiled import compiling, kernel_named
 from ecpid.controllers import ECPIDUNN
 from ecpid.controllers import ecpidunn as mod
 from ecpid.controllers.base import maximum, minimum
@@ -559,6 +560,48 @@ def test_relu_maps_an_exact_negative_zero_to_positive_zero():
     lstm = [[(kernel_, np.zeros((3, 12)), bias)]]
     out = ZeroStateLSTMStack(lstm, inputs=np.ones((1, 1, 2))).forward()
     assert np.array_equal(bits(out[0]), bits([0.0, 0.0, 0.0]))
+
+
+def every_form(net) -> np.ndarray:
+    """``net``'s outputs from the network kernel's loops as Python, its whole-array twin and,
+    where numba is installed, the compiled kernel, asserted the same bit for bit."""
+    k = kernel_named("ecpid.controllers.networks", "stack_forward")
+    outputs = []
+    for form in [k.py_func, k.interpreted] + ([k.compiled()] if compiling() else []):
+        out = np.full((net.lanes, 3), 9.0)
+        with np.errstate(all="ignore"):  # inf * 0 on purpose
+            form(net.inputs, net._weights, net._layers, net._lstm, net._code, net._a, net._z, net._t, out)
+        outputs.append(out)
+    for out in outputs[1:]:
+        assert np.array_equal(bits(out), bits(outputs[0]))
+    return outputs[0]
+
+
+def test_a_zero_input_still_counts_where_the_output_shows_a_zeros_sign():
+    """The kernel skips rows whose input is 0 only where no activation sees a zero's sign:
+    a linear or tanh output of -0.0 (the first row) + 0 * 1 (+0.0) + -0.0 (the bias) is
+    +0.0, which skipping the zero row would leave -0.0; ReLU gives +0.0 either way."""
+    x = np.ones((1, 1, 3))
+    x[0, 0, :2] = [1.0, 0.0]
+    kernel_ = np.array([[-0.0, 1.0, 1.0], [1.0, 1.0, 1.0]])
+    dense = [[(kernel_, np.array([-0.0, 0.0, 0.0]))]]
+    for activation in ("linear", "tanh", "relu"):
+        out = every_form(DenseStack(dense, activation=activation, inputs=x))
+        assert bits(out[0, 0]) == bits(0.0), activation
+
+
+def test_an_lstm_cell_at_or_below_zero_is_zero_unless_a_gate_is_nan():
+    """A cell with z_c <= 0 gives h = 0.0 without its gates' tanh, and a gate's nan (its
+    bits: the same nan as evaluating it all) where a gate is nan: an infinite input
+    through a 0 input-gate weight (inf * 0) and a -1 cell weight."""
+    kernel_, bias = np.full((1, 12), 0.3), np.zeros(12)
+    kernel_[0, 0:3] = [0.0, 0.3, 0.3]  # input gate: cell 0's is inf * 0 = nan
+    kernel_[0, 6:9] = -1.0  # cells: -inf
+    kernel_[0, 9:12] = [0.3, 0.0, 0.3]  # output gate: cell 1's is nan
+    x = np.ones((1, 1, 2))
+    x[0, 0, 0] = math.inf
+    out = every_form(ZeroStateLSTMStack([[(kernel_, np.zeros((3, 12)), bias)]], inputs=x))
+    assert np.isnan(out[0, 0]) and np.isnan(out[0, 1]) and bits(out[0, 2]) == bits(0.0)
 
 
 def test_lstm_output_relu_signed_zero_and_nan():
