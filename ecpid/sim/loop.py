@@ -78,7 +78,10 @@ class _Lanes:
         self.loops = loops            # first loop (in loop order) of each lane
         self.observed = observed      # per lane, readers of its observed signals (multi-loop)
         shape = index.shape
-        self.setpoints, self.measurements = np.zeros(shape), np.zeros(shape)
+        # What the lanes pursue and see: one gather a step from the loop's (2, loops, runs)
+        # block of setpoints over seen signals (``pairs``: index, then index + loops * runs).
+        self.pairs = np.zeros((2, *shape))
+        self.setpoints, self.measurements = self.pairs[0], self.pairs[1]
         self.observations = None if observed is None else np.zeros((shape[0], len(observed[0])))
         self.each = isinstance(bank, Each)
         self.live = True  # a lane's run is live (a bank of stopped runs computes nothing)
@@ -156,9 +159,9 @@ class ClosedLoop:
         self._actuator_delay = np.ascontiguousarray(np.array([p.actuator_delay for p in plans], dtype=np.int64).T)
         self._angle_loop = np.array(self.angle, dtype=np.bool_)
 
-        # Per run, what the plant side of a step needs, bound once.
-        self._readers = [self._reader(b, self.setups[b].scenario.loops[name].measure)
-                         for name in self.loop_names for b in range(B)]
+        # Per run, what the plant side of a step needs, bound once. Each loop's signal (flat
+        # (loop, run) order): gathered from a physics batch's state, else read by a call.
+        self._bind_reads([self.setups[b].scenario.loops[name].measure for name in self.loop_names for b in range(B)])
         self._ctrl = []
         for b, setup in enumerate(self.setups):
             plant, s = setup.plant, setup.scenario
@@ -179,12 +182,16 @@ class ClosedLoop:
 
         # Step buffers, (loops, runs), and their flat views for the banks' gathers.
         self.measured = np.zeros((L, B))
-        self.seen = np.zeros((L, B))            # what a controller sees of each loop
-        self.setpoint = np.zeros((L, B))        # the setpoint a controller pursues
+        self._pursued = np.zeros((2, L, B))
+        self.setpoint = self._pursued[0]        # the setpoint a controller pursues
+        self.seen = self._pursued[1]            # what a controller sees of each loop
+        for entry in self.lanes:
+            entry.pair_index = np.stack([entry.index, entry.index + L * B])
         self.error = np.zeros((L, B))
         self.commands = np.zeros((L, B))
         self.applied = np.zeros((L, B))
-        self._flat = {name: getattr(self, name).reshape(-1) for name in ("seen", "setpoint", "commands", "applied")}
+        self._flat = {name: getattr(self, name).reshape(-1) for name in ("commands", "applied")}
+        self._flat["pursued"] = self._pursued.reshape(-1)
         self._y = self.measured.reshape(-1)
         self.k = 0
         self.active = list(range(B))
@@ -225,6 +232,30 @@ class ClosedLoop:
             self._batch_controls.append((physics.field("ctrl"), np.array(rows, dtype=np.int64),
                                          np.array(columns, dtype=np.int64), np.array(flat, dtype=np.int64),
                                          np.zeros(len(flat))))
+
+    def _bind_reads(self, signals: list[str]) -> None:
+        """Bind the reads of ``signals`` (one per flat (loop, run) index): per physics batch
+        and field, ``(flat field, positions, flat indices, buffer)`` for one gather and one
+        scatter a step; the rest as ``(flat indices, readers)``."""
+        B = self.B
+        gathered: dict[tuple[int, str], tuple[list[int], list[int]]] = {}
+        left, readers = [], []
+        for i, signal in enumerate(signals):
+            b = i % B
+            physics = self._physics_of.get(b)
+            if physics is None:
+                left.append(i)
+                readers.append(self.setups[b].plant.reader(signal))
+                continue
+            field, position = physics.address(b, signal)
+            positions, flat = gathered.setdefault((id(physics), field), ([], []))
+            positions.append(position)
+            flat.append(i)
+        batch_of = {id(physics): physics for physics in self.physics}
+        self._gathers = [(batch_of[key[0]].flat_field(key[1]), np.array(positions, dtype=np.int64),
+                          np.array(flat, dtype=np.int64), np.zeros(len(flat)))
+                         for key, (positions, flat) in gathered.items()]
+        self._read_left = (np.array(left, dtype=np.int64), readers)
 
     def _reader(self, b: int, signal: str) -> Callable[[], float]:
         """Run b's reader of ``signal``: from its physics batch's state, or its plant."""
@@ -347,7 +378,13 @@ class ClosedLoop:
             self._started = time.perf_counter()
         for set_target, target in self._targets:
             set_target(target.item(k, 0), target.item(k, 1))
-        self._y[:] = [read() for read in self._readers]
+        y = self._y
+        for source, positions, flat, values in self._gathers:
+            np.take(source, positions, out=values)
+            y[flat] = values
+        left, readers = self._read_left
+        if readers:
+            y[left] = [read() for read in readers]
         series = self.series
         _sense(k, self.measured, self._live, self.seen, self.setpoint, self.error, self._setpoint[k],
                self._sensor_add[k], self._sensor_delay, self._angle_loop,
@@ -385,8 +422,7 @@ class ClosedLoop:
 
     def _update_bank(self, entry: _Lanes, k: int, failures: dict) -> None:
         flat = self._flat
-        np.take(flat["setpoint"], entry.index, out=entry.setpoints)
-        np.take(flat["seen"], entry.index, out=entry.measurements)
+        np.take(flat["pursued"], entry.pair_index, out=entry.pairs)
         bank = entry.bank
         if entry.each:
             out = bank.update(entry.setpoints, entry.measurements, entry.observations,

@@ -77,6 +77,16 @@ class PhysicsBatch:
         self._fields = {name: batch.bind(name) for name in ("qpos", "qvel", "ctrl", "mocap_pos",
                                                             "xfrc_applied", "qfrc_applied")}
         self._qpos, self._qvel = self._fields["qpos"], self._fields["qvel"]
+        self._flat, self._row_stride = {}, {}
+        for name in ("qpos", "qvel"):
+            rows = self._fields[name]
+            stride, item = rows.strides[0], rows.itemsize
+            if rows.strides[1] != item or stride % item:
+                raise RuntimeError(f"a batch's {name} rows are not a whole number of entries apart")
+            self._row_stride[name] = stride // item
+            self._flat[name] = np.lib.stride_tricks.as_strided(
+                rows, shape=((rows.shape[0] - 1) * (stride // item) + rows.shape[1],), strides=(item,),
+                writeable=False)
         self._warnings = batch.warning
         self._rate_dofs = np.asarray(first._rate_dofs, dtype=np.int64)  # the same for all (layout)
         self._max_rate = float(first._max_rate)
@@ -91,6 +101,18 @@ class PhysicsBatch:
         """Zero-argument callable returning run ``b``'s ``signal`` from the batch's state."""
         field, index = self.plants[self._row[b]].state_address(signal)
         return functools.partial(self._fields[field].item, self._row[b], index)
+
+    def address(self, b: int, signal: str) -> tuple[str, int]:
+        """Where run ``b``'s ``signal`` lies in :meth:`flat_field` of its field: ``(field,
+        position)``."""
+        field, index = self.plants[self._row[b]].state_address(signal)
+        return field, self._row[b] * self._row_stride[field] + index
+
+    def flat_field(self, name: str) -> np.ndarray:
+        """The state field ``name`` of every simulation as one flat live view, run ``b``'s
+        entries at the positions :meth:`address` gives (the simulations' rows lie a fixed
+        stride apart in the batch's memory; the view spans what lies between them)."""
+        return self._flat[name]
 
     def field(self, name: str) -> np.ndarray:
         """The state field ``name`` of every simulation, ``(simulations, ...)``: a live view."""

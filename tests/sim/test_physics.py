@@ -13,7 +13,7 @@ import ecpid
 from ecpid.experiment import runner
 from ecpid.plants.registry import make_plant
 from ecpid.sim import loop as sim_loop
-from ecpid.sim.physics import batchable, layout
+from ecpid.sim.physics import PhysicsBatch, batchable, layout
 from ecpid.sim.plan import Plan
 
 
@@ -144,3 +144,25 @@ def test_which_runs_share_a_physics_batch(short_scenario, tmp_path):
     setups[1].frames = runner._new_frames(s, setups[1].plant, 50.0)
     with_frames = sim_loop.ClosedLoop(setups)
     assert with_frames.physics == []  # one run left: not worth a batch
+
+
+def test_a_batchs_flat_fields_hold_each_runs_state_where_address_says():
+    """``flat_field`` is a live view of every simulation's ``qpos``/``qvel``: after steps
+    from different states, run b's signal read there at ``address(b, signal)`` is the
+    batch's ``field(...)[row, index]`` and its plant's own value once synced."""
+    plants = [make_plant("pan_tilt") for _ in range(3)]
+    for j, plant in enumerate(plants):
+        plant.reset(pan=0.1 * j, tilt=-0.05 * j)
+    batch = PhysicsBatch([4, 7, 9], plants, nsub=5)
+    for j, b in enumerate(batch.runs):
+        batch.row(b, "ctrl")[:] = [0.2 * (j + 1), -0.1 * j]
+    for _ in range(3):
+        batch.step()
+    batch.sync()
+    for b, plant in zip(batch.runs, plants):
+        for signal in ("pan", "tilt", "pan_rate", "tilt_rate"):
+            field, position = batch.address(b, signal)
+            _, index = plant.state_address(signal)
+            value = batch.flat_field(field)[position]
+            assert value == batch.field(field)[batch.row_of(b), index] == plant.reader(signal)()
+            assert value != 0.0
