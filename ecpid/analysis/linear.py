@@ -1,6 +1,6 @@
 """Discrete linear loops: controllers as state space, closed loops, poles and margins.
 
-Pure maths on matrices (numpy; python-control for the margins); the plant's matrices
+Pure maths on matrices (numpy; scipy's splines and root finder for the margins); the plant's matrices
 come from ``analysis.linearize``. Sign convention: a controller maps the error
 ``e = r - y`` to ``u``; about an operating point with the setpoint held, ``e = -dy``.
 
@@ -15,6 +15,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.interpolate import splev, splprep
+from scipy.optimize import brentq
 
 #: Two eigenvalues closer than this (in z) are the same pole: a plant mode that a
 #: loop does not move stays in the closed loop to rounding and finite-difference noise
@@ -165,20 +167,63 @@ def dominant(poles, dt: float) -> tuple[float | None, float | None]:
 
 def margins(A: np.ndarray, B: np.ndarray, C: np.ndarray, dt: float) -> dict[str, float | None]:
     """Gain margin (dB) and phase margin (deg) of the loop transfer ``C (zI - A)^-1 B``
-    with their frequencies (rad/s), from python-control's ``stability_margins`` on its
-    frequency response up to Nyquist; None where the margin is infinite (no crossing)."""
-    import control  # heavy (about 1.5 s): imported only when margins are computed
-
+    with their frequencies (rad/s), from its frequency response up to Nyquist by
+    python-control's method for frequency data (:func:`_frd_margins`); None where the
+    margin is infinite (no crossing)."""
     nyquist = math.pi / dt
     decades = -math.log10(MARGIN_LOWEST)
     omega = nyquist * np.logspace(-decades, 0.0, int(decades * MARGIN_POINTS_PER_DECADE) + 1)
     omega[-1] = nyquist * (1.0 - 1e-9)
-    response = control.frd(frequency_response(A, B, C, omega, dt), omega, dt)
-    gm, pm, _, wpc, wgc, _ = control.stability_margins(response)
+    gm, pm, wpc, wgc = _frd_margins(frequency_response(A, B, C, omega, dt), omega)
     return {"gain_margin_db": _finite(20.0 * math.log10(gm)) if gm and math.isfinite(gm) and gm > 0 else None,
             "phase_margin_deg": _finite(pm),
             "phase_crossover_rad_s": _finite(wpc),
             "gain_crossover_rad_s": _finite(wgc)}
+
+
+def _frd_margins(response: np.ndarray, omega: np.ndarray) -> tuple[float, float, float, float]:
+    """Gain margin (ratio), phase margin (deg), phase and gain crossover frequencies of the
+    SISO ``response`` at increasing ``omega``, as python-control 0.10's
+    ``stability_margins`` computes them for an ``frd``: a cubic spline through the
+    response (scipy's ``splprep``, its weights), each sign change of the phase about
+    -180 deg (where the real part is <= 0) and of the gain about 1 on the grid refined by
+    ``brentq``, the crossing nearest 0 dB and the phase margin smallest in size (inf and
+    nan without one). Written out so the spline is evaluated at every frequency at once
+    (python-control evaluates one frequency at a time: about 0.1 s a call, which was a
+    quarter of ``ecpid reproduce``); the tests hold it to python-control bit for bit."""
+    tck, _ = splprep(u=omega, x=[response.real, response.imag], w=1.0 / (np.abs(response) + 0.001),
+                     s=0.0, k=3 if omega.size > 3 else omega.size - 1)
+
+    def at(w):
+        if np.ndim(w) and not np.size(w):  # no crossing (splev refuses no points)
+            return np.zeros(0, dtype=complex)
+        re, im = splev(w, tck, der=0)
+        return re + 1.0j * im
+
+    def gain(w):  # |L| - 1
+        return np.abs(at(w)) - 1
+
+    def phase(w):  # the angle from -180 deg
+        return np.angle(-at(w))
+
+    crossings = np.where(np.diff(np.sign(phase(omega))))[0]
+    crossings = crossings[np.real(at(omega[crossings])) <= 0]
+    w_180 = np.array([brentq(phase, omega[i], omega[i + 1]) for i in crossings])
+    with np.errstate(all="ignore"):  # |L| = 0 gives an infinite margin
+        gms = 1.0 / np.abs(at(w_180))
+    crossings = np.where(np.diff(np.sign(gain(omega))))[0]
+    wc = np.array([brentq(gain, omega[i], omega[i + 1]) for i in crossings])
+    pms = np.remainder(np.angle(at(wc), deg=True), 360.0) - 180.0
+    gm, wpc = math.inf, math.nan
+    if gms.shape[0] and not np.isinf(gms).all():
+        with np.errstate(all="ignore"):
+            nearest = np.where(np.abs(np.log(gms)) == np.min(np.abs(np.log(gms))))
+        gm, wpc = gms[nearest][0], w_180[nearest][0]
+    pm, wgc = math.inf, math.nan
+    if pms.shape[0]:
+        smallest = np.where(np.abs(pms) == np.amin(np.abs(pms)))[0]
+        pm, wgc = pms[smallest][0], wc[smallest][0]
+    return gm, pm, wpc, wgc
 
 
 def frequency_response(A: np.ndarray, B: np.ndarray, C: np.ndarray, omega: np.ndarray, dt: float) -> np.ndarray:

@@ -86,6 +86,36 @@ def test_margins_agree_with_python_control_on_a_pid_loop():
     assert ours["gain_crossover_rad_s"] == pytest.approx(wgc, rel=1e-2)
 
 
+def _same(a, b) -> bool:
+    return (math.isnan(a) and math.isnan(b)) or a == b
+
+
+def test_margins_are_python_controls_frd_margins_bit_for_bit():
+    """``_frd_margins`` (the spline evaluated at all frequencies at once) gives what
+    python-control's ``stability_margins`` gives for the same ``frd``, bit for bit: the
+    head's PID loop and random loops with none, one or several crossings of each kind."""
+    dt = 0.01
+    A, B, C = _pan_axis(0.3, 0.3, dt, "zoh")
+    systems = [linear.closed_loop(A, B, C, [linear.pid_system(2.9, 1.5, 3.5, dt)], broken=0)]
+    rng = np.random.default_rng(11)
+    for _ in range(40):
+        n = int(rng.integers(1, 7))
+        A = rng.normal(size=(n, n))
+        A *= rng.uniform(0.3, 1.1) / max(abs(np.linalg.eigvals(A)))
+        systems.append((A, rng.normal(size=(n, 1)), 10.0 ** rng.uniform(-1, 1.5) * rng.normal(size=(1, n))))
+    nyquist = math.pi / dt
+    omega = nyquist * np.logspace(-5, 0, 2001)
+    omega[-1] = nyquist * (1 - 1e-9)
+    kinds = set()
+    for A, B, C in systems:
+        response = linear.frequency_response(A, B, C, omega, dt)
+        ours = linear._frd_margins(response, omega)
+        gm, pm, _, wpc, wgc, _ = control.stability_margins(control.frd(response, omega, dt))
+        assert all(_same(float(a), float(b)) for a, b in zip(ours, (gm, pm, wpc, wgc))), (ours, (gm, pm, wpc, wgc))
+        kinds.add((math.isfinite(ours[0]), math.isfinite(ours[1])))
+    assert kinds == {(True, True), (True, False), (False, True), (False, False)}  # every case met
+
+
 def test_moved_poles_leave_a_decoupled_axis_out():
     dt = 0.01
     A1, B1, C1 = _pan_axis(0.3, 0.3, dt, "semi_implicit")

@@ -75,7 +75,7 @@ def simulate_oracle(model: str, steer: Callable[[float], float], speed: float, d
     from vehiclemodels.vehicle_dynamics_ks import vehicle_dynamics_ks
     from vehiclemodels.vehicle_dynamics_mb import vehicle_dynamics_mb
     from vehiclemodels.vehicle_dynamics_st import vehicle_dynamics_st
-    from scipy.integrate import solve_ivp  # scipy comes with the test extra's python-control
+    from scipy.integrate import solve_ivp
 
     p = vehicle_parameters()
     omega = servo_frequency()
