@@ -13,7 +13,8 @@ import numpy as np
 
 from ecpid.angles import wrap_to_pi
 from ecpid.plants.base import Parameter, Plant
-from ecpid.plants.tyres import COMMONROAD_TYRE, SENSOR_BLOCK, coefficients, tyre_step
+from ecpid.plants import tyres as tyre_law  # its kernel looked up each step: numba's dispatcher once compiled
+from ecpid.plants.tyres import COMMONROAD_TYRE, SENSOR_BLOCK, coefficients
 
 XML = "ackermann_car.xml"
 
@@ -424,7 +425,7 @@ class CarPlant(Plant):
             mujoco.mj_step(self.model, self.data, nstep=nstep)
             return
         m, d = self.model, self.data
-        step1, step2, tyres = mujoco.mj_step1, mujoco.mj_step2, tyre_step
+        step1, step2, tyres = mujoco.mj_step1, mujoco.mj_step2, tyre_law.tyre_step
         inputs, tyre_set, settings = self._tyre_inputs, self._tyre_set, self._tyre_settings
         ctrl, damping, previous = self._tyre_ctrl, self._spin_damping, self._previous_along
         for _ in range(nstep):
