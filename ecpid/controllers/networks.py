@@ -184,10 +184,9 @@ def stack_forward(inputs, weights, layers, lstm, code, a, z, t, out):
                 for k in range(width):
                     c = zj[2 * width + k]
                     gate_i, gate_o = zj[k], zj[width + k]
-                    if c <= 0.0 and gate_i == gate_i and gate_o == gate_o:  # not nan
+                    if c <= 0.0 and gate_i == gate_i and gate_o == gate_o:  # relu(z_c) = 0, gates not nan
                         h = 0.0
-                    else:
-                        c = 0.0 if c <= 0.0 else c
+                    else:  # z_c > 0 or nan, or a gate nan: then h is that nan (times any c)
                         h = (math.tanh(gate_i) + 1.0) * (math.tanh(gate_o) + 1.0) * c
                     if last:
                         out[j, k] = h

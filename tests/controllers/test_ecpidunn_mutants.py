@@ -590,6 +590,14 @@ def test_a_zero_input_still_counts_where_the_output_shows_a_zeros_sign():
         assert bits(out[0, 0]) == bits(0.0), activation
 
 
+def test_a_network_refuses_weights_that_are_not_finite():
+    """The kernel's shortcuts rely on finite weights (0 * w = +-0): a stack refuses others."""
+    x = np.ones((1, 1, 2))
+    for bad in (INF, NAN):
+        with pytest.raises(ValueError, match=r"^weights must be finite$"):
+            DenseStack([[(np.array([[bad, 1.0, 1.0]]), np.zeros(3))]], activation="relu", inputs=x)
+
+
 def test_an_lstm_cell_at_or_below_zero_is_zero_unless_a_gate_is_nan():
     """A cell with z_c <= 0 gives h = 0.0 without its gates' tanh, and a gate's nan (its
     bits: the same nan as evaluating it all) where a gate is nan: an infinite input
