@@ -166,3 +166,36 @@ def test_a_batchs_flat_fields_hold_each_runs_state_where_address_says():
             value = batch.flat_field(field)[position]
             assert value == batch.field(field)[batch.row_of(b), index] == plant.reader(signal)()
             assert value != 0.0
+
+
+def test_a_batch_whose_runs_all_stop_leaves_the_other_runs_as_they_are_alone(monkeypatch):
+    """Both runs of a batch fail their plant checks at the first step; a run in the wind
+    (a model field: its own plant) goes on to the end with the numbers it has alone, and
+    the batch, with no live run left, writes no controls."""
+    bad = [ecpid.load_scenario("pan_tilt_step", ["duration=0.3", f"initial.{initial}"])
+           for initial in ("pan_rate=150.0", "tilt_rate=-140.0")]
+    twin = ecpid.load_scenario("pan_tilt_step", ["duration=0.3", (
+        "disturbances=[{type='wind', direction=[1.0, 0.0, 0.0], signal={type='constant', value=3.0}}]")])
+    pairs = [(bad[0], "pid"), (bad[1], "pid"), (twin, "pid")]
+    results, loop = _run(monkeypatch, pairs, True)
+    assert [p.runs for p in loop.physics] == [[0, 1]] and loop.physics[0].live == []
+    runs = [next(iter(r.runs.values())) for r in results]
+    assert [r.diverged for r in runs] == [True, True, False] and runs[2].steps_done == twin.n_control_steps
+    (alone,) = runner.run_batch([(twin, "pid")])
+    assert _bits(runs[2]) == _bits(next(iter(alone.runs.values())))
+
+
+def test_a_run_whose_multi_loop_controller_observes_a_sensor_steps_its_own_plant(monkeypatch):
+    """Every signal a batched run reads must be a state coordinate, its multi-loop
+    controllers' observed ones too: two seeds of the arm whose LQR sees a sensor step
+    their own plants, with the numbers they have alone."""
+    lqr = ("controllers.lqr={kind='lqr', drives=['shoulder', 'elbow'], observe=['sensor:elbow_angle'], "
+           "q=[1.0, 1.0, 1.0], r=[0.01, 0.01]}")
+    pairs = [(ecpid.load_scenario("examples/two_link_arm/arm_step.toml",
+                                  [f"seed={seed}", "duration=0.3", "loops.elbow.measure='joint:elbow'", lqr]), "lqr")
+             for seed in (0, 1)]
+    together, loop = _run(monkeypatch, pairs, True)
+    assert loop.physics == []
+    alone, _ = _run(monkeypatch, pairs, False)
+    for a, b in zip(together, alone):
+        assert _bits(next(iter(a.runs.values()))) == _bits(next(iter(b.runs.values())))
