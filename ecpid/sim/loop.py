@@ -71,7 +71,7 @@ def loop_limits(plant, loop) -> tuple[float, float]:
 class _Lanes:
     """A bank in the loop: where its lanes read and write in the ``(loops, runs)`` arrays."""
 
-    def __init__(self, bank, index: np.ndarray, runs: np.ndarray, loops: list, observed=None):
+    def __init__(self, bank, index: np.ndarray, runs: np.ndarray, loops: list, observed=None, *, cells: int):
         self.bank = bank
         self.index = index            # flat indices into (loops, runs): (lanes,) or (lanes, m)
         self.runs = runs              # run of each lane
@@ -79,7 +79,8 @@ class _Lanes:
         self.observed = observed      # per lane, readers of its observed signals (multi-loop)
         shape = index.shape
         # What the lanes pursue and see: one gather a step from the loop's (2, loops, runs)
-        # block of setpoints over seen signals (``pairs``: index, then index + loops * runs).
+        # block of setpoints over seen signals (``cells`` = loops * runs apart).
+        self.pair_index = np.stack([index, index + cells])
         self.pairs = np.zeros((2, *shape))
         self.setpoints, self.measurements = self.pairs[0], self.pairs[1]
         self.observations = None if observed is None else np.zeros((shape[0], len(observed[0])))
@@ -185,8 +186,6 @@ class ClosedLoop:
         self._pursued = np.zeros((2, L, B))
         self.setpoint = self._pursued[0]        # the setpoint a controller pursues
         self.seen = self._pursued[1]            # what a controller sees of each loop
-        for entry in self.lanes:
-            entry.pair_index = np.stack([entry.index, entry.index + L * B])
         self.error = np.zeros((L, B))
         self.commands = np.zeros((L, B))
         self.applied = np.zeros((L, B))
@@ -245,7 +244,7 @@ class ClosedLoop:
             physics = self._physics_of.get(b)
             if physics is None:
                 left.append(i)
-                readers.append(self.setups[b].plant.reader(signal))
+                readers.append(self._reader(b, signal))
                 continue
             field, position = physics.address(b, signal)
             positions, flat = gathered.setdefault((id(physics), field), ([], []))
@@ -296,7 +295,8 @@ class ClosedLoop:
             bank = cls.bank(controllers) if hasattr(cls, "bank") else Each(controllers, multi=kind == "multi")
             index = np.array([m[1] for m in members], dtype=np.int64)
             observed = [m[4] for m in members] if kind == "multi" else None
-            lanes.append(_Lanes(bank, index, np.array([m[2] for m in members]), [m[3] for m in members], observed))
+            lanes.append(_Lanes(bank, index, np.array([m[2] for m in members]), [m[3] for m in members], observed,
+                                cells=L * B))
         self._lane_of: dict[int, tuple[_Lanes, int]] = {}  # flat (loop, run) -> its bank and lane
         for entry in lanes:
             entry.internals = np.full((self.n, entry.bank.n, len(entry.bank.signal_names)), np.nan)

@@ -99,8 +99,8 @@ class PhysicsBatch:
 
     def reader(self, b: int, signal: str) -> Callable[[], float]:
         """Zero-argument callable returning run ``b``'s ``signal`` from the batch's state."""
-        field, index = self.plants[self._row[b]].state_address(signal)
-        return functools.partial(self._fields[field].item, self._row[b], index)
+        field, position = self.address(b, signal)
+        return functools.partial(self._flat[field].item, position)
 
     def address(self, b: int, signal: str) -> tuple[str, int]:
         """Where run ``b``'s ``signal`` lies in :meth:`flat_field` of its field: ``(field,
