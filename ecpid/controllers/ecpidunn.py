@@ -221,6 +221,21 @@ def _gains(j: int, rho: np.ndarray, factor: float, P: np.ndarray, signals: np.nd
 
 
 @kernel
+def network_inputs(setpoints: np.ndarray, measurements: np.ndarray, S: np.ndarray, paper: bool, e: np.ndarray,
+                   x: np.ndarray) -> None:
+    """Each lane's error ``e = setpoint - measurement`` and its network's inputs ``x``:
+    ``e`` first; in paper mode then ``u_prev`` and ``d_eps = e - u_prev``."""
+    for j in range(e.shape[0]):
+        ej = setpoints[j] - measurements[j]
+        e[j] = ej
+        x[j, 0] = ej
+        if paper:
+            u_prev = S[j, _U_PREV]
+            x[j, 1] = u_prev
+            x[j, 2] = ej - u_prev
+
+
+@kernel
 def reference_law(e: np.ndarray, rho: np.ndarray, P: np.ndarray, u: np.ndarray, signals: np.ndarray) -> None:
     """The authors' law per lane: ``K = K0 + rho e``, ``u = Kp e + Ki e dt/tau + Kd tau/dt
     e``, saturated to the lane's limits."""
@@ -339,6 +354,7 @@ class ECPIDUNNBank(Bank):
                 self._net = DenseStack(weights, activation=first.output_activation, inputs=self._x)
             else:
                 self._net = ZeroStateLSTMStack(weights, inputs=self._x)
+        self._inputs = self._x[:, 0, :]  # (lanes, inputs): the one time step the networks see
         self._S = np.zeros((n, 4))  # u_prev, e_prev, integral, diverged (paper mode)
         self._e = np.zeros(n)
         self._u = np.zeros(n)
@@ -352,17 +368,11 @@ class ECPIDUNNBank(Bank):
         self.signals[:] = 0.0
 
     def update(self, setpoints, measurements, observed=None):
-        e = self._e
-        np.subtract(setpoints, measurements, e)
-        x = self._x[:, 0, :]
+        e, x = self._e, self._inputs
         with np.errstate(over="ignore", invalid="ignore"):  # huge inputs: nan is the outcome
+            network_inputs(setpoints, measurements, self._S, not self._reference, e, x)
             if self._reference:
-                x[:, 0] = e
                 reference_law(e, self._net.forward(), self._P, self._u, self.signals)
             else:
-                u_prev = self._S[:, _U_PREV]
-                x[:, 0] = e
-                x[:, 1] = u_prev
-                np.subtract(e, u_prev, x[:, 2])  # d_eps
                 paper_law(e, x, self._net.forward(), self._P, self._S, self._u, self.signals)
         return self._u

@@ -25,7 +25,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from ecpid.checks import check_finite, check_positive
-from ecpid.controllers.base import Bank, MultiLoopController
+from ecpid.compiled import kernel
+from ecpid.controllers.base import Bank, MultiLoopController, maximum, minimum
 
 #: Default variance of each output's measurement noise in the Kalman filter (the
 #: outputs' units squared), relative to a unit process noise on every state: a filter
@@ -225,7 +226,8 @@ def _dlqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndar
 
 class LQRBank(Bank):
     """LQRs advanced together, each lane with its own design and state (``LQR.update``
-    is a bank of one): stacked matrix products per step, into buffers made once."""
+    is a bank of one): numpy's stacked matrix products per step, into buffers made once,
+    and between them one compiled kernel each."""
 
     def __init__(self, controllers):
         first = controllers[0]
@@ -252,21 +254,24 @@ class LQRBank(Bank):
         self._high = np.array([c.actuator_limits[:, 1] for c in controllers])
         self._integrating = first.integral.size > 0
         n = self._A.shape[1]
-        self._x = np.zeros((self.n, n))   # the state estimate before this step's outputs
-        self._z = np.zeros((self.n, m))   # the integrals of the errors
         p = self._C.shape[1]
-        # Each step's intermediate values, C-contiguous (lanes, k) arrays as the expressions
-        # they replace made (so the same products, bit for bit), the products' outputs (lanes, k, 1).
-        self._dy, self._innovation = np.zeros((self.n, p)), np.zeros((self.n, p))
-        self._estimate, self._dx = np.zeros((self.n, n)), np.zeros((self.n, n))
-        self._dr, self._du = np.zeros((self.n, m)), np.zeros((self.n, m))
-        self._u, self._u_sat = np.zeros((self.n, m)), np.zeros((self.n, m))
-        self._step_error = np.zeros((self.n, m))
-        self._saturated, self._below = np.zeros((self.n, m), dtype=bool), np.zeros((self.n, m), dtype=bool)
-        self._product_p = np.zeros((self.n, p, 1))
-        self._product_n = [np.zeros((self.n, n, 1)) for _ in range(4)]
-        self._product_m = [np.zeros((self.n, m, 1)) for _ in range(3)]
-        self._feedback, self._integral = self._product_m[1][:, :, 0], self._product_m[2][:, :, 0]
+        lanes = self.n
+        self._x = np.zeros((lanes, n))   # the state estimate before this step's outputs
+        self._z = np.zeros((lanes, m))   # the integrals of the errors
+        # Each step's values: C-contiguous (lanes, k) arrays, and their (lanes, k, 1) column
+        # views, the operands numpy's products took when each expression made its own (so
+        # the same products, bit for bit); the products' outputs (lanes, k, 1).
+        self._dy, self._innovation = np.zeros((lanes, p)), np.zeros((lanes, p))
+        self._estimate, self._dx = np.zeros((lanes, n)), np.zeros((lanes, n))
+        self._dr, self._du = np.zeros((lanes, m)), np.zeros((lanes, m))
+        self._u, self._u_sat = np.zeros((lanes, m)), np.zeros((lanes, m))
+        self._observed = p - m
+        self._no_observed = np.zeros((lanes, p - m))  # an LQR that observes nothing besides its loops
+        self._columns = tuple(a[:, :, None] for a in (self._x, self._z, self._dy, self._innovation,
+                                                       self._estimate, self._dx, self._dr, self._du))
+        self._product_p = np.zeros((lanes, p, 1))
+        self._product_n = [np.zeros((lanes, n, 1)) for _ in range(4)]
+        self._product_m = [np.zeros((lanes, m, 1)) for _ in range(3)]
         self.reset()
 
     def reset(self) -> None:
@@ -275,53 +280,112 @@ class LQRBank(Bank):
         self.signals[:] = 0.0
 
     def update(self, setpoints, measurements, observed=None):
-        m, matmul = self.m, np.matmul
-        dy, estimate, dr, u, u_sat = self._dy, self._estimate, self._dr, self._u, self._u_sat
+        # The products are numpy's (its BLAS sums in its own order: a kernel's loop would
+        # move last bits); what lies between them is one kernel each.
+        matmul = np.matmul
+        x, z, dy, innovation, estimate, dx, dr, du = self._columns
         pn, pm = self._product_n, self._product_m
-        dy[:, :m] = measurements
-        if observed is not None and observed.shape[1]:
-            dy[:, m:] = observed
-        np.subtract(dy, self._y0, dy)
+        if observed is None:
+            observed = self._no_observed
+        elif observed.shape[1] != self._observed:  # the kernel indexes without bounds checks
+            raise ValueError(f"observed has {observed.shape[1]} signals, the LQRs observe {self._observed}")
+        _deviations(setpoints, measurements, observed, self._y0, self._dy, self._dr)
+        matmul(self._Nx, dr, pn[1])
+        matmul(self._Nu, dr, pm[0])
         if self._static:
-            matmul(self._gain, dy[:, :, None], pn[0])
-            estimate[...] = pn[0][:, :, 0]
+            matmul(self._gain, dy, pn[0])
         else:
-            innovation = self._innovation
-            matmul(self._C, self._x[:, :, None], self._product_p)
-            np.subtract(dy, self._product_p[:, :, 0], innovation)
-            matmul(self._gain, innovation[:, :, None], pn[0])
-            np.add(self._x, pn[0][:, :, 0], estimate)
-        np.subtract(setpoints, self._y0[:, :m], dr)
-        matmul(self._Nx, dr[:, :, None], pn[1])
-        matmul(self._Nu, dr[:, :, None], pm[0])
-        np.subtract(estimate, pn[1][:, :, 0], self._dx)
-        feedback, integral = self._feedback, self._integral
-        matmul(self._Kx, self._dx[:, :, None], pm[1])
-        np.negative(feedback, feedback)
+            matmul(self._C, x, self._product_p)
+            _innovation(self._dy, self._product_p, self._innovation)
+            matmul(self._gain, innovation, pn[0])
+        _estimate(self._static, self._x, pn[0], pn[1], self._estimate, self._dx)
+        # Negated by numpy, not in the kernel: compiled, ``c + (-p)`` may become ``c - p``,
+        # which keeps a nan's sign where numpy's negation flips it.
+        matmul(self._Kx, dx, pm[1])
+        np.negative(pm[1], pm[1])
         if self._integrating:
-            matmul(self._Kz, self._z[:, :, None], pm[2])
-            np.negative(integral, integral)
-        np.add(self._u0, pm[0][:, :, 0], u)
-        np.add(u, feedback, u)
-        np.add(u, integral, u)
-        saturated = self._saturated
-        np.greater(u, self._high, saturated)
-        np.less(u, self._low, self._below)
-        np.logical_or(saturated, self._below, saturated)
-        np.maximum(u, self._low, out=u_sat)
-        np.minimum(u_sat, self._high, out=u_sat)
-        if self._integrating:  # the integrals stop while their loop is saturated
-            step = self._step_error
-            np.subtract(setpoints, measurements, step)
-            np.multiply(self._dt, step, step)
-            np.copyto(step, 0.0, where=saturated)
-            np.add(self._z, step, self._z)
+            matmul(self._Kz, z, pm[2])
+            np.negative(pm[2], pm[2])
+        _command(self._integrating, self._static, setpoints, measurements, self._u0, pm[0], pm[1], pm[2],
+                 self._low, self._high, self._dt, self._z, self._u, self._u_sat, self._du, self.signals)
         if not self._static:
-            np.subtract(u_sat, self._u0, self._du)
-            matmul(self._A, estimate[:, :, None], pn[2])
-            matmul(self._B, self._du[:, :, None], pn[3])
-            np.add(pn[2][:, :, 0], pn[3][:, :, 0], self._x)
-        signals = self.signals
-        signals[:, 0::2] = feedback
-        signals[:, 1::2] = integral
-        return u_sat
+            matmul(self._A, estimate, pn[2])
+            matmul(self._B, du, pn[3])
+            _advance(pn[2], pn[3], self._x)
+        return self._u_sat
+
+
+# -- the step between the products, lane by lane ----------------------------------------
+# Compiled kernels (``ecpid.compiled``): the element-by-element operations of numpy's
+# array form, in the same order, so the same numbers bit for bit (tests/controllers/test_lqr.py).
+
+
+@kernel
+def _deviations(setpoints, measurements, observed, y0, dy, dr):
+    """The outputs' deviations ``dy`` from ``y0`` (the driven loops' measurements, then the
+    ``observed`` signals) and the setpoints' ``dr``."""
+    lanes, m = setpoints.shape
+    for j in range(lanes):
+        for i in range(m):
+            dy[j, i] = measurements[j, i] - y0[j, i]
+            dr[j, i] = setpoints[j, i] - y0[j, i]
+        for i in range(observed.shape[1]):
+            dy[j, m + i] = observed[j, i] - y0[j, m + i]
+
+
+@kernel
+def _innovation(dy, predicted, innovation):
+    """The Kalman filter's innovation ``dy - C x`` (``predicted``: ``(lanes, p, 1)``)."""
+    for j in range(dy.shape[0]):
+        for i in range(dy.shape[1]):
+            innovation[j, i] = dy[j, i] - predicted[j, i, 0]
+
+
+@kernel
+def _estimate(static, x, correction, target, estimate, dx):
+    """The state estimate (``correction`` itself where ``static``, else ``x`` plus it)
+    and its deviation ``dx`` from the setpoint's steady state ``target``."""
+    for j in range(estimate.shape[0]):
+        for i in range(estimate.shape[1]):
+            value = correction[j, i, 0] if static else x[j, i] + correction[j, i, 0]
+            estimate[j, i] = value
+            dx[j, i] = value - target[j, i, 0]
+
+
+@kernel
+def _command(integrating, static, setpoints, measurements, u0, steady, feedback, integral, low, high, dt, z, u,
+             u_sat, du, signals):
+    """The command ``u = u0 + u_r - K_x dx - K_z z`` (``steady`` is u_r; ``feedback`` and
+    ``integral`` hold ``-K_x dx`` and ``-K_z z``, 0.0 where nothing integrates), saturated to
+    ``[low, high]``; the integrals advanced where the loop is not saturated; ``du = u_sat
+    - u0`` for the filter (unless ``static``); the signals: per loop its feedback and
+    integral terms."""
+    for j in range(u.shape[0]):
+        for i in range(u.shape[1]):
+            f = feedback[j, i, 0]
+            g = integral[j, i, 0]
+            command = u0[j, i] + steady[j, i, 0]
+            command = command + f
+            command = command + g
+            u[j, i] = command
+            saturated = command > high[j, i] or command < low[j, i]
+            limited = minimum(maximum(command, low[j, i]), high[j, i])
+            u_sat[j, i] = limited
+            if integrating:  # the integrals stop while their loop is saturated
+                step = setpoints[j, i] - measurements[j, i]
+                step = dt[j, 0] * step
+                if saturated:
+                    step = 0.0
+                z[j, i] = z[j, i] + step
+            if not static:
+                du[j, i] = limited - u0[j, i]
+            signals[j, 2 * i] = f
+            signals[j, 2 * i + 1] = g
+
+
+@kernel
+def _advance(free, forced, x):
+    """The next state estimate ``x = A estimate + B du`` from the two products."""
+    for j in range(x.shape[0]):
+        for i in range(x.shape[1]):
+            x[j, i] = free[j, i, 0] + forced[j, i, 0]

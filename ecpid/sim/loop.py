@@ -380,7 +380,7 @@ class ClosedLoop:
             set_target(target.item(k, 0), target.item(k, 1))
         y = self._y
         for source, positions, flat, values in self._gathers:
-            np.take(source, positions, out=values)
+            source.take(positions, out=values)  # the method: np.take's dispatch costs 2 us a call
             y[flat] = values
         left, readers = self._read_left
         if readers:
@@ -399,16 +399,19 @@ class ClosedLoop:
         """Every bank computes its lanes' commands; ``commands`` (one per loop the caller
         drives, flat in (loop, run) order: ``external``) fills the others. A run whose
         controller raised or gave a non-finite command diverges."""
+        with np.errstate(all="ignore"):  # a diverging lane's arithmetic: its nan is checked in _decide
+            self._decide(commands)
+
+    def _decide(self, commands=None) -> None:
+        """:meth:`decide`, with numpy's floating-point warnings already ignored."""
         k = self.k
         u = self.commands
         failures: dict[int, tuple[int, str]] = {}  # run -> (first failing loop, why)
         if len(self.external):
             self._flat["commands"][self.external] = commands
-        if self.lanes:
-            with np.errstate(all="ignore"):  # a diverging lane's arithmetic: its nan is checked below
-                for entry in self.lanes:
-                    if entry.live:
-                        self._update_bank(entry, k, failures)
+        for entry in self.lanes:
+            if entry.live:
+                self._update_bank(entry, k, failures)
         self.series["command"][:, :, k] = u
         if not _all_finite(u, self._live):  # a stopped run's commands may stay nan: only live runs are told
             finite = np.isfinite(u)
@@ -422,7 +425,7 @@ class ClosedLoop:
 
     def _update_bank(self, entry: _Lanes, k: int, failures: dict) -> None:
         flat = self._flat
-        np.take(flat["pursued"], entry.pair_index, out=entry.pairs)
+        flat["pursued"].take(entry.pair_index, out=entry.pairs)
         bank = entry.bank
         if entry.each:
             out = bank.update(entry.setpoints, entry.measurements, entry.observations,
@@ -449,7 +452,7 @@ class ClosedLoop:
                 ctrl[i] = a.item(l, b)
         flat = self._flat["applied"]
         for ctrl, rows, columns, indices, values in self._batch_controls:
-            np.take(flat, indices, out=values)
+            flat.take(indices, out=values)
             ctrl[rows, columns] = values
 
     def advance(self) -> None:
@@ -488,12 +491,13 @@ class ClosedLoop:
         with Python's default handler, in the main thread) stops at the end of the step in
         progress, so runs in lockstep stop at the same step; a second one stops at once."""
         try:
-            with _ctrl_c_at_step_end() as stop:
+            # decide()'s errstate held once for the whole run, not entered every step
+            with _ctrl_c_at_step_end() as stop, np.errstate(all="ignore"):
                 while not self.done:
                     if stop.requested:
                         raise KeyboardInterrupt
                     self.observe()
-                    self.decide()
+                    self._decide()
                     self.act()
                     self.advance()
         finally:

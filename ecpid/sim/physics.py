@@ -92,6 +92,7 @@ class PhysicsBatch:
         self._max_rate = float(first._max_rate)
         self._ids = np.arange(len(self.plants), dtype=np.int64)
         self._passed = np.ones(len(self.plants), dtype=np.bool_)
+        self._stepped = np.ones(len(self.plants), dtype=bool)  # per simulation: live
         self._row = {b: i for i, b in enumerate(self.runs)}
         self._mocap: list[tuple[np.ndarray, np.ndarray]] = []  # (batch row, plant's own): targets
 
@@ -139,8 +140,9 @@ class PhysicsBatch:
         for row, source in self._mocap:
             row[:] = source
         ids = self._ids
-        # None while every simulation is live: the batch then validates no ids (~5 us a step).
-        self._batch.step(None if len(ids) == len(self.plants) else ids, nstep=self.nsub)
+        # The live simulations as a mask: the batch validates a mask in 7 us, sorted ids in
+        # 11 us, and takes an all-true mask as None (no ids to check).
+        self._batch.step(self._stepped, nstep=self.nsub)
         if _check(self._qpos, self._qvel, self._warnings, BAD_WARNING_INDICES, self._rate_dofs, self._max_rate,
                   ids, self._passed):
             return []
@@ -156,6 +158,7 @@ class PhysicsBatch:
         """Run ``b`` stops: it is no longer stepped."""
         i = self._row[b]
         self._ids = self._ids[self._ids != i]
+        self._stepped[i] = False
         self.live = [r for r in self.live if r != b]
 
     def sync(self, i: int | None = None) -> None:

@@ -455,3 +455,93 @@ def test_state_space_is_the_law_of_one_loop(rates, integral, states):
         expected = C @ x + D @ e
         x = A @ x + B @ e
         np.testing.assert_allclose(u, expected, rtol=1e-9, atol=1e-12)
+
+
+# --- the bank's kernels against numpy's array form ---------------------------------------------
+
+def _numpy_update(bank, state, setpoints, measurements, observed):
+    """The bank's step as numpy array code (how ``LQRBank.update`` was written before its
+    kernels): ``state`` holds its own x and z; returns u_sat and the signals."""
+    m, matmul = bank.m, np.matmul
+    x, z = state["x"], state["z"]
+    dy = np.zeros((bank.n, bank._C.shape[1]))
+    dy[:, :m] = measurements
+    if observed.shape[1]:
+        dy[:, m:] = observed
+    np.subtract(dy, bank._y0, dy)
+    if bank._static:
+        estimate = matmul(bank._gain, dy[:, :, None])[:, :, 0]
+    else:
+        innovation = dy - matmul(bank._C, x[:, :, None])[:, :, 0]
+        estimate = x + matmul(bank._gain, innovation[:, :, None])[:, :, 0]
+    dr = setpoints - bank._y0[:, :m]
+    dx = estimate - matmul(bank._Nx, dr[:, :, None])[:, :, 0]
+    feedback = -matmul(bank._Kx, dx[:, :, None])[:, :, 0]
+    integral = -matmul(bank._Kz, z[:, :, None])[:, :, 0] if bank._integrating else np.zeros((bank.n, m))
+    u = bank._u0 + matmul(bank._Nu, dr[:, :, None])[:, :, 0]
+    u = u + feedback
+    u = u + integral
+    saturated = (u > bank._high) | (u < bank._low)
+    u_sat = np.minimum(np.maximum(u, bank._low), bank._high)
+    if bank._integrating:
+        step = bank._dt * (setpoints - measurements)
+        np.copyto(step, 0.0, where=saturated)
+        np.add(z, step, z)
+    if not bank._static:
+        du = u_sat - bank._u0
+        x[:] = matmul(bank._A, estimate[:, :, None])[:, :, 0] + matmul(bank._B, du[:, :, None])[:, :, 0]
+    signals = np.zeros((bank.n, 2 * m))
+    signals[:, 0::2], signals[:, 1::2] = feedback, integral
+    return u_sat, signals
+
+
+@pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "interpreted"])
+@pytest.mark.parametrize("rates", [True, False], ids=["static", "kalman"])
+@pytest.mark.parametrize("integral", [(), (1000.0, 10.0)], ids=["plain", "integrating"])
+def test_the_banks_kernels_compute_what_numpy_did_bit_for_bit(compiled, rates, integral, monkeypatch):
+    """Three lanes with their own limits (one always saturated, one never), steps that
+    saturate, a -0.0 setpoint deviation and a lane gone nan: each step's commands,
+    signals and state equal numpy's array form, bit for bit, compiled and interpreted.
+    Where two nans meet in a sum, IEEE 754 leaves the sign of the nan it returns open
+    (numpy's own scalars and arrays differ in it): nans compare as nan, in place."""
+    from ecpid.compiled import kernel_named
+    from ecpid.controllers import lqr as lqr_module
+
+    for name in ("_deviations", "_innovation", "_estimate", "_command", "_advance"):
+        law = kernel_named("ecpid.controllers.lqr", name)
+        monkeypatch.setattr(lqr_module, name, law.compiled() if compiled else law.py_func)
+    lanes = []
+    for low, high in [(-0.5, 0.5), (-1e9, 1e9), (0.25, 0.3)]:
+        lqr = spring_lqr(2, rates=rates, integral=integral)
+        lqr.set_actuator_limits([(low, high), (low, high)])
+        lanes.append(lqr)
+    bank = LQRBank(lanes)
+    state = {"x": np.zeros((3, bank._A.shape[1])), "z": np.zeros((3, 2))}
+    rng = np.random.default_rng(7)
+    for k in range(60):
+        setpoints = np.array(Y0)[None, :] + rng.choice([0.0, 0.2, -1.0], (3, 2))
+        if k == 10:
+            setpoints[1, 0] = -0.0 + Y0[0]  # an exact zero deviation
+        measurements = np.array(Y0)[None, :] + 0.1 * rng.standard_normal((3, 2))
+        if k >= 40:
+            measurements[2, 1] = np.nan  # a lane gone non-finite stays so; the others go on
+        observed = 0.5 * rng.standard_normal((3, 2)) if rates else np.zeros((3, 0))
+        expected_u, expected_signals = _numpy_update(bank, state, setpoints, measurements, observed)
+        u = bank.update(setpoints, measurements, observed)
+        for got, expected in [(u, expected_u), (bank.signals, expected_signals), (bank._x, state["x"]),
+                              (bank._z, state["z"])]:
+            assert _nan_as_one(got) == _nan_as_one(expected), k
+        assert np.isnan(u[2]).all() == (k >= 40) and np.isfinite(u[:2]).all(), k
+
+
+def _nan_as_one(values: np.ndarray) -> bytes:
+    """The bytes of ``values`` with every nan as numpy's ``nan``."""
+    return np.where(np.isnan(values), np.nan, values).tobytes()
+
+
+def test_a_bank_refuses_observed_signals_of_another_count():
+    """The kernels index without bounds checks: observed must have one column per
+    observed signal (here two), or the step refuses it."""
+    bank = LQRBank([spring_lqr(2, rates=True)])
+    with pytest.raises(ValueError, match="observed has 1 signals, the LQRs observe 2"):
+        bank.update(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 1)))
