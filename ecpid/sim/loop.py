@@ -419,7 +419,7 @@ class ClosedLoop:
                 l = int(np.flatnonzero(~finite[:, b])[0])
                 if b not in failures or failures[b][0] > l:
                     failures[b] = (l, f"controller output is not finite ({u[l, b]})")
-        for b, (l, message) in sorted(failures.items()):
+        for b, (l, message) in sorted(failures.items()) if failures else ():
             if self._live[b]:
                 self._stop_at_controller(b, k, l, f"loop '{self.loop_names[l]}': {message}")
 

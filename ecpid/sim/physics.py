@@ -140,9 +140,9 @@ class PhysicsBatch:
         for row, source in self._mocap:
             row[:] = source
         ids = self._ids
-        # The live simulations as a mask: the batch validates a mask in 7 us, sorted ids in
-        # 11 us, and takes an all-true mask as None (no ids to check).
-        self._batch.step(self._stepped, nstep=self.nsub)
+        # None while every simulation is live (the batch then checks no ids), then a mask of
+        # the live ones: validated in 7 us a step, sorted ids in 11.
+        self._batch.step(None if len(ids) == len(self.plants) else self._stepped, nstep=self.nsub)
         if _check(self._qpos, self._qvel, self._warnings, BAD_WARNING_INDICES, self._rate_dofs, self._max_rate,
                   ids, self._passed):
             return []

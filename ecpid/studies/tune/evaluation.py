@@ -16,6 +16,7 @@ import math
 import statistics
 import time
 from dataclasses import dataclass, field
+from collections.abc import Callable
 from typing import Protocol
 
 from ecpid.studies.backends import Backend, InProcess, ProcessPool
@@ -126,14 +127,16 @@ class Workers(Backend):
         seeds = [run_seeds(self.seeds, self.runner.alike(entry)) for entry in entries]
         pairs = [(entry, seed) for entry, run in zip(entries, seeds) for seed in run]
         # Here: a single run gains nothing from a worker's round trip, and one process is this one.
-        if len(pairs) == 1 or self.processes == 1:
-            scored = iter(self.runner(pairs))
-        else:
-            size = -(-len(pairs) // self.processes)
-            chunks = [pairs[i:i + size] for i in range(0, len(pairs), size)]
-            scored = iter([r for chunk in self.pool.map(_worker_run, chunks) for r in chunk])
+        scored = iter(self.runner(pairs) if len(pairs) == 1 or self.processes == 1 else self.share(_worker_run, pairs))
         wall = time.perf_counter() - started
         return [collect(self.seeds, [next(scored) for _ in run], wall) for run in seeds]
+
+    def share(self, function: Callable[[list], list], items: list) -> list:
+        """``function`` (picklable) over ``items`` in one chunk per worker, the results in
+        order (in this process where there is one)."""
+        size = -(-len(items) // self.processes)
+        chunks = [items[i:i + size] for i in range(0, len(items), size)]
+        return [r for chunk in self.pool.map(function, chunks) for r in chunk]
 
     def close(self, *, clean: bool) -> None:
         """End the workers: wait for them if ``clean``, else terminate them."""

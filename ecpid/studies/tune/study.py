@@ -12,6 +12,7 @@ compares them.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import re
@@ -80,13 +81,17 @@ class TuneResult:
         return layout_table(header, rows)
 
 
-def evaluate(scenario: Scenario, controller: str, seeds: Sequence[int], objective: str) -> Evaluation:
-    """Run ``controller`` of ``scenario`` at each seed (in memory, in lockstep) and score
-    the runs. A run that raises scores ``ERROR_SCORE`` with its error kept; a Ctrl-C
-    raises KeyboardInterrupt (a partial run is not a result)."""
+def evaluate(scenario: Scenario, controller: str, seeds: Sequence[int], objective: str, *,
+             workers: Workers | None = None) -> Evaluation:
+    """Run ``controller`` of ``scenario`` at each seed (in memory, in lockstep; shared out
+    among ``workers`` if given) and score the runs. A run that raises scores
+    ``ERROR_SCORE`` with its error kept; a Ctrl-C raises KeyboardInterrupt (a partial run
+    is not a result)."""
     started = time.perf_counter()
     run = run_seeds(list(seeds), alike=not random_parts(scenario, controller))
-    scored = score_runs([(scenario, controller, int(seed)) for seed in run], objective)
+    runs = [(scenario, controller, int(seed)) for seed in run]
+    score = functools.partial(score_runs, objective=objective)
+    scored = score(runs) if workers is None or len(runs) == 1 else workers.share(score, runs)
     return collect(list(seeds), scored, time.perf_counter() - started)
 
 
@@ -209,46 +214,46 @@ def tune(
     with Workers(workers or default_jobs(), runner, seed_list) as pool:
         optimize(optuna_study, opened, space, pool.map, trials=trials, jobs=jobs, sampler_seed=sampler_seed,
                  seeds=seed_list, history_path=history_path, progress=progress)
+        # The default and the tuned controller are evaluated on the study's workers too.
+        best = optuna_study.best_trial
+        entry = space.entry(best.params)
+        complete = optuna_study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+        finished = len(complete)
+        all_diverged = all(all(t.user_attrs.get("diverged") or [False]) for t in complete)
+        overlay_path = folder / "tuned.toml"
+        warning = [f"WARNING: every one of the {finished} finished trials diverged at every seed: these",
+                   "values are the trial that diverged latest, not a working tuning."] if all_diverged else []
+        header = [*warning,
+            f"Tuned by ecpid tune (ecpid {__version__}, optuna {optuna.__version__}, MuJoCo {mujoco_version()}):",
+            f"controller '{name}' is '{controller}' of {base.name} with the best of {finished} finished",
+            f"trials (#{best.number}): objective '{objective}' = {best.value!r},",
+            f"the median over seeds {seed_list[0]}..{seed_list[-1]}. Command:",
+            "  " + (command or tune_command(scenario, controller, name=name, objective=objective, trials=trials,
+                                            seeds=seeds, jobs=jobs, sampler_seed=sampler_seed,
+                                            overrides=texts, overlays=overlays, params=params)),
+            f"Run it: ecpid run {scenario} --overlay THIS_FILE --controllers {name}"
+            + (" (with the same --set/--overlay options)" if texts or overlays else ""),
+        ]
+        write_atomic(overlay_path, overlay_text(name, entry, header))
 
-    best = optuna_study.best_trial
-    entry = space.entry(best.params)
-    complete = optuna_study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
-    finished = len(complete)
-    all_diverged = all(all(t.user_attrs.get("diverged") or [False]) for t in complete)
-    overlay_path = folder / "tuned.toml"
-    warning = [f"WARNING: every one of the {finished} finished trials diverged at every seed: these",
-               "values are the trial that diverged latest, not a working tuning."] if all_diverged else []
-    header = [*warning,
-        f"Tuned by ecpid tune (ecpid {__version__}, optuna {optuna.__version__}, MuJoCo {mujoco_version()}):",
-        f"controller '{name}' is '{controller}' of {base.name} with the best of {finished} finished",
-        f"trials (#{best.number}): objective '{objective}' = {best.value!r},",
-        f"the median over seeds {seed_list[0]}..{seed_list[-1]}. Command:",
-        "  " + (command or tune_command(scenario, controller, name=name, objective=objective, trials=trials,
-                                        seeds=seeds, jobs=jobs, sampler_seed=sampler_seed,
-                                        overrides=texts, overlays=overlays, params=params)),
-        f"Run it: ecpid run {scenario} --overlay THIS_FILE --controllers {name}"
-        + (" (with the same --set/--overlay options)" if texts or overlays else ""),
-    ]
-    write_atomic(overlay_path, overlay_text(name, entry, header))
-
-    default = evaluate(base, controller, seed_list, objective)
-    replay = load_scenario(scenario, texts, overlays=[*overlays, overlay_path])
-    tuned = evaluate(replay, name, seed_list, objective)
-    result = TuneResult(
-        study_name=study_name, storage=storage, folder=folder, scenario=base.name,
-        controller=controller, name=name, objective=objective, seeds=seed_list, loops=list(base.loops),
-        trials_finished=finished, best_number=best.number, best_value=float(best.value),
-        best_params=space.values(best.params), entry=entry, overlay_path=overlay_path,
-        history_path=history_path, summary_path=folder / "summary.json", default=default, tuned=tuned,
-        all_diverged=all_diverged)
-    summary = {
-        "study": study_name, "storage": storage, **settings, "trials_finished": finished,
-        "sampler_seed": sampler_seed, "all_trials_diverged": all_diverged,
-        "best": {"number": best.number, "value": best.value, "params": result.best_params},
-        "default": evaluation_summary(default, result.loops),
-        "tuned": evaluation_summary(tuned, result.loops),
-    }
-    write_json(result.summary_path, summary)
+        default = evaluate(base, controller, seed_list, objective, workers=pool)
+        replay = load_scenario(scenario, texts, overlays=[*overlays, overlay_path])
+        tuned = evaluate(replay, name, seed_list, objective, workers=pool)
+        result = TuneResult(
+            study_name=study_name, storage=storage, folder=folder, scenario=base.name,
+            controller=controller, name=name, objective=objective, seeds=seed_list, loops=list(base.loops),
+            trials_finished=finished, best_number=best.number, best_value=float(best.value),
+            best_params=space.values(best.params), entry=entry, overlay_path=overlay_path,
+            history_path=history_path, summary_path=folder / "summary.json", default=default, tuned=tuned,
+            all_diverged=all_diverged)
+        summary = {
+            "study": study_name, "storage": storage, **settings, "trials_finished": finished,
+            "sampler_seed": sampler_seed, "all_trials_diverged": all_diverged,
+            "best": {"number": best.number, "value": best.value, "params": result.best_params},
+            "default": evaluation_summary(default, result.loops),
+            "tuned": evaluation_summary(tuned, result.loops),
+        }
+        write_json(result.summary_path, summary)
     return result
 
 
