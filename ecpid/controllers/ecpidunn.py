@@ -144,7 +144,8 @@ class ECPIDUNN(Controller):
             self.signals = self._bank.signals[0]
         self._setpoint[0] = setpoint
         self._measurement[0] = measurement
-        return self._bank.update(self._setpoint, self._measurement).item(0)
+        with np.errstate(over="ignore", invalid="ignore"):  # huge inputs: nan is the outcome
+            return self._bank.update(self._setpoint, self._measurement).item(0)
 
     def __repr__(self) -> str:
         return (f"ECPIDUNN(kp={self.kp}, ki={self.ki}, kd={self.kd}, dt={self.dt}, "
@@ -368,11 +369,13 @@ class ECPIDUNNBank(Bank):
         self.signals[:] = 0.0
 
     def update(self, setpoints, measurements, observed=None):
+        # Huge inputs make nan, the outcome; interpreted, the kernels' numpy then warns of the
+        # overflow unless the caller ignores floating-point warnings, as the loop and
+        # ECPIDUNN.update do (3.7 us a step each time, the most of a small batch's bank).
         e, x = self._e, self._inputs
-        with np.errstate(over="ignore", invalid="ignore"):  # huge inputs: nan is the outcome
-            network_inputs(setpoints, measurements, self._S, not self._reference, e, x)
-            if self._reference:
-                reference_law(e, self._net.forward(), self._P, self._u, self.signals)
-            else:
-                paper_law(e, x, self._net.forward(), self._P, self._S, self._u, self.signals)
+        network_inputs(setpoints, measurements, self._S, not self._reference, e, x)
+        if self._reference:
+            reference_law(e, self._net.forward(), self._P, self._u, self.signals)
+        else:
+            paper_law(e, x, self._net.forward(), self._P, self._S, self._u, self.signals)
         return self._u

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ecpid.compiled import kernel
+from ecpid.compiled import kernel, kernel_with
 from ecpid.controllers.base import Each
 from ecpid.sim.physics import PhysicsBatch, batchable, batches
 from ecpid.sim.plan import Plan
@@ -217,25 +217,23 @@ class ClosedLoop:
         return runs
 
     def _bind_batch_controls(self) -> None:
-        """Per physics batch, where its live runs' controls go: ``(ctrl, rows, columns,
-        flat (loop, run) indices, buffer)``, written by one gather and one scatter a step."""
+        """Per physics batch, where its live runs' controls go: ``(flat ctrl, positions,
+        flat (loop, run) indices)``, written by one move a step."""
         self._batch_controls = []
         for physics in self.physics:
-            rows, columns, flat = [], [], []
+            positions, flat = [], []
             for b in physics.live:
                 _, indices = self._ctrl[b]
                 for l, i in enumerate(indices):
-                    rows.append(physics.row_of(b))
-                    columns.append(i)
+                    positions.append(physics.position(b, "ctrl", i))
                     flat.append(l * self.B + b)
-            self._batch_controls.append((physics.field("ctrl"), np.array(rows, dtype=np.int64),
-                                         np.array(columns, dtype=np.int64), np.array(flat, dtype=np.int64),
-                                         np.zeros(len(flat))))
+            self._batch_controls.append((physics.flat_field("ctrl"), np.array(positions, dtype=np.int64),
+                                         np.array(flat, dtype=np.int64)))
 
     def _bind_reads(self, signals: list[str]) -> None:
         """Bind the reads of ``signals`` (one per flat (loop, run) index): per physics batch
-        and field, ``(flat field, positions, flat indices, buffer)`` for one gather and one
-        scatter a step; the rest as ``(flat indices, readers)``."""
+        and field, ``(flat field, positions, flat indices)`` for one move a step; the rest
+        as ``(flat indices, readers)``."""
         B = self.B
         gathered: dict[tuple[int, str], tuple[list[int], list[int]]] = {}
         left, readers = [], []
@@ -252,7 +250,7 @@ class ClosedLoop:
             flat.append(i)
         batch_of = {id(physics): physics for physics in self.physics}
         self._gathers = [(batch_of[key[0]].flat_field(key[1]), np.array(positions, dtype=np.int64),
-                          np.array(flat, dtype=np.int64), np.zeros(len(flat)))
+                          np.array(flat, dtype=np.int64))
                          for key, (positions, flat) in gathered.items()]
         self._read_left = (np.array(left, dtype=np.int64), readers)
 
@@ -379,9 +377,8 @@ class ClosedLoop:
         for set_target, target in self._targets:
             set_target(target.item(k, 0), target.item(k, 1))
         y = self._y
-        for source, positions, flat, values in self._gathers:
-            source.take(positions, out=values)  # the method: np.take's dispatch costs 2 us a call
-            y[flat] = values
+        for source, positions, flat in self._gathers:
+            _move(source, positions, y, flat)
         left, readers = self._read_left
         if readers:
             y[left] = [read() for read in readers]
@@ -451,9 +448,8 @@ class ClosedLoop:
             for l, i in enumerate(indices):
                 ctrl[i] = a.item(l, b)
         flat = self._flat["applied"]
-        for ctrl, rows, columns, indices, values in self._batch_controls:
-            flat.take(indices, out=values)
-            ctrl[rows, columns] = values
+        for ctrl, positions, indices in self._batch_controls:
+            _move(flat, indices, ctrl, positions)
 
     def advance(self) -> None:
         """Step every live run's plant over the control period and check it; k += 1."""
@@ -472,10 +468,9 @@ class ClosedLoop:
             for b, loads in loaded:
                 if live[b]:
                     loads(k)
-            failed = physics.step()
-            for b in physics.live:
-                runs[b].steps_done = k + 1
+            failed = physics.step()  # its live runs' steps_done is physics.steps (finish sets it)
             for b, reason in failed:
+                runs[b].steps_done = k + 1
                 self._stop_at_plant(b, k, reason)
                 stopped.append(b)
         self.k = k + 1
@@ -510,6 +505,8 @@ class ClosedLoop:
         self.wall_time_s = elapsed
         for physics in self.physics:  # each plant as if it had stepped itself
             physics.sync()
+            for b in physics.live:
+                self.runs[b].steps_done = physics.steps
         for b, (setup, run) in enumerate(zip(self.setups, self.runs)):
             # A stopped run's rows after its last step hold nothing (a Ctrl-C can come
             # between two runs' plant steps: each keeps the steps it completed).
@@ -660,6 +657,19 @@ def _actuate(k, commands, delay, actuator_add, low, high, command_trace, applied
                 a = high[l, b]
             applied[l, b] = a
             applied_trace[l, b, k] = a
+
+
+def _move_arrays(source, at, target, to):
+    """:func:`_move` as numpy (its interpreted twin)."""
+    target[to] = source[at]
+
+
+@kernel_with(_move_arrays)
+def _move(source, at, target, to):
+    """``target[to[j]] = source[at[j]]`` for every j (1-d arrays): one call where numpy
+    takes a gather and a scatter (2-4 us a step each)."""
+    for j in range(len(at)):
+        target[to[j]] = source[at[j]]
 
 
 def _diverge(run: ControllerRun, k: int, reason: str) -> None:

@@ -78,7 +78,7 @@ class PhysicsBatch:
                                                             "xfrc_applied", "qfrc_applied")}
         self._qpos, self._qvel = self._fields["qpos"], self._fields["qvel"]
         self._flat, self._row_stride = {}, {}
-        for name in ("qpos", "qvel"):
+        for name in ("qpos", "qvel", "ctrl"):
             rows = self._fields[name]
             stride, item = rows.strides[0], rows.itemsize
             if rows.strides[1] != item or stride % item:
@@ -86,7 +86,7 @@ class PhysicsBatch:
             self._row_stride[name] = stride // item
             self._flat[name] = np.lib.stride_tricks.as_strided(
                 rows, shape=((rows.shape[0] - 1) * (stride // item) + rows.shape[1],), strides=(item,),
-                writeable=False)
+                writeable=name == "ctrl")
         self._warnings = batch.warning
         self._rate_dofs = np.asarray(first._rate_dofs, dtype=np.int64)  # the same for all (layout)
         self._max_rate = float(first._max_rate)
@@ -95,6 +95,7 @@ class PhysicsBatch:
         self._stepped = np.ones(len(self.plants), dtype=bool)  # per simulation: live
         self._row = {b: i for i, b in enumerate(self.runs)}
         self._mocap: list[tuple[np.ndarray, np.ndarray]] = []  # (batch row, plant's own): targets
+        self.steps = 0  # control steps stepped: every live run has made this many
 
     # -- what the loop binds to ------------------------------------------------------
 
@@ -107,12 +108,17 @@ class PhysicsBatch:
         """Where run ``b``'s ``signal`` lies in :meth:`flat_field` of its field: ``(field,
         position)``."""
         field, index = self.plants[self._row[b]].state_address(signal)
-        return field, self._row[b] * self._row_stride[field] + index
+        return field, self.position(b, field, index)
+
+    def position(self, b: int, field: str, index: int) -> int:
+        """Where entry ``index`` of run ``b``'s row of ``field`` lies in :meth:`flat_field`."""
+        return self._row[b] * self._row_stride[field] + index
 
     def flat_field(self, name: str) -> np.ndarray:
-        """The state field ``name`` of every simulation as one flat live view, run ``b``'s
-        entries at the positions :meth:`address` gives (the simulations' rows lie a fixed
-        stride apart in the batch's memory; the view spans what lies between them)."""
+        """The field ``name`` (``qpos``, ``qvel``: read-only; ``ctrl``) of every simulation
+        as one flat live view, run ``b``'s entries at the positions :meth:`position` gives
+        (the simulations' rows lie a fixed stride apart in the batch's memory; the view
+        spans what lies between them)."""
         return self._flat[name]
 
     def field(self, name: str) -> np.ndarray:
@@ -143,6 +149,7 @@ class PhysicsBatch:
         # None while every simulation is live (the batch then checks no ids), then a mask of
         # the live ones: validated in 7 us a step, sorted ids in 11.
         self._batch.step(None if len(ids) == len(self.plants) else self._stepped, nstep=self.nsub)
+        self.steps += 1
         if _check(self._qpos, self._qvel, self._warnings, BAD_WARNING_INDICES, self._rate_dofs, self._max_rate,
                   ids, self._passed):
             return []

@@ -424,7 +424,8 @@ def test_bank_lanes_are_the_single_controllers_bit_for_bit():
     setpoints = 3e-3 * np.sin(np.arange(30) * 0.4)
     for _ in range(2):
         for s in setpoints:
-            u = bank.update(np.full(4, s), np.zeros(4)).copy()
+            with np.errstate(over="ignore", invalid="ignore"):  # a bank leaves them to its caller
+                u = bank.update(np.full(4, s), np.zeros(4)).copy()
             alone = [c.update(s, 0.0) for c in singles]
             assert np.array_equal(bits(u), bits(alone))
             assert np.array_equal(bits(bank.signals), bits([c.signals for c in singles]))

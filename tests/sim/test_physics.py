@@ -168,6 +168,38 @@ def test_a_batchs_flat_fields_hold_each_runs_state_where_address_says():
             assert value != 0.0
 
 
+def test_a_batchs_flat_controls_write_each_runs_row_where_position_says():
+    """``flat_field("ctrl")`` is a writable live view: a value written at ``position(b,
+    "ctrl", i)`` is run b's control i in the batch, and nowhere else; ``qpos`` is read-only."""
+    plants = [make_plant("pan_tilt") for _ in range(3)]
+    batch = PhysicsBatch([4, 7, 9], plants, nsub=5)
+    flat = batch.flat_field("ctrl")
+    for j, b in enumerate(batch.runs):
+        for i in range(2):
+            flat[batch.position(b, "ctrl", i)] = 10.0 * j + i + 1.0
+    assert batch.field("ctrl").tolist() == [[1.0, 2.0], [11.0, 12.0], [21.0, 22.0]]
+    with pytest.raises(ValueError, match="read-only"):
+        batch.flat_field("qpos")[0] = 1.0
+
+
+def test_the_loops_move_kernel_its_twin_and_numpy_agree():
+    """``sim.loop._move`` (target[to] = source[at]) compiled, as Python and as its numpy
+    twin: the same target, repeated sources and untouched entries included."""
+    from ecpid.compiled import kernel_named
+
+    move = kernel_named("ecpid.sim.loop", "_move")
+    rng = np.random.default_rng(3)
+    source = rng.standard_normal(40)
+    at = rng.integers(0, 40, 25)
+    to = rng.permutation(30)[:25]
+    expected = np.full(30, -1.0)
+    expected[to] = source[at]
+    for run in (move.compiled(), move.py_func, move.interpreted):
+        target = np.full(30, -1.0)
+        run(source, at, target, to)
+        assert target.tobytes() == expected.tobytes()
+
+
 def test_a_batch_whose_runs_all_stop_leaves_the_other_runs_as_they_are_alone(monkeypatch):
     """Both runs of a batch fail their plant checks at the first step; a run in the wind
     (a model field: its own plant) goes on to the end with the numbers it has alone, and
@@ -199,3 +231,32 @@ def test_a_run_whose_multi_loop_controller_observes_a_sensor_steps_its_own_plant
     alone, _ = _run(monkeypatch, pairs, False)
     for a, b in zip(together, alone):
         assert _bits(next(iter(a.runs.values()))) == _bits(next(iter(b.runs.values())))
+
+
+def test_an_interrupted_batch_keeps_the_steps_its_runs_made():
+    """A KeyboardInterrupt after 7 control steps (from the progress callback): both
+    batched runs report 7 steps done, their traces hold those 7 steps as the runs alone
+    have them and NaN after."""
+    s = ecpid.load_scenario("pan_tilt_step", ["duration=0.5"])
+    told = []
+
+    def progress(n):
+        told.append(n)
+        if sum(told) >= 14:
+            raise KeyboardInterrupt
+
+    setups = []
+    for name in ("pid", "lqr"):
+        plant = runner.make_run_plant(s, runner.resolved_model_params(s))
+        setups.append(sim_loop.RunSetup(name, s, plant, Plan(s, plant), runner.build_controllers(s, name)))
+    loop = sim_loop.ClosedLoop(setups, progress=progress)
+    assert [p.runs for p in loop.physics] == [[0, 1]]
+    with pytest.raises(KeyboardInterrupt):
+        loop.run()
+    assert [run.steps_done for run in loop.runs] == [7, 7]
+    for run, name in zip(loop.runs, ("pid", "lqr")):
+        (alone,) = runner.run_batch([(s, name)])
+        full = next(iter(alone.runs.values()))
+        for loop_name, trace in run.loops.items():
+            assert trace.measured[:7].tobytes() == full.loops[loop_name].measured[:7].tobytes()
+            assert np.isnan(trace.measured[7:]).all() and np.isnan(trace.command[7:]).all()
