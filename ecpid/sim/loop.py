@@ -80,9 +80,11 @@ class _Lanes:
         shape = index.shape
         # What the lanes pursue and see: one gather a step from the loop's (2, loops, runs)
         # block of setpoints over seen signals (``cells`` = loops * runs apart).
-        self.pair_index = np.stack([index, index + cells])
+        self.pair_index = np.stack([index, index + cells]).reshape(-1)
         self.pairs = np.zeros((2, *shape))
         self.setpoints, self.measurements = self.pairs[0], self.pairs[1]
+        self.pairs_flat = self.pairs.reshape(-1)  # a view: where the gather writes
+        self.pair_order = np.arange(self.pairs.size)
         self.observations = None if observed is None else np.zeros((shape[0], len(observed[0])))
         self.each = isinstance(bank, Each)
         self.live = True  # a lane's run is live (a bank of stopped runs computes nothing)
@@ -189,8 +191,11 @@ class ClosedLoop:
         self.error = np.zeros((L, B))
         self.commands = np.zeros((L, B))
         self.applied = np.zeros((L, B))
-        self._flat = {name: getattr(self, name).reshape(-1) for name in ("commands", "applied")}
-        self._flat["pursued"] = self._pursued.reshape(-1)
+        self._commands_flat, self._applied_flat = self.commands.reshape(-1), self.applied.reshape(-1)
+        self._pursued_flat = self._pursued.reshape(-1)
+        # The series the steps write, bound once (no lookup by name a step).
+        self._measured_trace, self._setpoint_trace, self._error_trace, self._command_trace, self._applied_trace = (
+            self.series[s] for s in ("measured", "setpoint", "error", "command", "applied"))
         self._y = self.measured.reshape(-1)
         self.k = 0
         self.active = list(range(B))
@@ -382,10 +387,9 @@ class ClosedLoop:
         left, readers = self._read_left
         if readers:
             y[left] = [read() for read in readers]
-        series = self.series
         _sense(k, self.measured, self._live, self.seen, self.setpoint, self.error, self._setpoint[k],
                self._sensor_add[k], self._sensor_delay, self._angle_loop,
-               series["measured"], series["setpoint"], series["error"])
+               self._measured_trace, self._setpoint_trace, self._error_trace)
         for entry in self.lanes:
             if entry.observed is not None and entry.live:
                 obs = entry.observations
@@ -405,12 +409,11 @@ class ClosedLoop:
         u = self.commands
         failures: dict[int, tuple[int, str]] = {}  # run -> (first failing loop, why)
         if len(self.external):
-            self._flat["commands"][self.external] = commands
+            self._commands_flat[self.external] = commands
         for entry in self.lanes:
             if entry.live:
                 self._update_bank(entry, k, failures)
-        self.series["command"][:, :, k] = u
-        if not _all_finite(u, self._live):  # a stopped run's commands may stay nan: only live runs are told
+        if not _record_commands(k, u, self._live, self._command_trace):  # only live runs are told
             finite = np.isfinite(u)
             for b in np.flatnonzero(~finite.all(axis=0) & self._live).tolist():
                 l = int(np.flatnonzero(~finite[:, b])[0])
@@ -421,8 +424,7 @@ class ClosedLoop:
                 self._stop_at_controller(b, k, l, f"loop '{self.loop_names[l]}': {message}")
 
     def _update_bank(self, entry: _Lanes, k: int, failures: dict) -> None:
-        flat = self._flat
-        flat["pursued"].take(entry.pair_index, out=entry.pairs)
+        _move(self._pursued_flat, entry.pair_index, entry.pairs_flat, entry.pair_order)
         bank = entry.bank
         if entry.each:
             out = bank.update(entry.setpoints, entry.measurements, entry.observations,
@@ -431,7 +433,7 @@ class ClosedLoop:
                 failures.setdefault(int(entry.runs[j]), (entry.loops[j], message))
         else:
             out = bank.update(entry.setpoints, entry.measurements, entry.observations)
-        flat["commands"][entry.index] = out
+        self._commands_flat[entry.index] = out
         entry.internals[k] = bank.signals
 
     def act(self) -> None:
@@ -439,15 +441,15 @@ class ClosedLoop:
         k = self.k
         a = self.applied
         _actuate(k, self.commands, self._actuator_delay, self._actuator_add[k], self.low, self.high,
-                 self.series["command"], a, self.series["applied"])
+                 self._command_trace, a, self._applied_trace)
         for b, l in self._pending:  # a run stopped in loop l: nothing of loop l or later is applied
-            self.series["applied"][l:, b, k] = np.nan
+            self._applied_trace[l:, b, k] = np.nan
         self._pending.clear()
         for b in self._own:
             ctrl, indices = self._ctrl[b]
             for l, i in enumerate(indices):
                 ctrl[i] = a.item(l, b)
-        flat = self._flat["applied"]
+        flat = self._applied_flat
         for ctrl, positions, indices in self._batch_controls:
             _move(flat, indices, ctrl, positions)
 
@@ -625,14 +627,18 @@ def _sense(k, measured, live, seen, setpoint, error, planned, sensor_add, delay,
 
 
 @kernel
-def _all_finite(values, live) -> bool:
-    """Whether every entry of the 2-d ``values`` in a ``live`` column (run) is finite."""
-    rows, columns = values.shape
-    for i in range(rows):
-        for j in range(columns):
-            if live[j] and not math.isfinite(values[i, j]):
-                return False
-    return True
+def _record_commands(k, commands, live, command_trace) -> bool:
+    """Step k's ``commands`` (loops, runs) into the trace at k; whether every command of
+    a ``live`` run is finite (a stopped run's may stay nan)."""
+    finite = True
+    L, B = commands.shape
+    for l in range(L):
+        for b in range(B):
+            u = commands[l, b]
+            command_trace[l, b, k] = u
+            if live[b] and not math.isfinite(u):
+                finite = False
+    return finite
 
 
 @kernel
