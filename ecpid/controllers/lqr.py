@@ -264,7 +264,7 @@ class LQRBank(Bank):
         self._dy, self._innovation = np.zeros((lanes, p)), np.zeros((lanes, p))
         self._estimate, self._dx = np.zeros((lanes, n)), np.zeros((lanes, n))
         self._dr, self._du = np.zeros((lanes, m)), np.zeros((lanes, m))
-        self._u, self._u_sat = np.zeros((lanes, m)), np.zeros((lanes, m))
+        self._u_sat = np.zeros((lanes, m))
         self._observed = p - m
         self._no_observed = np.zeros((lanes, p - m))  # an LQR that observes nothing besides its loops
         self._columns = tuple(a[:, :, None] for a in (self._x, self._z, self._dy, self._innovation,
@@ -307,7 +307,7 @@ class LQRBank(Bank):
             matmul(self._Kz, z, pm[2])
             np.negative(pm[2], pm[2])
         _command(self._integrating, self._static, setpoints, measurements, self._u0, pm[0], pm[1], pm[2],
-                 self._low, self._high, self._dt, self._z, self._u, self._u_sat, self._du, self.signals)
+                 self._low, self._high, self._dt, self._z, self._u_sat, self._du, self.signals)
         if not self._static:
             matmul(self._A, estimate, pn[2])
             matmul(self._B, du, pn[3])
@@ -353,21 +353,20 @@ def _estimate(static, x, correction, target, estimate, dx):
 
 
 @kernel
-def _command(integrating, static, setpoints, measurements, u0, steady, feedback, integral, low, high, dt, z, u,
-             u_sat, du, signals):
+def _command(integrating, static, setpoints, measurements, u0, steady, feedback, integral, low, high, dt, z, u_sat,
+             du, signals):
     """The command ``u = u0 + u_r - K_x dx - K_z z`` (``steady`` is u_r; ``feedback`` and
     ``integral`` hold ``-K_x dx`` and ``-K_z z``, 0.0 where nothing integrates), saturated to
     ``[low, high]``; the integrals advanced where the loop is not saturated; ``du = u_sat
     - u0`` for the filter (unless ``static``); the signals: per loop its feedback and
     integral terms."""
-    for j in range(u.shape[0]):
-        for i in range(u.shape[1]):
+    for j in range(u_sat.shape[0]):
+        for i in range(u_sat.shape[1]):
             f = feedback[j, i, 0]
             g = integral[j, i, 0]
             command = u0[j, i] + steady[j, i, 0]
             command = command + f
             command = command + g
-            u[j, i] = command
             saturated = command > high[j, i] or command < low[j, i]
             limited = minimum(maximum(command, low[j, i]), high[j, i])
             u_sat[j, i] = limited

@@ -471,8 +471,7 @@ class ClosedLoop:
                 if live[b]:
                     loads(k)
             failed = physics.step()  # its live runs' steps_done is physics.steps (finish sets it)
-            for b, reason in failed:
-                runs[b].steps_done = k + 1
+            for b, reason in failed:  # (_stop_at_plant sets a stopped run's)
                 self._stop_at_plant(b, k, reason)
                 stopped.append(b)
         self.k = k + 1
@@ -667,7 +666,7 @@ def _actuate(k, commands, delay, actuator_add, low, high, command_trace, applied
 
 def _move_arrays(source, at, target, to):
     """:func:`_move` as numpy (its interpreted twin)."""
-    target[to] = source[at]
+    target.put(to, source.take(at))
 
 
 @kernel_with(_move_arrays)

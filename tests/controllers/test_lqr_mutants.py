@@ -516,6 +516,8 @@ def test_the_banks_kernels_compute_what_numpy_did_bit_for_bit(compiled, rates, i
         lqr.set_actuator_limits([(low, high), (low, high)])
         lanes.append(lqr)
     bank = LQRBank(lanes)
+    if rates:
+        bank._y0[:, 2:] = [0.3, -0.2]  # an operating point off zero for the observed rates too
     state = {"x": np.zeros((3, bank._A.shape[1])), "z": np.zeros((3, 2))}
     rng = np.random.default_rng(7)
     for k in range(60):

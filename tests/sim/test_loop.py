@@ -685,6 +685,15 @@ def test_a_built_in_bank_that_overflows_stops_its_run_without_a_numpy_warning(sh
     run = loop.runs[0]
     assert run.diverged and run.reason == "loop 'pan': controller output is not finite (inf)"
     assert run.steps_done == 1 and len(plant.controls) == 0
+    # Stepped by its caller, as an environment does: decide() ignores them too.
+    plant = Scripted()
+    loop = ClosedLoop([RunSetup("r", s, plant, Plan(s, plant), [PID(1e300, 0.0, 0.0, dt=0.01), Recorder()])])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        loop.observe()
+        loop.decide()
+    loop.finish()
+    assert loop.runs[0].reason == "loop 'pan': controller output is not finite (inf)"
 
 
 MULTI = """

@@ -260,3 +260,13 @@ def test_an_interrupted_batch_keeps_the_steps_its_runs_made():
         for loop_name, trace in run.loops.items():
             assert trace.measured[:7].tobytes() == full.loops[loop_name].measured[:7].tobytes()
             assert np.isnan(trace.measured[7:]).all() and np.isnan(trace.command[7:]).all()
+
+
+def test_three_lqr_runs_in_one_bank_each_have_the_numbers_they_have_alone():
+    """A multi-loop bank of more lanes than loops (three seeds of the head's LQR, which
+    observes the rates): each run's numbers are its own, bit for bit."""
+    pairs = [(ecpid.load_scenario("pan_tilt_step", [f"seed={seed}", "duration=0.5"]), "lqr") for seed in (0, 1, 2)]
+    together = runner.run_batch(pairs)
+    for pair, result in zip(pairs, together):
+        (alone,) = runner.run_batch([pair])
+        assert _bits(next(iter(result.runs.values()))) == _bits(next(iter(alone.runs.values())))
