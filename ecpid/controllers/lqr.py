@@ -317,7 +317,7 @@ class LQRBank(Bank):
 
 # -- the step between the products, lane by lane ----------------------------------------
 # Compiled kernels (``ecpid.compiled``): the element-by-element operations of numpy's
-# array form, in the same order, so the same numbers bit for bit (tests/controllers/test_lqr.py).
+# array form, in the same order, so the same numbers bit for bit (tests/controllers/test_lqr_mutants.py).
 
 
 @kernel

@@ -168,6 +168,21 @@ def test_a_call_of_one_run_makes_it_in_the_calling_process(monkeypatch):
 
 
 @pytest.mark.slow  # worker processes
+def test_an_evaluation_shared_out_among_workers_has_the_numbers_made_here():
+    """``evaluate`` with the study's workers (as ``tune`` evaluates the default and the
+    tuned controller): three seeds' runs made there, the same scores, divergence and
+    metrics as made in this process."""
+    base = load_scenario("pan_tilt_step", SHORT)
+    runner = tuning.TrialRunner(base, "ecpidunn_tuned", "step")
+    here = tuning.evaluate(base, "ecpidunn_ref", [0, 1, 2], "step")
+    with Workers(2, runner, [0, 1, 2]) as pool:
+        there = tuning.evaluate(base, "ecpidunn_ref", [0, 1, 2], "step", workers=pool)
+    # repr: exact for floats, and a nan made in a worker is not the object made here
+    assert repr((there.scores, there.diverged, there.metrics)) == repr((here.scores, here.diverged, here.metrics))
+    assert len(set(here.scores)) == 3  # three runs, not one for all
+
+
+@pytest.mark.slow  # worker processes
 def test_worker_processes_share_one_study(tmp_path):
     """Two trials at a time, their runs in one process or shared out among two: the same
     study, bit for bit (workers change only how fast)."""
@@ -178,6 +193,9 @@ def test_worker_processes_share_one_study(tmp_path):
     assert [t.number for t in a] == list(range(6)) and all(t.state.name == "COMPLETE" for t in a)
     assert [(t.params, t.value, t.user_attrs["scores"]) for t in a] == \
         [(t.params, t.value, t.user_attrs["scores"]) for t in b]
+    # The closing evaluations, on the two workers or here: the same scores and metrics.
+    for one, other in [(first.default, second.default), (first.tuned, second.tuned)]:
+        assert repr((one.scores, one.diverged, one.metrics)) == repr((other.scores, other.diverged, other.metrics))
 
 
 def test_overlay_round_trips_through_run(tmp_path):
