@@ -8,7 +8,10 @@ same initial state (the physics alone, as ``bench_runner.py``). Prints, per cont
 step, the env step, the shared closed loop alone (``ClosedLoop`` driven directly with
 the same commands: what the env adds is the difference), the bare physics, and the
 ratio env step / physics (target <= 1.5), each the best of R episodes (the machine is
-shared: the best is the one least disturbed; timeit's convention).
+shared: the best is the one least disturbed; timeit's convention). The kernels are
+compiled first: the steady state of a training run, whose process compiles them once it
+has spent ``ecpid.compiled.INTERPRETED_SECONDS`` in them (about ten pan-tilt episodes);
+``--interpreted`` times the episodes before that instead.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import mujoco
 import numpy as np
 
 import ecpid
+from ecpid.compiled import KERNELS
 from ecpid.plants import registry as models
 from ecpid.experiment.runner import resolved_model_params
 from ecpid.sim.loop import ClosedLoop, RunSetup
@@ -68,9 +72,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("scenario", nargs="?", default="pan_tilt_step")
     parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--interpreted", action="store_true",
+                        help="time the episodes a process runs before its kernels compile")
     args = parser.parse_args()
     scenario = ecpid.load_scenario(args.scenario)
     env = ecpid.make_env(scenario, controllers={})  # every loop in the action (none held)
+    if not args.interpreted:  # every kernel defined by now (the env's modules imported)
+        for compiled_kernel in KERNELS:
+            compiled_kernel.compiled()
     rng = np.random.default_rng(0)
     actions = [rng.uniform(env.action_space.low, env.action_space.high) for _ in range(scenario.n_control_steps)]
     envs, loops, bares = [], [], []
@@ -83,7 +92,8 @@ def main() -> None:
     n = scenario.n_control_steps
     e, c, b = (min(x) / n * 1e6 for x in (envs, loops, bares))
     print(f"{scenario.name}: {n} control steps x {scenario.control_substeps} physics steps, "
-          f"best of {args.repeats} episodes, us per control step")
+          f"best of {args.repeats} episodes, kernels {'interpreted' if args.interpreted else 'compiled'}, "
+          "us per control step")
     print(f"env step {e:.1f}  closed loop alone {c:.1f}  bare physics {b:.1f}")
     print(f"env step / physics: {e / b:.2f} (target <= 1.5); closed loop / physics: {c / b:.2f}; "
           f"the env's own share: {e - c:.1f} us per step")

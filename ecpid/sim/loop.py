@@ -400,6 +400,9 @@ class ClosedLoop:
         """Every bank computes its lanes' commands; ``commands`` (one per loop the caller
         drives, flat in (loop, run) order: ``external``) fills the others. A run whose
         controller raised or gave a non-finite command diverges."""
+        if not self.lanes:  # the caller drives every loop: no arithmetic here (errstate costs 2.5 us)
+            self._decide(commands)
+            return
         with np.errstate(all="ignore"):  # a diverging lane's arithmetic: its nan is checked in _decide
             self._decide(commands)
 
