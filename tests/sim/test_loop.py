@@ -471,6 +471,19 @@ def test_loops_the_caller_drives_take_its_commands_in_the_order_of_external(shor
     np.testing.assert_array_equal(run1[:, 1], np.full(N, -0.5))
     assert loop.runs[0].loops["tilt"].internals.shape == (N, 0) and len(mine[1].seen) == N
     assert loop.runs[0].loops["tilt"].internals.dtype == np.float64
+    # The caller drives every loop (no bank: decide() takes a path of its own), as an env does.
+    plant = Scripted()
+    loop = ClosedLoop([RunSetup("r", s, plant, Plan(s, plant), [None, None])])
+    while not loop.done:
+        loop.observe()
+        loop.decide(np.array([0.1 * loop.k, -0.1 * loop.k]))
+        loop.act()
+        loop.advance()
+    loop.finish()
+    controls = np.array(plant.controls)
+    assert not loop.runs[0].diverged and len(controls) == N
+    np.testing.assert_allclose(controls[:, 0], np.clip(0.1 * np.arange(N), -2.0, 2.0), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(controls[:, 1], np.clip(-0.1 * np.arange(N), -1.0, 3.0), rtol=0, atol=1e-15)
 
 
 @pytest.mark.parametrize("steps, every", [(300, 1), (400, 2)])
