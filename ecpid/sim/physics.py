@@ -90,9 +90,9 @@ class PhysicsBatch:
         self._warnings = batch.warning
         self._rate_dofs = np.asarray(first._rate_dofs, dtype=np.int64)  # the same for all (layout)
         self._max_rate = float(first._max_rate)
-        self._ids = np.arange(len(self.plants), dtype=np.int64)
-        self._passed = np.ones(len(self.plants), dtype=np.bool_)
         self._stepped = np.ones(len(self.plants), dtype=bool)  # per simulation: live
+        self._ids = np.flatnonzero(self._stepped)  # the live simulations (rows), in order
+        self._passed = np.ones(len(self.plants), dtype=np.bool_)
         self._row = {b: i for i, b in enumerate(self.runs)}
         self._mocap: list[tuple[np.ndarray, np.ndarray]] = []  # (batch row, plant's own): targets
         self.steps = 0  # control steps stepped: every live run has made this many
@@ -164,8 +164,8 @@ class PhysicsBatch:
     def drop(self, b: int) -> None:
         """Run ``b`` stops: it is no longer stepped."""
         i = self._row[b]
-        self._ids = self._ids[self._ids != i]
         self._stepped[i] = False
+        self._ids = np.flatnonzero(self._stepped)  # the live rows, in order: from the mask
         self.live = [r for r in self.live if r != b]
 
     def sync(self, i: int | None = None) -> None:

@@ -458,12 +458,7 @@ def test_loops_the_caller_drives_take_its_commands_in_the_order_of_external(shor
     loop = ClosedLoop([RunSetup("r0", s, plants[0], Plan(s, plants[0]), [mine[0], None]),
                        RunSetup("r1", s, plants[1], Plan(s, plants[1]), [None, mine[1]])])
     assert list(loop.external) == [2, 1]  # flat (loop, run): tilt of run 0, pan of run 1
-    while not loop.done:
-        loop.observe()
-        loop.decide(np.array([0.1 * loop.k, -0.1 * loop.k]))
-        loop.act()
-        loop.advance()
-    loop.finish()
+    _drive(loop)
     run0, run1 = (np.array(p.controls) for p in plants)
     np.testing.assert_array_equal(run0[:, 0], np.full(N, 0.5))
     np.testing.assert_allclose(run0[:, 1], np.clip(0.1 * np.arange(N), -1.0, 3.0), rtol=0, atol=1e-15)
@@ -474,16 +469,22 @@ def test_loops_the_caller_drives_take_its_commands_in_the_order_of_external(shor
     # The caller drives every loop (no bank: decide() takes a path of its own), as an env does.
     plant = Scripted()
     loop = ClosedLoop([RunSetup("r", s, plant, Plan(s, plant), [None, None])])
+    _drive(loop)
+    controls = np.array(plant.controls)
+    assert not loop.runs[0].diverged and len(controls) == N
+    np.testing.assert_array_equal(controls[:, 0], np.clip(0.1 * np.arange(N), -2.0, 2.0))
+    np.testing.assert_array_equal(controls[:, 1], np.clip(-0.1 * np.arange(N), -1.0, 3.0))
+
+
+def _drive(loop):
+    """Step ``loop`` to its end as an environment does, the caller's commands at step k
+    ``[0.1 k, -0.1 k]`` (in the order of ``loop.external``)."""
     while not loop.done:
         loop.observe()
         loop.decide(np.array([0.1 * loop.k, -0.1 * loop.k]))
         loop.act()
         loop.advance()
     loop.finish()
-    controls = np.array(plant.controls)
-    assert not loop.runs[0].diverged and len(controls) == N
-    np.testing.assert_allclose(controls[:, 0], np.clip(0.1 * np.arange(N), -2.0, 2.0), rtol=0, atol=1e-15)
-    np.testing.assert_allclose(controls[:, 1], np.clip(-0.1 * np.arange(N), -1.0, 3.0), rtol=0, atol=1e-15)
 
 
 @pytest.mark.parametrize("steps, every", [(300, 1), (400, 2)])
