@@ -6,14 +6,16 @@ Usage: ``python benchmarks/bench_floor.py [SCENARIO ...] [--seeds 10] [--repeats
 - ``sweep``: the wall time of ``ecpid.sweep`` from nothing stored (seeds 0..N-1, every
   controller, one job, validation to written table);
 - ``floor``: MuJoCo's own stepping on the same trajectories: each run the sweep computes
-  replayed through bare ``mj_step`` with the controls it applied (the Magic Formula car:
-  every physics step's tyre controls and spin damping as the run computed them, so the
-  tyre law's arithmetic is all the floor leaves out), summed over the runs. A controller
+  replayed through bare ``mj_step`` with the controls it applied (the car: every physics
+  step's drag force and, on the Magic Formula, tyre controls and spin damping as the run
+  computed them, so the drag and tyre laws' arithmetic is all the floor leaves out),
+  summed over the runs. A controller
   without random parts is one run for all the seeds (``experiment.runner.random_parts``):
   the sweep computes it once, and so does the floor; ``every row`` is the floor of one
   run per row, what the sweep would step without that sharing;
 - ``Plant.step``: the same runs stepped by the plant adapter (for the car, the compiled
-  tyre kernel between ``mj_step1`` and ``mj_step2``), from the recorded loop controls.
+  drag and tyre kernels between ``mj_step1`` and ``mj_step2``), from the recorded loop
+  controls.
 
 Prints ``sweep / floor`` (target <= 1.3) and ``Plant.step / floor`` (target <= 1.25 for
 the Magic Formula car). Each timing is the best of ``--repeats``, interleaved.
@@ -30,12 +32,14 @@ import numpy as np
 
 import ecpid
 from ecpid.experiment.runner import make_run_plant, random_parts, resolved_model_params, run_batch
+from ecpid.plants.ackermann import aero_drag
 from ecpid.plants.tyres import tyre_step
 
 
 def trajectories(scenario_name: str, seeds: int):
-    """Per run the sweep computes: (scenario, plant, loop controls per control step, tyre
-    inputs per physics step or None, control steps replayed, rows it stands for)."""
+    """Per run the sweep computes: (scenario, plant, loop controls per control step, the
+    car's drag and tyre inputs per physics step or None, control steps replayed, rows it
+    stands for)."""
     runs = []
     for seed in range(seeds):
         scenario = ecpid.load_scenario(scenario_name, {"seed": seed})
@@ -47,24 +51,28 @@ def trajectories(scenario_name: str, seeds: int):
             applied = np.stack([run.loops[loop].applied[:steps] for loop in s.loops], axis=1)
             plant = make_run_plant(s, resolved_model_params(s))
             runs.append([s, plant, applied, None, steps, seeds if name in shared else 1])
-    for entry in runs:  # record every physics step's tyre controls (the car on the Magic Formula)
+    for entry in runs:  # record every physics step's drag and tyre controls (the car)
         s, plant, applied, _, steps, _ = entry
-        if not getattr(plant, "_tyres", False):
+        if not hasattr(plant, "_drag_force"):
             continue
         indices = [plant.actuator_index(s.loops[loop].actuator) for loop in s.loops]
         plant.reset(**s.initial)
-        m, d, nsub = plant.model, plant.data, s.control_substeps
-        tyres = np.empty((steps * nsub, 16))
+        m, d, nsub, tyres = plant.model, plant.data, s.control_substeps, plant._tyres
+        inputs = np.empty((steps * nsub, 19 if tyres else 3))
         for k in range(steps):
             d.ctrl[indices] = applied[k]
             for j in range(nsub):
+                row = inputs[k * nsub + j]
                 mujoco.mj_step1(m, d)
-                tyre_step(plant._tyre_inputs, plant._tyre_set, plant._tyre_settings, plant._tyre_ctrl,
-                          plant._spin_damping, plant._previous_along)
-                tyres[k * nsub + j, :12] = plant._tyre_ctrl
-                tyres[k * nsub + j, 12:] = plant._spin_damping
+                if tyres:
+                    tyre_step(plant._tyre_inputs, plant._tyre_set, plant._tyre_settings, plant._tyre_ctrl,
+                              plant._spin_damping, plant._previous_along)
+                    row[3:15] = plant._tyre_ctrl
+                    row[15:] = plant._spin_damping
+                aero_drag(plant._drag_velocity, plant._wind, plant._drag_coefficient, plant._drag_force)
+                row[:3] = plant._drag_force
                 mujoco.mj_step2(m, d)
-        entry[3] = tyres
+        entry[3] = inputs
     return runs
 
 
@@ -75,25 +83,28 @@ def floor(runs, rows: bool = False) -> float:
 
 def replay(run) -> float:
     """Seconds of bare ``mj_step`` replaying one run."""
-    s, plant, applied, tyres, steps, _ = run
+    s, plant, applied, inputs, steps, _ = run
     indices = [plant.actuator_index(s.loops[loop].actuator) for loop in s.loops]
     plant.reset(**s.initial)
     m, d, nsub = plant.model, plant.data, s.control_substeps
     step = mujoco.mj_step
-    if tyres is None:
+    if inputs is None:
         started = time.perf_counter()
         for k in range(steps):
             d.ctrl[indices] = applied[k]
             step(m, d, nstep=nsub)
         return time.perf_counter() - started
-    ctrl, damping = plant._tyre_ctrl, plant._spin_damping
+    drag, tyres = plant._drag_force, plant._tyres
+    ctrl, damping = (plant._tyre_ctrl, plant._spin_damping) if tyres else (None, None)
     started = time.perf_counter()
     for k in range(steps):
         d.ctrl[indices] = applied[k]
         for j in range(nsub):
-            row = tyres[k * nsub + j]
-            ctrl[:] = row[:12]
-            damping[:] = row[12:]
+            row = inputs[k * nsub + j]
+            drag[:] = row[:3]
+            if tyres:
+                ctrl[:] = row[3:15]
+                damping[:] = row[15:]
             step(m, d)
     return time.perf_counter() - started
 

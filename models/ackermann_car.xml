@@ -14,10 +14,10 @@ defaults). Design, sources and reasoning: docs/design.md, section ecpid.plants.a
   whole-car inertia about the COM: roll 770, pitch 3177, yaw 3344 kg m^2
   steering servo: kp 20000 N m/rad, I_steer 47.83 kg m^2 (armature 46.52), natural
     frequency 20.4 rad/s, critically damped (kv = 2*sqrt(kp*I_steer) = 1956 N m s/rad)
-  drag b = 0.33 N s^2/m^2 (paper): MuJoCo ellipsoid fluid model on the massless sphere
-    drag_proxy, blunt coefficient b / (rho*pi*R^2), rho = 1.204 kg/m^3, R = 0.2 m;
-    all other bodies carry zero-coefficient fluid geoms (class no_fluid) so MuJoCo's
-    inertia-box fluid model stays off for them
+  drag b = 0.33 N s^2/m^2 (paper): F = -b |a| a on the airspeed a (the velocity of the
+    site drag_point at the centre of mass, less the wind), computed by the plant before
+    every physics step and applied there through the actuators drag_x/y/z (world axes);
+    no MuJoCo fluid model (medium density 0)
   steering: virtual hinge steer_bicycle (phi) + position servo "steer"; knuckles follow
     phi through quartic joint equalities fitted to exact Ackermann angles
   drive: tendon rear_differential, coef r/2 on each rear wheel = open differential;
@@ -35,8 +35,7 @@ defaults). Design, sources and reasoning: docs/design.md, section ecpid.plants.a
 -->
 <mujoco model="ackermann_car">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.002" integrator="implicitfast" solver="Newton" cone="elliptic"
-          density="1.204" viscosity="0"/>
+  <option timestep="0.002" integrator="implicitfast" solver="Newton" cone="elliptic"/>
 
   <visual>
     <global offwidth="640" offheight="480"/>
@@ -48,12 +47,6 @@ defaults). Design, sources and reasoning: docs/design.md, section ecpid.plants.a
     <!-- Shapes only; mass comes from each body's inertial. -->
     <default class="visual">
       <geom contype="0" conaffinity="0" group="1" mass="0"/>
-    </default>
-    <!-- An ellipsoid-fluid geom with zero coefficients switches the inertia-box fluid
-         model off for its body; its added mass at this size is ~1e-9 kg. -->
-    <default class="no_fluid">
-      <geom type="sphere" size="0.001" fluidshape="ellipsoid" fluidcoef="0 0 0 0 0"
-            contype="0" conaffinity="0" group="5" mass="0" rgba="0 0 0 0"/>
     </default>
     <!-- Tyre shape: one contact point under the wheel centre. Its contact with the road
          is the explicit pair below, so the tyre takes no part in bitmask collisions. -->
@@ -92,7 +85,7 @@ defaults). Design, sources and reasoning: docs/design.md, section ecpid.plants.a
   </asset>
 
   <worldbody>
-    <!-- Reference frame of the tyre force actuators: forces are given in world axes. -->
+    <!-- Reference frame of the tyre and drag force actuators: forces are given in world axes. -->
     <site name="road_frame" size="0.01" group="5" rgba="0 0 0 0"/>
     <light name="sun" directional="true" pos="0 0 50" dir="0.3 0.2 -1"/>
     <!-- Collision bits: road contype 1 / conaffinity 2, car geoms contype 2 /
@@ -109,16 +102,15 @@ defaults). Design, sources and reasoning: docs/design.md, section ecpid.plants.a
             contype="2" conaffinity="1" mass="0" rgba="0.7 0.1 0.1 1"/>
       <geom name="cabin" class="visual" type="box" pos="1.125 0 0.64" size="1.335 0.63 0.22"
             rgba="0.2 0.25 0.35 1"/>
-      <geom name="drag_proxy" type="sphere" pos="1.25 0 0.22" size="0.2" fluidshape="ellipsoid"
-            fluidcoef="2.1811101 0 0 0 0" contype="0" conaffinity="0" group="5" mass="0"
-            rgba="0 0.6 1 0.3"/>
+      <!-- Where the aerodynamic drag acts (the centre of mass): its velocity is the
+           drag law's input, actuators drag_x/y/z its output. -->
+      <site name="drag_point" pos="1.25 0 0.22" size="0.2" group="5" rgba="0 0.6 1 0.3"/>
       <camera name="chase" pos="-7 0 2.5" xyaxes="0 -1 0 0.3 0 1" mode="track"/>
 
       <!-- Virtual steering body at the front-axle centre: its hinge is phi. -->
       <body name="steer_body" pos="2.5 0 0">
         <joint name="steer_bicycle" type="hinge" axis="0 0 1" armature="46.52"/>
         <inertial pos="0 0 0" mass="0.001" diaginertia="1e-6 1e-6 1e-6"/>
-        <geom class="no_fluid"/>
       </body>
 
       <!-- Kingpins are vertical through the wheel centres: zero scrub, zero trail. -->
@@ -127,14 +119,12 @@ defaults). Design, sources and reasoning: docs/design.md, section ecpid.plants.a
         <joint name="steer_left" type="hinge" axis="0 0 1"/>
         <site name="patch_fl" class="patch"/>
         <inertial pos="0 0 0" mass="15" diaginertia="0.1 0.1 0.1"/>
-        <geom class="no_fluid"/>
         <body name="wheel_front_left">
           <joint name="wheel_fl" type="hinge" axis="0 1 0"/>
           <inertial pos="0 0 0" mass="20" diaginertia="0.5567167 0.9801 0.5567167"/>
           <geom name="tyre_front_left" class="tyre" size="0.33"/>
           <site name="load_fl" class="load"/>
           <geom name="rim_front_left" class="rim" size="0.33 0.1"/>
-          <geom class="no_fluid"/>
         </body>
       </body>
       <body name="knuckle_right" pos="2.5 -0.8 0">
@@ -142,14 +132,12 @@ defaults). Design, sources and reasoning: docs/design.md, section ecpid.plants.a
         <joint name="steer_right" type="hinge" axis="0 0 1"/>
         <site name="patch_fr" class="patch"/>
         <inertial pos="0 0 0" mass="15" diaginertia="0.1 0.1 0.1"/>
-        <geom class="no_fluid"/>
         <body name="wheel_front_right">
           <joint name="wheel_fr" type="hinge" axis="0 1 0"/>
           <inertial pos="0 0 0" mass="20" diaginertia="0.5567167 0.9801 0.5567167"/>
           <geom name="tyre_front_right" class="tyre" size="0.33"/>
           <site name="load_fr" class="load"/>
           <geom name="rim_front_right" class="rim" size="0.33 0.1"/>
-          <geom class="no_fluid"/>
         </body>
       </body>
       <!-- The rear wheels spin on their own body, so their patch sites sit on the chassis:
@@ -163,7 +151,6 @@ defaults). Design, sources and reasoning: docs/design.md, section ecpid.plants.a
         <geom name="tyre_rear_left" class="tyre" size="0.33"/>
         <site name="load_rl" class="load"/>
         <geom name="rim_rear_left" class="rim" size="0.33 0.1"/>
-        <geom class="no_fluid"/>
       </body>
       <site name="patch_rr" class="patch" pos="0 -0.8 -0.33"/>
       <body name="wheel_rear_right" pos="0 -0.8 0">
@@ -173,7 +160,6 @@ defaults). Design, sources and reasoning: docs/design.md, section ecpid.plants.a
         <geom name="tyre_rear_right" class="tyre" size="0.33"/>
         <site name="load_rr" class="load"/>
         <geom name="rim_rear_right" class="rim" size="0.33 0.1"/>
-        <geom class="no_fluid"/>
       </body>
     </body>
   </worldbody>
@@ -243,6 +229,11 @@ defaults). Design, sources and reasoning: docs/design.md, section ecpid.plants.a
     <motor name="tyre_x_rr" site="patch_rr" refsite="road_frame" gear="1 0 0 0 0 0"/>
     <motor name="tyre_y_rr" site="patch_rr" refsite="road_frame" gear="0 1 0 0 0 0"/>
     <general name="tyre_spin_rr" joint="wheel_rr" gainprm="1" biastype="affine" biasprm="0 0 0"/>
+    <!-- Aerodynamic drag, written every physics step by the plant: world-frame force at
+         the centre of mass. -->
+    <motor name="drag_x" site="drag_point" refsite="road_frame" gear="1 0 0 0 0 0"/>
+    <motor name="drag_y" site="drag_point" refsite="road_frame" gear="0 1 0 0 0 0"/>
+    <motor name="drag_z" site="drag_point" refsite="road_frame" gear="0 0 1 0 0 0"/>
   </actuator>
 
   <sensor>
@@ -273,5 +264,7 @@ defaults). Design, sources and reasoning: docs/design.md, section ecpid.plants.a
     <framelinvel name="patch_velocity_rr" objtype="site" objname="patch_rr"/>
     <jointvel name="spin_rr" joint="wheel_rr"/>
     <touch name="load_rr" site="load_rr"/>
+    <!-- The drag law's input: the velocity of drag_point (world). -->
+    <framelinvel name="drag_velocity" objtype="site" objname="drag_point"/>
   </sensor>
 </mujoco>

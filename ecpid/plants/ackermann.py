@@ -12,6 +12,7 @@ import mujoco
 import numpy as np
 
 from ecpid.angles import wrap_to_pi
+from ecpid.compiled import kernel
 from ecpid.plants.base import Parameter, Plant
 from ecpid.plants import tyres as tyre_law  # its kernel looked up each step: numba's dispatcher once compiled
 from ecpid.plants.tyres import COMMONROAD_TYRE, SENSOR_BLOCK, coefficients
@@ -79,8 +80,6 @@ CG_HEIGHT = 0.55  # m above ground
 PITCH_TO_YAW = 0.95
 ROLL_GYRATION_PER_TRACK = 0.375
 GOVERNOR_DAMPING = 20000.0  # N s/m, beyond the rev limit
-AIR_DENSITY = 1.204  # kg/m^3, 20 degC, sea level
-DRAG_SPHERE_RADIUS = 0.2  # m
 FIT_MARGIN = 1.15  # polynomial fitted over this multiple of the steering limit
 MAX_FIT_ERROR = math.radians(0.1)  # rad, per wheel, over the steering range
 BODY_CLEARANCE = 0.15  # m, ground to chassis underside at rest
@@ -203,13 +202,7 @@ def apply(root, p: dict[str, float], timestep: float) -> None:
     cabin.pos = [0.45 * wheelbase, 0.0, BODY_CLEARANCE - r + 0.82]
     cabin.size = [0.3 * length, BODY_HALF_WIDTH - 0.05, 0.22]
 
-    drag = root.find("geom", "drag_proxy")
-    drag.pos = mp["com"]
-    drag.size = [DRAG_SPHERE_RADIUS]
-    blunt = p["drag_coefficient"] / (AIR_DENSITY * math.pi * DRAG_SPHERE_RADIUS**2)
-    drag.fluidcoef = [blunt, 0.0, 0.0, 0.0, 0.0]
-    root.option.density = AIR_DENSITY
-    root.option.viscosity = 0.0
+    root.find("site", "drag_point").pos = mp["com"]  # the drag law (CarPlant.step) acts here
 
     root.find("body", "steer_body").pos = [wheelbase, 0.0, 0.0]
     root.find("body", "knuckle_left").pos = [wheelbase, half, 0.0]
@@ -270,7 +263,7 @@ def _remove_tyre_model(root) -> None:
     """Take the suspension, tyre actuators and tyre sensors out: the rigid car."""
     for kind, names in (
         ("joint", [f"suspension_{c}" for c in CORNERS]),
-        ("site", [f"{what}_{c}" for c in CORNERS for what in ("patch", "load")] + ["road_frame"]),
+        ("site", [f"{what}_{c}" for c in CORNERS for what in ("patch", "load")]),
         ("actuator", [f"tyre_{what}_{c}" for c in CORNERS for what in ("x", "y", "spin")]),
         ("sensor", [f"{what}_{c}" for c in CORNERS
                     for what in ("patch_x", "patch_y", "patch_velocity", "spin", "load")]),
@@ -343,6 +336,17 @@ def _rest(model: mujoco.MjModel, free_q: int, free_v: int, tyres: bool) -> tuple
     return float(data.qpos[q + 2]), rest_yaw, rest_quat, float(data.xpos[wheel, 2])
 
 
+@kernel
+def aero_drag(velocity: np.ndarray, wind: np.ndarray, b: float, force: np.ndarray) -> None:
+    """The aerodynamic drag ``force = -b |a| a`` (N, world axes) on the airspeed
+    ``a = velocity - wind`` (m/s, world axes) of drag coefficient ``b`` (N s^2/m^2)."""
+    ax, ay, az = velocity[0] - wind[0], velocity[1] - wind[1], velocity[2] - wind[2]
+    scale = -b * math.sqrt(ax * ax + ay * ay + az * az)
+    force[0] = scale * ax
+    force[1] = scale * ay
+    force[2] = scale * az
+
+
 class CarPlant(Plant):
     """Adapter for the Ackermann car.
 
@@ -358,8 +362,9 @@ class CarPlant(Plant):
     once, by letting the car settle; ``reset`` starts from that resting pose so the
     car neither drops nor bounces.
 
-    With ``tyre_model = "magic_formula"``, ``step`` computes the four tyre forces before
-    every physics step (``mj_step1``, forces, ``mj_step2``); see docs/design.md.
+    ``step`` computes the aerodynamic drag (:func:`aero_drag`) and, with ``tyre_model =
+    "magic_formula"``, the four tyre forces before every physics step (``mj_step1``,
+    forces, ``mj_step2``); see docs/design.md.
     """
 
     name = "ackermann_car"
@@ -387,6 +392,7 @@ class CarPlant(Plant):
         self._yaw_last = 0.0
         self._heading = 0.0
         self._previous_along = np.zeros(4)
+        self._bind_drag()
         self._tyres = self.params["tyre_model"] == "magic_formula"
         if self._tyres:
             self._bind_tyres()
@@ -400,6 +406,17 @@ class CarPlant(Plant):
             self._loads = self._tyre_inputs[TYRE_SENSOR_BLOCK - 1 :: TYRE_SENSOR_BLOCK]  # a view
         self._settle()
         self.reset()
+
+    def _bind_drag(self) -> None:
+        """Views the per-physics-step drag law reads and writes (no lookups there)."""
+        m, d = self.model, self.data
+        first = int(m.sensor("drag_velocity").adr[0])
+        self._drag_velocity = d.sensordata[first : first + 3]
+        ctrl0 = int(m.actuator("drag_x").id)
+        assert [int(m.actuator(f"drag_{axis}").id) for axis in "xyz"] == list(range(ctrl0, ctrl0 + 3))
+        self._drag_force = d.ctrl[ctrl0 : ctrl0 + 3]
+        self._wind = m.opt.wind  # a view: the wind a plan writes (Plant.wind)
+        self._drag_coefficient = float(self.params["drag_coefficient"])
 
     def _bind_tyres(self) -> None:
         """Views and addresses the per-physics-step tyre loop uses (no lookups there)."""
@@ -419,18 +436,25 @@ class CarPlant(Plant):
                                         SLIP_SPEED_FLOOR])
 
     def step(self, nstep: int) -> None:
-        """Advance ``nstep`` physics steps; the Magic Formula tyres act at each one
-        (``tyres.tyre_step``, compiled, between ``mj_step1`` and ``mj_step2``)."""
-        if not self._tyres:
-            mujoco.mj_step(self.model, self.data, nstep=nstep)
-            return
+        """Advance ``nstep`` physics steps; the drag (:func:`aero_drag`) and the Magic
+        Formula tyres (``tyres.tyre_step``) act at each one, both compiled, between
+        ``mj_step1`` and ``mj_step2``."""
         m, d = self.model, self.data
-        step1, step2, tyres = mujoco.mj_step1, mujoco.mj_step2, tyre_law.tyre_step
+        step1, step2, drag = mujoco.mj_step1, mujoco.mj_step2, aero_drag
+        velocity, wind, b, force = self._drag_velocity, self._wind, self._drag_coefficient, self._drag_force
+        if not self._tyres:
+            for _ in range(nstep):
+                step1(m, d)  # positions, velocities and their sensors, at this state
+                drag(velocity, wind, b, force)
+                step2(m, d)
+            return
+        tyres = tyre_law.tyre_step
         inputs, tyre_set, settings = self._tyre_inputs, self._tyre_set, self._tyre_settings
         ctrl, damping, previous = self._tyre_ctrl, self._spin_damping, self._previous_along
         for _ in range(nstep):
-            step1(m, d)  # positions, velocities and their sensors, at this state
+            step1(m, d)
             tyres(inputs, tyre_set, settings, ctrl, damping, previous)
+            drag(velocity, wind, b, force)
             step2(m, d)
 
     def hidden_state(self) -> np.ndarray:

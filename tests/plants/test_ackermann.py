@@ -132,47 +132,57 @@ def test_limits_are_the_actuator_ranges(car):
 
 
 def frictionless_rig(params):
-    """The rigid car with contacts and gravity off: it floats, only the fluid acts on it.
-    (The fluid model is the same with either tyre model; without gravity the sprung
-    car's preloaded springs would pitch it.)"""
-    model = plants.build_model(NAME, {**CONTACT, **params})
-    model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_GRAVITY
-    return model, mujoco.MjData(model)
+    """The rigid car with contacts and gravity off, at its resting pose: it floats, only
+    the drag acts on it. (The drag law is the same with either tyre model; without
+    gravity the sprung car's preloaded springs would pitch it.)"""
+    plant = plants.make_plant(NAME, {**CONTACT, **params})  # settles with gravity and contacts on
+    plant.reset()
+    plant.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_GRAVITY
+    return plant
 
 
 @pytest.mark.parametrize("b", [0.33, 0.8])
 @pytest.mark.parametrize("speed", [10.0, 20.0, 40.0])
 def test_drag_force_is_b_v_squared(b, speed):
-    model, data = frictionless_rig({"drag_coefficient": b})
+    plant = frictionless_rig({"drag_coefficient": b})
+    model, data = plant.model, plant.data
+    data.qvel[:] = 0.0
     data.qvel[0] = speed  # free joint: world-frame linear velocity first
     for wheel in ("wheel_fl", "wheel_fr", "wheel_rl", "wheel_rr"):
         data.qvel[model.joint(wheel).dofadr[0]] = speed / DEFAULTS["wheel_radius"]
     steps = 10
-    mujoco.mj_step(model, data, nstep=steps)
+    plant.step(steps)
     duration = steps * model.opt.timestep
     decel = (speed - data.qvel[0]) / duration
     mid_speed = 0.5 * (speed + data.qvel[0])
-    # Measured relative error 3e-6 to 3e-5 (the drag is native MuJoCo physics; what is
-    # left is the mid-point speed over 10 steps); bound 3 % (issue).
+    # Measured relative error 3.1e-6 to 3.0e-5, growing with b v: each step's drag is
+    # that of its start (explicit), the mid-point speed is half a step later. Bound 3 % (issue).
     assert DEFAULTS["mass"] * decel == pytest.approx(b * mid_speed**2, rel=0.03)
-    # Tighter, to catch any stray fluid term (added mass, lift, buoyancy):
+    # Tighter, to catch any stray term (a fluid model's added mass, lift, buoyancy):
     assert DEFAULTS["mass"] * decel == pytest.approx(b * mid_speed**2, rel=1e-4)
     np.testing.assert_allclose(data.qvel[1:6], 0.0, atol=1e-6)  # straight, no pitch/yaw
 
 
 def test_wind_pushes_a_car_at_rest():
-    model, data = frictionless_rig({})
-    model.opt.wind[:] = (15.0, 0.0, 0.0)
-    mujoco.mj_forward(model, data)
-    force = DEFAULTS["mass"] * data.qacc[0]
-    assert force == pytest.approx(DEFAULTS["drag_coefficient"] * 15.0**2, rel=1e-6)  # measured exact
+    plant = frictionless_rig({})
+    plant.data.qvel[:] = 0.0
+    plant.wind[:] = (15.0, 0.0, 0.0)
+    plant.step(1)
+    force = DEFAULTS["mass"] * plant.data.qacc[0]
+    assert force == pytest.approx(DEFAULTS["drag_coefficient"] * 15.0**2, rel=1e-12)  # measured exact
+    plant.clear_loads()
+    assert not plant.wind.any()
 
 
-def test_no_buoyancy_or_fluid_force_at_rest(car):
+def test_no_fluid_model_and_no_drag_at_rest(car):
+    """The drag is the plant's law alone: MuJoCo's fluid model is off (no buoyancy, no
+    added mass), and a car at rest in still air feels none."""
+    assert car.model.opt.density == car.model.opt.viscosity == 0.0
     car.reset()
-    mujoco.mj_forward(car.model, car.data)
-    assert car.model.opt.density > 0.0
+    car.step(1)
     assert np.abs(car.data.qfrc_fluid).max() == 0.0
+    drag = [car.data.ctrl[car.model.actuator(f"drag_{axis}").id] for axis in "xyz"]
+    assert drag == [0.0, 0.0, 0.0]  # measured exactly: the resting pose has zero velocity
 
 
 # -- 2. Ackermann steering ---------------------------------------------------------
