@@ -1,6 +1,6 @@
 """ecpid.compiled: a kernel compiled by numba gives the numbers of the same function
-interpreted, bit for bit (the car's tyre kernel on random inputs over its range), and a
-run's numbers do not depend on when its kernels compile."""
+interpreted, bit for bit (the car's tyre and drag kernels on random inputs over their
+range), and a run's numbers do not depend on when its kernels compile."""
 
 import math
 import sys
@@ -10,6 +10,7 @@ import pytest
 
 from ecpid.compiled import KERNELS, compiling, kernel_named
 from ecpid.controllers import ecpidunn, networks
+from ecpid.plants.ackermann import aero_drag
 from ecpid.plants.tyres import COMMONROAD_TYRE, SENSOR_BLOCK, coefficients, magic_formula, tyre_step
 
 
@@ -40,6 +41,28 @@ def test_compiled_tyre_kernel_is_the_interpreted_one_bit_for_bit():
             results.append((out, damping, prev))
         for compiled, interpreted in zip(*results):
             assert np.array_equal(compiled.view(np.int64), interpreted.view(np.int64))
+
+
+@pytest.mark.skipif(not compiling(), reason="numba is not installed: kernels run interpreted")
+def test_compiled_drag_kernel_is_the_interpreted_one_bit_for_bit():
+    rng = np.random.default_rng(2)
+    compiled = kernel_named("ecpid.plants.ackermann", "aero_drag").compiled()
+    for _ in range(300):
+        velocity, wind, b = rng.normal(0.0, 20.0, 3), rng.normal(0.0, 5.0, 3), rng.uniform(0.0, 1.0)
+        forces = []
+        for run in (compiled, aero_drag.py_func):
+            force = np.zeros(3)
+            run(velocity, wind, b, force)
+            forces.append(force)
+        assert np.array_equal(forces[0].view(np.int64), forces[1].view(np.int64))
+
+
+def test_the_drag_kernel_is_b_times_the_airspeed_squared_against_it():
+    velocity, wind, force = np.array([30.0, 4.0, 0.0]), np.array([-3.0, 0.0, 0.0]), np.zeros(3)
+    aero_drag(velocity, wind, 0.33, force)
+    airspeed = velocity - wind  # (33, 4, 0): the wind blows against the car
+    np.testing.assert_allclose(force, -0.33 * np.linalg.norm(airspeed) * airspeed, rtol=1e-15)
+    assert np.linalg.norm(force) == pytest.approx(0.33 * (33.0**2 + 4.0**2), rel=1e-15)
 
 
 def test_the_kernel_evaluates_the_magic_formula():
