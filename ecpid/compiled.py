@@ -11,7 +11,9 @@ compiles at its next call (numba imported, the helpers registered for compiled c
 next process). numba's import and set-up cost a process about 1.3 s, which a short run
 would spend on a few milliseconds of kernels: it then never pays them; a long one pays
 at most ``INTERPRETED_SECONDS`` more than compiled from the start. Without numba (or
-with ``ECPID_COMPILE=0``) a kernel is never compiled. Interpreted and compiled, a kernel
+with ``ECPID_COMPILE=0``) a kernel is never compiled; a process that will run many runs
+(a study's worker) skips the interpreted start with :func:`compile_from_now`.
+Interpreted and compiled, a kernel
 does the same arithmetic in the same order, so gives the same numbers, bit for bit
 (tests compare both, and runs that switch in the middle): when a kernel compiles changes
 no result. A kernel whose loops are slow as Python (a network's matrix products) may name
@@ -54,6 +56,16 @@ def compiling() -> bool:
     except ImportError:
         return False
     return True
+
+
+def compile_from_now() -> None:
+    """From now on every kernel compiles at its next call (where :func:`compiling`; numba
+    imported now): for a process that will spend long in its kernels from its first run,
+    a study's worker, whose first runs would otherwise be interpreted (tens of times
+    slower) before numba's import holds up a run in the middle."""
+    global _interpreted_s
+    if compiling():
+        _interpreted_s = max(_interpreted_s, INTERPRETED_SECONDS)
 
 
 class kernel:  # noqa: N801  (used as a decorator)

@@ -8,7 +8,8 @@ import sys
 import numpy as np
 import pytest
 
-from ecpid.compiled import KERNELS, compiling, kernel_named
+from ecpid import compiled as compiled_module
+from ecpid.compiled import KERNELS, compile_from_now, compiling, kernel_named
 from ecpid.controllers import ecpidunn, networks
 from ecpid.plants.ackermann import aero_drag
 from ecpid.plants.tyres import COMMONROAD_TYRE, SENSOR_BLOCK, coefficients, magic_formula, tyre_step
@@ -41,6 +42,22 @@ def test_compiled_tyre_kernel_is_the_interpreted_one_bit_for_bit():
             results.append((out, damping, prev))
         for compiled, interpreted in zip(*results):
             assert np.array_equal(compiled.view(np.int64), interpreted.view(np.int64))
+
+
+def test_compile_from_now_ends_the_interpreted_start_where_kernels_compile(monkeypatch):
+    """A study's worker (``studies.tune.evaluation._init_worker``) compiles its kernels
+    from its first call; with ``ECPID_COMPILE=0`` nothing changes."""
+    from ecpid.studies.tune import evaluation
+
+    monkeypatch.setattr(compiled_module, "_interpreted_s", 0.0)
+    monkeypatch.setenv("ECPID_COMPILE", "0")
+    compile_from_now()
+    assert compiled_module._interpreted_s == 0.0
+    monkeypatch.delenv("ECPID_COMPILE")
+    monkeypatch.setattr(evaluation, "_WORKER", None)
+    evaluation._init_worker("a runner")
+    assert evaluation._WORKER == "a runner"
+    assert compiled_module._interpreted_s == (compiled_module.INTERPRETED_SECONDS if compiling() else 0.0)
 
 
 @pytest.mark.skipif(not compiling(), reason="numba is not installed: kernels run interpreted")

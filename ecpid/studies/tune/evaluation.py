@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from collections.abc import Callable
 from typing import Protocol
 
+from ecpid.compiled import compile_from_now
 from ecpid.studies.backends import Backend, InProcess, ProcessPool
 
 
@@ -92,9 +93,11 @@ _WORKER: Runner | None = None
 
 
 def _init_worker(runner: Runner) -> None:
-    """Keep ``runner`` in this worker process (the pool's initializer)."""
+    """Keep ``runner`` in this worker process (the pool's initializer), whose kernels
+    compile from its first run: it runs trial after trial (``compiled.compile_from_now``)."""
     global _WORKER
     _WORKER = runner
+    compile_from_now()
 
 
 def _worker_run(pairs: list[tuple[dict, int]]) -> list[Scored]:
