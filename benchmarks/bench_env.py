@@ -4,7 +4,8 @@ Usage: ``python benchmarks/bench_env.py [SCENARIO] [--repeats R]`` (default
 ``pan_tilt_step``). One episode of ``ecpid.make_env(SCENARIO)``, the agent driving every loop, is stepped with
 precomputed actions (uniform in the action space, seeded: no agent cost), then its
 applied controls are replayed open loop through bare ``mj_step(nstep)`` calls from the
-same initial state (the physics alone, as ``bench_runner.py``). Prints, per control
+same initial state (the physics alone, as ``bench_runner.py``; for the head, whose
+plant is ``mj_step`` alone). Prints, per control
 step, the env step, the shared closed loop alone (``ClosedLoop`` driven directly with
 the same commands: what the env adds is the difference), the bare physics, and the
 ratio env step / physics (target <= 1.5), each the best of R episodes (the machine is

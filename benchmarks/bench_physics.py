@@ -1,5 +1,6 @@
-"""Cost of one physics step per model (``Plant.step``: ``mj_step``, plus the car's
-per-step tyre forces with the Magic Formula), and of the plant adapter's per-step calls.
+"""Cost of one physics step per model (``Plant.step``: ``mj_step``; the car's
+``mj_step1``, its drag and, with the Magic Formula, tyre forces, ``mj_step2``), and of
+the plant adapter's per-step calls.
 
 Usage: ``python benchmarks/bench_physics.py [--steps N] [--repeats R]``. Prints, per
 model variant, the median over ``R`` repeats of the wall time per physics step

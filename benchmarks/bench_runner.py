@@ -4,7 +4,10 @@ Usage: ``python benchmarks/bench_runner.py [SCENARIO] [--repeats R]`` (default
 ``ackermann_paper``). For each controller the scenario is run closed loop (no
 recording), then its applied controls are replayed open loop through bare
 ``mj_step(nstep)`` calls from the same initial state: the same physics steps on the
-same trajectory, without sensors, controllers or bookkeeping. Prints the ratio
+same trajectory, without sensors, controllers or bookkeeping. (Not so for the car: its
+plant computes the drag and, on the Magic Formula, the tyre forces every physics step,
+which a bare replay leaves out, so the car's replay leaves its trajectory;
+``bench_floor.py`` replays them as they were computed.) Prints the ratio
 closed-loop / bare (target <= 1.3), and the same with recording to a temporary
 ``.rrd`` (target <= 2.0) together with the recording size per simulated minute.
 """

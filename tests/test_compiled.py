@@ -78,6 +78,7 @@ def test_the_drag_kernel_is_b_times_the_airspeed_squared_against_it():
     velocity, wind, force = np.array([30.0, 4.0, -1.0]), np.array([-3.0, 2.0, 0.5]), np.zeros(3)
     aero_drag(velocity, wind, 0.33, force)
     airspeed = np.array([33.0, 2.0, -1.5])  # the car's velocity less the wind's, each axis
+    # Measured exactly equal to numpy's, magnitude too; bounds 1e-15 (a few ulp).
     np.testing.assert_allclose(force, -0.33 * np.linalg.norm(airspeed) * airspeed, rtol=1e-15)
     assert np.linalg.norm(force) == pytest.approx(0.33 * (33.0**2 + 2.0**2 + 1.5**2), rel=1e-15)
 

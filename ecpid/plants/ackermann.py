@@ -442,18 +442,14 @@ class CarPlant(Plant):
         m, d = self.model, self.data
         step1, step2, drag = mujoco.mj_step1, mujoco.mj_step2, aero_drag
         velocity, wind, b, force = self._drag_velocity, self._wind, self._drag_coefficient, self._drag_force
-        if not self._tyres:
-            for _ in range(nstep):
-                step1(m, d)  # positions, velocities and their sensors, at this state
-                drag(velocity, wind, b, force)
-                step2(m, d)
-            return
-        tyres = tyre_law.tyre_step
-        inputs, tyre_set, settings = self._tyre_inputs, self._tyre_set, self._tyre_settings
-        ctrl, damping, previous = self._tyre_ctrl, self._spin_damping, self._previous_along
+        tyres = tyre_law.tyre_step if self._tyres else None
+        if tyres is not None:
+            inputs, tyre_set, settings = self._tyre_inputs, self._tyre_set, self._tyre_settings
+            ctrl, damping, previous = self._tyre_ctrl, self._spin_damping, self._previous_along
         for _ in range(nstep):
-            step1(m, d)
-            tyres(inputs, tyre_set, settings, ctrl, damping, previous)
+            step1(m, d)  # positions, velocities and their sensors, at this state
+            if tyres is not None:
+                tyres(inputs, tyre_set, settings, ctrl, damping, previous)
             drag(velocity, wind, b, force)
             step2(m, d)
 

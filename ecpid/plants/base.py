@@ -248,7 +248,8 @@ class Plant:
 
     @property
     def wind(self):
-        """Wind velocity (m/s, world frame) seen by the fluid model (writable)."""
+        """Wind velocity (m/s, world frame) seen by the fluid model, and by the car's drag
+        law (writable)."""
         return self.model.opt.wind
 
     def clear_loads(self) -> None:

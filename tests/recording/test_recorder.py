@@ -128,8 +128,8 @@ def test_scene_is_z_up_and_every_visible_geom_has_its_shape(car, pan_tilt):
     # One ground, shared by every controller.
     assert "Mesh3D:vertex_positions" in rec.chunks["/scene/world/ground"][0].to_record_batch().schema.names
     assert not any(p.endswith("/ground") and p != "/scene/world/ground" for p in rec.chunks)
-    # Collision-only tyres (group 3) are hidden, as in MuJoCo's viewer; sites (the drag point) are no geoms.
-    assert not any("tyre" in p or "drag_point" in p for p in rec.chunks)
+    # Collision-only tyres (group 3) are hidden, as in MuJoCo's viewer.
+    assert not any("tyre" in p for p in rec.chunks)
 
     _, rec = pan_tilt
     # The target moves the same in every run: one, shared.
