@@ -32,8 +32,6 @@ import numpy as np
 
 import ecpid
 from ecpid.experiment.runner import make_run_plant, random_parts, resolved_model_params, run_batch
-from ecpid.plants.ackermann import aero_drag
-from ecpid.plants.tyres import tyre_step
 
 
 def trajectories(scenario_name: str, seeds: int):
@@ -57,21 +55,17 @@ def trajectories(scenario_name: str, seeds: int):
             continue
         indices = [plant.actuator_index(s.loops[loop].actuator) for loop in s.loops]
         plant.reset(**s.initial)
-        m, d, nsub, tyres = plant.model, plant.data, s.control_substeps, plant._tyres
+        d, nsub, tyres = plant.data, s.control_substeps, plant._tyres
         inputs = np.empty((steps * nsub, 19 if tyres else 3))
         for k in range(steps):
             d.ctrl[indices] = applied[k]
             for j in range(nsub):
+                plant.step(1)  # what it wrote between mj_step1 and mj_step2 stays in its buffers
                 row = inputs[k * nsub + j]
-                mujoco.mj_step1(m, d)
+                row[:3] = plant._drag_force
                 if tyres:
-                    tyre_step(plant._tyre_inputs, plant._tyre_set, plant._tyre_settings, plant._tyre_ctrl,
-                              plant._spin_damping, plant._previous_along)
                     row[3:15] = plant._tyre_ctrl
                     row[15:] = plant._spin_damping
-                aero_drag(plant._drag_velocity, plant._wind, plant._drag_coefficient, plant._drag_force)
-                row[:3] = plant._drag_force
-                mujoco.mj_step2(m, d)
         entry[3] = inputs
     return runs
 

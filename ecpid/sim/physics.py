@@ -59,7 +59,6 @@ class PhysicsBatch:
 
     def __init__(self, runs: Sequence[int], plants: Sequence, nsub: int):
         self.runs = list(runs)
-        self.live = list(runs)  # the runs still stepped
         self.plants = list(plants)
         self.nsub = nsub
         first = self.plants[0]
@@ -98,6 +97,11 @@ class PhysicsBatch:
         self.steps = 0  # control steps stepped: every live run has made this many
 
     # -- what the loop binds to ------------------------------------------------------
+
+    @property
+    def live(self) -> list[int]:
+        """The runs still stepped, in the batch's order (from its mask of live rows)."""
+        return [self.runs[i] for i in self._ids.tolist()]
 
     def reader(self, b: int, signal: str) -> Callable[[], float]:
         """Zero-argument callable returning run ``b``'s ``signal`` from the batch's state."""
@@ -166,7 +170,6 @@ class PhysicsBatch:
         i = self._row[b]
         self._stepped[i] = False
         self._ids = np.flatnonzero(self._stepped)  # the live rows, in order: from the mask
-        self.live = [r for r in self.live if r != b]
 
     def sync(self, i: int | None = None) -> None:
         """Bring simulation ``i``'s plant (every plant for None) to the batch's state: its
