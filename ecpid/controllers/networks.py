@@ -169,16 +169,21 @@ def stack_forward(inputs, weights, layers, lstm, code, a, z, t, out):
             rows, cols, offset = layers[layer, 0], layers[layer, 1], layers[layer, 2]
             last = layer == count - 1
             signed = last and not lstm and (code == 1 or code == 2)  # linear, tanh: a zero's sign shows
+            # Each row through a slice indexed by the loop's own counter: compiled, the loop
+            # over the columns (independent sums, each in row order) then vectorises, where
+            # wj[offset + k] kept it scalar (measured: a 6-lane forward 7.4 -> 4.7 us).
             x = aj[0]
+            w = wj[offset:offset + cols]
             for k in range(cols):
-                zj[k] = x * wj[offset + k]
+                zj[k] = x * w[k]
             for i in range(1, rows):
                 x = aj[i]
                 if x == 0.0 and not signed:
                     continue
                 base = offset + i * cols
+                w = wj[base:base + cols]
                 for k in range(cols):
-                    zj[k] = zj[k] + x * wj[base + k]
+                    zj[k] = zj[k] + x * w[k]
             if lstm:
                 width = cols // 3
                 for k in range(width):
