@@ -5,6 +5,7 @@ Design notes and definitions: ``docs/design.md`` (section ``ecpid.controllers.ec
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 
@@ -92,16 +93,9 @@ class ECPIDUNN(Controller):
         self.output_limits = check_limits("output_limits", output_limits)
         self.gain_limits = _check_gain_limits(gain_limits)
 
-        if weights is None:
-            rng = np.random.default_rng(self.seed)
-            init = init_dense if network == "mlp" else init_lstm
-            weights = init(rng, 6, self.hidden)
-        weights = check_weights(weights, network, 6, self.hidden)
-        for layer in weights:
-            for array in layer:
-                array.flags.writeable = False
         #: The network's weights (Keras layout, read-only): untrained, they never change.
-        self.weights = tuple(weights)
+        self.weights = (_drawn_weights(network, self.hidden, self.seed) if weights is None
+                        else _read_only(check_weights(weights, network, 6, self.hidden)))
 
         self._setpoint, self._measurement = np.zeros(1), np.zeros(1)
         self._update_limits()
@@ -161,6 +155,23 @@ def _check_vector3(name: str, value) -> tuple[float, float, float]:
     if len(items) != 3:
         raise ValueError(f"{name} must have 3 entries, got {len(items)}")
     return tuple(check_finite(f"{name}[{k}]", v) for k, v in enumerate(items))
+
+
+@functools.lru_cache(maxsize=64)
+def _drawn_weights(network: str, hidden: tuple[int, ...], seed: int) -> tuple:
+    """The initial weights of a ``network`` ("mlp" or "lstm") of layer sizes ``hidden`` on
+    the 6 inputs, drawn from ``numpy.random.default_rng(seed)``: read-only, and drawn once
+    per process (a study's worker runs the same seeds trial after trial; QR and all)."""
+    init = init_dense if network == "mlp" else init_lstm
+    return _read_only(check_weights(init(np.random.default_rng(seed), 6, hidden), network, 6, hidden))
+
+
+def _read_only(weights: list[tuple]) -> tuple:
+    """``weights``' layers as a tuple, every array made read-only."""
+    for layer in weights:
+        for array in layer:
+            array.flags.writeable = False
+    return tuple(weights)
 
 
 def _check_hidden(hidden) -> tuple[int, ...]:

@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ecpid.controllers import ECPIDUNN
+from ecpid.controllers.networks import init_dense, init_lstm
 
 DATA = Path(__file__).parent.parent / "data"
 GOLDEN = np.load(DATA / "ecpidunn_reference_golden.npz")
@@ -164,6 +165,29 @@ def test_weights_are_untrained_and_read_only():
     assert all(np.array_equal(x, y) for lb, la in zip(before, ctl.weights) for x, y in zip(lb, la))
     with pytest.raises(ValueError):
         ctl.weights[0][0][0, 0] = 1.0
+
+
+@pytest.mark.parametrize("network, init", [("mlp", init_dense), ("lstm", init_lstm)])
+def test_weights_are_drawn_once_per_seed_and_network(network, init):
+    # A study's worker builds the same seeds' controllers trial after trial: their
+    # weights are drawn once, and are what a fresh draw from the seed gives.
+    first = ECPIDUNN(1.0, 1.0, 1.0, dt=0.1, network=network, seed=7)
+    ECPIDUNN(1.0, 1.0, 1.0, dt=0.1, network=network, seed=8)
+    again = ECPIDUNN(2.0, 0.5, 0.1, dt=0.01, network=network, seed=7, tau=0.5)
+    assert again.weights[0][0] is first.weights[0][0]
+    other = ECPIDUNN(1.0, 1.0, 1.0, dt=0.1, network=network, seed=7, hidden=(8, 3))
+    assert other.weights[0][0].shape != first.weights[0][0].shape
+    fresh = init(np.random.default_rng(7), 6, first.hidden)
+    assert all(np.array_equal(x, y) for lf, lc in zip(fresh, again.weights) for x, y in zip(lf, lc))
+
+
+def test_given_weights_are_copied():
+    drawn = ECPIDUNN(1.0, 1.0, 1.0, dt=0.1, seed=3).weights
+    given = [tuple(a.copy() for a in layer) for layer in drawn]
+    ctl = ECPIDUNN(1.0, 1.0, 1.0, dt=0.1, weights=given)
+    given[0][0][0, 0] += 1.0
+    assert ctl.weights[0][0][0, 0] == drawn[0][0][0, 0]
+    assert not ctl.weights[0][0].flags.writeable
 
 
 @pytest.mark.parametrize("kwargs", [dict(), dict(network="lstm"), dict(mode="reference"),
