@@ -68,6 +68,21 @@ def compile_from_now() -> None:
         _interpreted_s = max(_interpreted_s, INTERPRETED_SECONDS)
 
 
+def _ready() -> int:
+    return 0
+
+
+def prepare_compiler() -> None:
+    """Import numba and ready its compiler now (where :func:`compiling`), by compiling a
+    trivial function: what a process's first compiled kernel would wait for otherwise
+    (0.6-1 s: numba loads its registries, scipy.linalg among them). For a process that
+    others fork from (``ecpid.studies.preload``); the kernels are not compiled."""
+    if compiling():
+        from numba import njit
+
+        njit(_ready)()
+
+
 class kernel:  # noqa: N801  (used as a decorator)
     """A kernel: called like the function, interpreted until the process has spent
     ``INTERPRETED_SECONDS`` in its kernels and compiled from then on where

@@ -15,6 +15,7 @@ from ecpid.studies.backends import BACKENDS
 
 def cmd_audit(args) -> int:
     """Validate everything, run what is not stored, print each verdict and where the report is."""
+    common.start_workers_early(args.jobs, args.backend)
     from ecpid.studies.audit.plan import audit
 
     try:

@@ -1,8 +1,11 @@
-"""What the run-like commands share: their options, reading them, and the progress bar."""
+"""What the run-like commands share: their options, reading them, the progress bar, and
+the early start of their workers."""
 
 from __future__ import annotations
 
 import argparse
+
+from ecpid.studies.backends import default_jobs, start_worker_server
 
 
 def add_run_options(p: argparse.ArgumentParser, *, out_default: str | None) -> None:
@@ -55,3 +58,11 @@ def print_verdicts(verdicts) -> None:
     width = max((len(f"{v.id} ({v.target.controller})") for v in verdicts), default=0)
     for v in verdicts:
         print(f"  {f'{v.id} ({v.target.controller})':<{width}}  {v.verdict}")
+
+
+def start_workers_early(jobs: int | None, backend: str = "local") -> None:
+    """Where this command will open a local pool of several workers (``jobs`` of them, None
+    for every core), start the server they fork from now: its imports (1-2 s) then run
+    beside this process's own, not after the first runs are sent."""
+    if backend == "local" and (jobs or default_jobs()) > 1:
+        start_worker_server()

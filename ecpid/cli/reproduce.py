@@ -13,6 +13,7 @@ from ecpid.studies.reproduce.settings import DEFAULT_CLAIMS, DEFAULT_OUT
 
 def cmd_reproduce(args) -> int:
     """Check the settings, claims and output folder, run everything, write and print the verdicts."""
+    common.start_workers_early(args.jobs, args.backend)
     from ecpid.studies.reproduce.plan import reproduce
     from ecpid.studies.reproduce.report import write_report
     from ecpid.studies.reproduce.settings import make_settings, prepare_output

@@ -75,6 +75,7 @@ def parse_seed_list(text: str) -> list[int]:
 
 def cmd_sweep(args) -> int:
     """Run, print where the table is and the summary."""
+    common.start_workers_early(args.jobs, args.backend)
     from ecpid.studies.sweep import sweep
 
     seeds = None

@@ -13,6 +13,7 @@ from ecpid.studies.tune.defaults import (DEFAULT_OBJECTIVE, DEFAULT_OUT, DEFAULT
 
 def cmd_tune(args) -> int:
     """Run the study, print its best trial and the comparison; 130 on Ctrl-C."""
+    common.start_workers_early(args.workers)
     from ecpid.studies.tune.study import tune
 
     try:

@@ -76,9 +76,21 @@ def _context():
         context = multiprocessing.get_context("forkserver")
         # Workers fork from a clean server (no threads, no MuJoCo state) that imported
         # the simulation code once, so each worker starts in milliseconds.
-        context.set_forkserver_preload(["ecpid.studies.sweep", "ecpid.studies.tune.study"])
+        context.set_forkserver_preload(["ecpid.studies.preload"])
         return context
     return multiprocessing.get_context("spawn")
+
+
+def start_worker_server() -> None:
+    """Start now the server that local pools fork their workers from (where the
+    forkserver start method exists; else nothing), so that it imports the simulation code
+    and readies numba (``ecpid.studies.preload``, 1-2 s) while this process does its own
+    start-up, not after its first runs are sent. For a command line that will open a pool
+    of several workers; call it from the main module, before its long imports."""
+    if _context().get_start_method() == "forkserver":
+        from multiprocessing import forkserver
+
+        forkserver.ensure_running()
 
 
 class ProcessPool(Backend):

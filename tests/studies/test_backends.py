@@ -1,6 +1,9 @@
-"""The local process pool's shutdown."""
+"""The local process pool: its workers' start and its shutdown."""
 
-from ecpid.studies.backends import ProcessPool
+import sys
+
+from ecpid.compiled import compiling
+from ecpid.studies.backends import ProcessPool, start_worker_server
 
 
 def test_an_unclean_close_ends_the_pools_manager_thread():
@@ -18,3 +21,16 @@ def test_an_unclean_close_ends_the_pools_manager_thread():
         pool.close(clean=False)
         assert not thread.is_alive()
         assert not any(p.is_alive() for p in processes)
+
+
+def _loaded(name: str) -> bool:
+    return name in sys.modules
+
+
+def test_workers_start_with_the_simulation_code_and_a_ready_compiler():
+    """Workers fork from a server that imported the simulation code and readied numba
+    (``ecpid.studies.preload``), started early by a command line that will open a pool."""
+    start_worker_server()
+    with ProcessPool(1) as pool:
+        loaded = list(pool.map(_loaded, ["ecpid.studies.tune.study", "ecpid.experiment.runner", "numba"]))
+    assert loaded == [True, True, compiling()]
