@@ -74,8 +74,9 @@ def _context():
 
     if "forkserver" in multiprocessing.get_all_start_methods():
         context = multiprocessing.get_context("forkserver")
-        # Workers fork from a clean server (no threads, no MuJoCo state) that imported
-        # the simulation code once, so each worker starts in milliseconds.
+        # Workers fork from a clean server (no Python threads, idle BLAS threads aside; no
+        # MuJoCo state) that imported the simulation code and readied numba once, so each
+        # worker starts in milliseconds.
         context.set_forkserver_preload(["ecpid.studies.preload"])
         return context
     return multiprocessing.get_context("spawn")
@@ -85,8 +86,9 @@ def start_worker_server() -> None:
     """Start now the server that local pools fork their workers from (where the
     forkserver start method exists; else nothing), so that it imports the simulation code
     and readies numba (``ecpid.studies.preload``, 1-2 s) while this process does its own
-    start-up, not after its first runs are sent. For a command line that will open a pool
-    of several workers; call it from the main module, before its long imports."""
+    start-up, not after its first runs are sent. For a command that will open a pool of
+    several workers, before its long imports (not while a module is imported: a process
+    may not start others then)."""
     if _context().get_start_method() == "forkserver":
         from multiprocessing import forkserver
 
