@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import signal
+import threading
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
@@ -88,11 +89,30 @@ def start_worker_server() -> None:
     and readies numba (``ecpid.studies.preload``, 1-2 s) while this process does its own
     start-up, not after its first runs are sent. For a command that will open a pool of
     several workers, before its long imports (not while a module is imported: a process
-    may not start others then)."""
-    if _context().get_start_method() == "forkserver":
-        from multiprocessing import forkserver
+    may not start others then). A pool starts it too, if it is not running yet.
 
+    Started from the main thread, the server ignores Ctrl-C (SIGINT) from its first
+    instant, and so do the workers it forks: Ctrl-C is the command's. CPython's server
+    ignores it only once its imports are done, so a Ctrl-C in its first seconds printed its
+    traceback after the command's one-line message; now the command ends at once and the
+    server after its imports (1-2 s), silently."""
+    if _context().get_start_method() != "forkserver":
+        return
+    from multiprocessing import forkserver
+
+    if threading.current_thread() is not threading.main_thread():  # signals are the main thread's
         forkserver.ensure_running()
+        return
+    # Ignored here, SIGINT stays ignored in the server (an ignored signal stays so across
+    # exec, and Python then leaves it so); blocked meanwhile, a Ctrl-C in between is held
+    # and comes to this process's own handler once that is back.
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        forkserver.ensure_running()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
 class ProcessPool(Backend):
@@ -104,10 +124,26 @@ class ProcessPool(Backend):
         from concurrent.futures import ProcessPoolExecutor
 
         self.jobs = jobs
-        self._pool = ProcessPoolExecutor(max_workers=jobs, mp_context=_context(),
+        self._context = _context()
+        self._server_ready = self._context.get_start_method() != "forkserver"
+        if not self._server_ready:
+            start_worker_server()  # if not running yet (ignoring Ctrl-C there); not waited for
+        self._pool = ProcessPoolExecutor(max_workers=jobs, mp_context=self._context,
                                          initializer=_init_worker, initargs=(initializer, initargs))
 
+    def _wait_for_server(self) -> None:
+        """Before the first work is sent, fork one trivial process from the server and wait
+        for it. A worker the server forks only once its imports are done (1-2 s) outlives a
+        Ctrl-C meanwhile: it then starts for a pool already closed, and prints a traceback.
+        Once the server has forked one, it forks the workers at once."""
+        if not self._server_ready:
+            probe = self._context.Process(target=int, daemon=True)
+            probe.start()
+            probe.join()
+            self._server_ready = True
+
     def map(self, fn: Callable, items: Iterable) -> Iterator:
+        self._wait_for_server()
         items = list(items)
         chunk = max(1, len(items) // (4 * self.jobs))  # few messages, still balanced
         return self._pool.map(fn, items, chunksize=chunk)
@@ -116,6 +152,7 @@ class ProcessPool(Backend):
         from concurrent.futures import as_completed
         from concurrent.futures.process import BrokenProcessPool
 
+        self._wait_for_server()
         futures = {self._pool.submit(fn, item): item for item in items}
         for future in as_completed(futures):
             try:

@@ -1,5 +1,6 @@
 """The local process pool: its workers' start and its shutdown."""
 
+import subprocess
 import sys
 
 from ecpid.compiled import compiling
@@ -34,3 +35,24 @@ def test_workers_start_with_the_simulation_code_and_a_ready_compiler():
     with ProcessPool(1) as pool:
         loaded = list(pool.map(_loaded, ["ecpid.studies.tune.study", "ecpid.experiment.runner", "numba"]))
     assert loaded == [True, True, compiling()]
+
+
+SERVER_CTRL_C = """
+import os, signal, time
+from ecpid.studies.backends import start_worker_server
+start_worker_server()
+signal.signal(signal.SIGINT, signal.SIG_IGN)  # the Ctrl-C below is for the server
+time.sleep(0.2)  # the server is importing
+os.killpg(0, signal.SIGINT)
+time.sleep(0.2)
+"""
+
+
+def test_a_ctrl_c_while_the_worker_server_imports_prints_nothing():
+    """The server ignores Ctrl-C from its start (CPython's, only after its imports: a
+    Ctrl-C in a command's first seconds printed the server's KeyboardInterrupt traceback
+    after the command's one-line message)."""
+    done = subprocess.run([sys.executable, "-c", SERVER_CTRL_C], capture_output=True, text=True,
+                          start_new_session=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "Traceback" not in done.stderr, done.stderr
