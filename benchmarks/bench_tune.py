@@ -4,7 +4,8 @@ Usage: ``python benchmarks/bench_tune.py --against DIR [--controller ecpidunn_re
 [--scenario pan_tilt_step] [--trials 100] [--repeats 3]``. ``DIR`` is another checkout
 of ecpid (``git worktree add /tmp/old d20c57c``); both run as ``python -m ecpid tune``
 from nothing stored, this checkout first, then ``DIR``'s, ``--repeats`` times, in the
-same Python environment. For each study it prints the wall time and the CPU seconds
+same Python environment, after one untimed 2-trial study each (numba's cache beside each
+checkout's source is then current). For each study it prints the wall time and the CPU seconds
 the whole machine spent meanwhile (``/proc/stat``, where there is one: the study's main
 process, its workers and anything else running). At the end: both sides' times, the
 ratio ``DIR / this`` of each pair and of their sums (the issue's target: at least 3),
@@ -37,13 +38,15 @@ def machine_cpu_s() -> float | None:
     return sum(int(fields[i]) for i in (0, 1, 2, 5, 6)) / os.sysconf("SC_CLK_TCK")
 
 
-def study(checkout: Path, args, out: Path) -> tuple[float, float | None]:
+def study(checkout: Path, args, out: Path, trials: int) -> tuple[float, float | None]:
     """Run one study of ``checkout`` into ``out``: (wall s, machine CPU s or None)."""
     command = [sys.executable, "-m", "ecpid", "tune", args.scenario, "--controller", args.controller,
-               "--trials", str(args.trials), "--out", str(out), "--quiet"]
-    env = {**os.environ, "PYTHONPATH": str(checkout)}
+               "--trials", str(trials), "--out", str(out), "--quiet"]
+    # First on the path: the checkout's ecpid, not an installed one.
+    path = [str(checkout), *filter(None, [os.environ.get("PYTHONPATH")])]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(path)}
     cpu, started = machine_cpu_s(), time.perf_counter()
-    done = subprocess.run(command, cwd=checkout, env=env, capture_output=True, text=True)
+    done = subprocess.run(command, cwd=checkout, env=env, capture_output=True, text=True, timeout=3600)
     wall, cpu_after = time.perf_counter() - started, machine_cpu_s()
     if done.returncode != 0:
         sys.exit(f"bench_tune: {checkout}: exit {done.returncode}\n{done.stderr[-2000:]}")
@@ -67,15 +70,21 @@ def main() -> None:
     parser.add_argument("--trials", type=int, default=100)
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
+    if args.repeats < 1 or args.trials < 1:
+        parser.error("--repeats and --trials must be at least 1")
     other = args.against.resolve()
+    if not (other / "ecpid" / "__init__.py").is_file():
+        parser.error(f"--against: {other} holds no ecpid package (a checkout of ecpid's repository)")
     sides = {"this": HERE, "other": other}
     times: dict[str, list[float]] = {"this": [], "other": []}
     with tempfile.TemporaryDirectory() as scratch:
         outs = {side: Path(scratch) / side for side in sides}
+        for side, checkout in sides.items():  # untimed: each side's numba cache current
+            study(checkout, args, outs[side], trials=2)
         for _ in range(args.repeats):
             for side, checkout in sides.items():
                 shutil.rmtree(outs[side], ignore_errors=True)
-                wall, cpu = study(checkout, args, outs[side])
+                wall, cpu = study(checkout, args, outs[side], args.trials)
                 times[side].append(wall)
                 print(f"{time.strftime('%H:%M:%S')} {side:5} {wall:6.1f} s wall"
                       + (f", machine {cpu:6.1f} CPU s" if cpu is not None else ""), flush=True)

@@ -62,7 +62,8 @@ def print_verdicts(verdicts) -> None:
 
 def start_workers_early(jobs: int | None, backend: str = "local") -> None:
     """Where this command will open a local pool of several workers (``jobs`` of them, None
-    for every core), start the server they fork from now: its imports (1-2 s) then run
-    beside this process's own, not after the first runs are sent."""
+    for every core), start the server they fork from now, ignoring Ctrl-C (the command's
+    to handle): its imports (1-2 s) then run beside this process's own, not after the
+    first runs are sent."""
     if backend == "local" and (jobs or default_jobs()) > 1:
-        start_worker_server()
+        start_worker_server(ignoring_ctrl_c=True)

@@ -94,7 +94,7 @@ class ECPIDUNN(Controller):
         self.gain_limits = _check_gain_limits(gain_limits)
 
         #: The network's weights (Keras layout, read-only): untrained, they never change.
-        self.weights = (_drawn_weights(network, self.hidden, self.seed) if weights is None
+        self.weights = (_views(_drawn_weights(network, self.hidden, self.seed)) if weights is None
                         else _read_only(check_weights(weights, network, 6, self.hidden)))
 
         self._setpoint, self._measurement = np.zeros(1), np.zeros(1)
@@ -157,13 +157,17 @@ def _check_vector3(name: str, value) -> tuple[float, float, float]:
     return tuple(check_finite(f"{name}[{k}]", v) for k, v in enumerate(items))
 
 
-@functools.lru_cache(maxsize=64)
-def _drawn_weights(network: str, hidden: tuple[int, ...], seed: int) -> tuple:
+def _draw_weights(network: str, hidden: tuple[int, ...], seed: int) -> tuple:
     """The initial weights of a ``network`` ("mlp" or "lstm") of layer sizes ``hidden`` on
-    the 6 inputs, drawn from ``numpy.random.default_rng(seed)``: read-only, and drawn once
-    per process (a study's worker runs the same seeds trial after trial; QR and all)."""
+    the 6 inputs, drawn from ``numpy.random.default_rng(seed)``, read-only."""
     init = init_dense if network == "mlp" else init_lstm
     return _read_only(check_weights(init(np.random.default_rng(seed), 6, hidden), network, 6, hidden))
+
+
+#: :func:`_draw_weights` drawn once per process: a study's worker builds the same seeds'
+#: controllers trial after trial, and a draw (an LSTM's QR decompositions) cost 3.7 ms of
+#: a three-run chunk's 12 ms of set-up. Controllers get views (:func:`_views`).
+_drawn_weights = functools.lru_cache(maxsize=64)(_draw_weights)
 
 
 def _read_only(weights: list[tuple]) -> tuple:
@@ -172,6 +176,12 @@ def _read_only(weights: list[tuple]) -> tuple:
         for array in layer:
             array.flags.writeable = False
     return tuple(weights)
+
+
+def _views(weights: tuple) -> tuple:
+    """Views of ``weights``' read-only arrays: numpy refuses to make a view of a read-only
+    array writeable, so no controller can change the weights the next one is given."""
+    return tuple(tuple(array.view() for array in layer) for layer in weights)
 
 
 def _check_hidden(hidden) -> tuple[int, ...]:

@@ -171,7 +171,7 @@ def stack_forward(inputs, weights, layers, lstm, code, a, z, t, out):
             signed = last and not lstm and (code == 1 or code == 2)  # linear, tanh: a zero's sign shows
             # Each row through a slice indexed by the loop's own counter: compiled, the loop
             # over the columns (independent sums, each in row order) then vectorises, where
-            # wj[offset + k] kept it scalar (measured: a 6-lane forward 7.4 -> 4.7 us).
+            # wj[offset + k] kept it scalar (measured: a 10-lane forward 10.7 -> 7.2 us).
             x = aj[0]
             w = wj[offset:offset + cols]
             for k in range(cols):

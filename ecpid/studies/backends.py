@@ -83,36 +83,31 @@ def _context():
     return multiprocessing.get_context("spawn")
 
 
-def start_worker_server() -> None:
-    """Start now the server that local pools fork their workers from (where the
-    forkserver start method exists; else nothing), so that it imports the simulation code
-    and readies numba (``ecpid.studies.preload``, 1-2 s) while this process does its own
-    start-up, not after its first runs are sent. For a command that will open a pool of
-    several workers, before its long imports (not while a module is imported: a process
-    may not start others then). A pool starts it too, if it is not running yet.
-
-    Started from the main thread, the server ignores Ctrl-C (SIGINT) from its first
-    instant, and so do the workers it forks: Ctrl-C is the command's. CPython's server
-    ignores it only once its imports are done, so a Ctrl-C in its first seconds printed its
-    traceback after the command's one-line message; now the command ends at once and the
-    server after its imports (1-2 s), silently."""
+def start_worker_server(*, ignoring_ctrl_c: bool = False) -> None:
+    """Start now the server that local pools fork their workers from, where the forkserver
+    start method exists (multiprocessing's one server, shared with any other forkserver
+    process this process starts): it imports the simulation code and readies numba
+    (``ecpid.studies.preload``, 1-2 s) while this process does its own start-up.
+    ``ignoring_ctrl_c`` (a command's, whose Ctrl-C is its own; main thread only) starts
+    it, and so the workers it forks, with SIGINT ignored from the first instant: CPython's
+    server ignores it only after its imports, so an early Ctrl-C printed its traceback. A
+    server already running is left as it is."""
     if _context().get_start_method() != "forkserver":
         return
-    from multiprocessing import forkserver
+    from multiprocessing import forkserver, resource_tracker
 
-    if threading.current_thread() is not threading.main_thread():  # signals are the main thread's
+    previous = signal.getsignal(signal.SIGINT)
+    if not ignoring_ctrl_c or previous is None or threading.current_thread() is not threading.main_thread():
         forkserver.ensure_running()
         return
-    # Ignored here, SIGINT stays ignored in the server (an ignored signal stays so across
-    # exec, and Python then leaves it so); blocked meanwhile, a Ctrl-C in between is held
-    # and comes to this process's own handler once that is back.
-    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    resource_tracker.ensure_running()  # first: it sets and clears its own signal mask
+    # An ignored signal stays ignored across exec, and Python then leaves it so. A Ctrl-C
+    # in the milliseconds the server takes to spawn is ignored here too.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         forkserver.ensure_running()
     finally:
         signal.signal(signal.SIGINT, previous)
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
 class ProcessPool(Backend):
@@ -127,7 +122,7 @@ class ProcessPool(Backend):
         self._context = _context()
         self._server_ready = self._context.get_start_method() != "forkserver"
         if not self._server_ready:
-            start_worker_server()  # if not running yet (ignoring Ctrl-C there); not waited for
+            start_worker_server()  # if not running yet; not waited for
         self._pool = ProcessPoolExecutor(max_workers=jobs, mp_context=self._context,
                                          initializer=_init_worker, initargs=(initializer, initargs))
 
@@ -140,6 +135,7 @@ class ProcessPool(Backend):
             probe = self._context.Process(target=int, daemon=True)
             probe.start()
             probe.join()
+            probe.close()
             self._server_ready = True
 
     def map(self, fn: Callable, items: Iterable) -> Iterator:

@@ -174,7 +174,9 @@ def test_weights_are_drawn_once_per_seed_and_network(network, init):
     first = ECPIDUNN(1.0, 1.0, 1.0, dt=0.1, network=network, seed=7)
     ECPIDUNN(1.0, 1.0, 1.0, dt=0.1, network=network, seed=8)
     again = ECPIDUNN(2.0, 0.5, 0.1, dt=0.01, network=network, seed=7, tau=0.5)
-    assert again.weights[0][0] is first.weights[0][0]
+    assert np.shares_memory(again.weights[0][0], first.weights[0][0])
+    with pytest.raises(ValueError):  # no controller can change what the next one is given
+        first.weights[0][0].flags.writeable = True
     other = ECPIDUNN(1.0, 1.0, 1.0, dt=0.1, network=network, seed=7, hidden=(8, 3))
     assert other.weights[0][0].shape != first.weights[0][0].shape
     fresh = init(np.random.default_rng(7), 6, first.hidden)

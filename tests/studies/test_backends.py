@@ -1,5 +1,6 @@
 """The local process pool: its workers' start and its shutdown."""
 
+import signal
 import subprocess
 import sys
 
@@ -33,14 +34,15 @@ def test_workers_start_with_the_simulation_code_and_a_ready_compiler():
     (``ecpid.studies.preload``), started early by a command line that will open a pool."""
     start_worker_server()
     with ProcessPool(1) as pool:
-        loaded = list(pool.map(_loaded, ["ecpid.studies.tune.study", "ecpid.experiment.runner", "numba"]))
+        loaded = list(pool.map(_loaded, ["ecpid.studies.tune.study", "ecpid.experiment.runner",
+                                         "numba.np.arraymath"]))  # numba's registries, loaded at a first compile
     assert loaded == [True, True, compiling()]
 
 
 SERVER_CTRL_C = """
 import os, signal, time
 from ecpid.studies.backends import start_worker_server
-start_worker_server()
+start_worker_server(ignoring_ctrl_c=True)
 signal.signal(signal.SIGINT, signal.SIG_IGN)  # the Ctrl-C below is for the server
 time.sleep(0.2)  # the server is importing
 os.killpg(0, signal.SIGINT)
@@ -49,10 +51,16 @@ time.sleep(0.2)
 
 
 def test_a_ctrl_c_while_the_worker_server_imports_prints_nothing():
-    """The server ignores Ctrl-C from its start (CPython's, only after its imports: a
-    Ctrl-C in a command's first seconds printed the server's KeyboardInterrupt traceback
-    after the command's one-line message)."""
+    """Started by a command, the server ignores Ctrl-C from its start (CPython's, only
+    after its imports: a Ctrl-C in a command's first seconds printed the server's
+    KeyboardInterrupt traceback after the command's one-line message)."""
     done = subprocess.run([sys.executable, "-c", SERVER_CTRL_C], capture_output=True, text=True,
                           start_new_session=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert "Traceback" not in done.stderr, done.stderr
+
+
+def test_starting_the_server_ignoring_ctrl_c_keeps_this_process_handler():
+    previous = signal.getsignal(signal.SIGINT)
+    start_worker_server(ignoring_ctrl_c=True)
+    assert signal.getsignal(signal.SIGINT) is previous
