@@ -20,7 +20,11 @@ def main(argv: list[str] | None = None) -> int:
         from ecpid.cli.parser import run_commands
 
         found = commands()
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, ImportError) as error:
+        from ecpid.errors import from_ctrl_c  # loaded with the package, before any command
+
+        if not from_ctrl_c(error):
+            raise
         print("ecpid: interrupted", file=sys.stderr)
         return 130
     return run_commands(found, argv)

@@ -48,3 +48,16 @@ def one_of(choices: Iterable[str]) -> str:
 def argument_error(name: str, error: ValueError) -> ConfigError:
     """A check's ``ValueError`` ("jobs must be ...") as a ConfigError on argument ``name``."""
     return ConfigError(str(error).removeprefix(f"{name} "), argument=name)
+
+
+def from_ctrl_c(error: BaseException) -> bool:
+    """Whether ``error`` is a Ctrl-C or was raised by one: an extension module whose
+    initialisation a Ctrl-C interrupts (MuJoCo's, through pybind11) raises ImportError
+    from the KeyboardInterrupt."""
+    seen = set()
+    while error is not None and id(error) not in seen:
+        if isinstance(error, KeyboardInterrupt):
+            return True
+        seen.add(id(error))
+        error = error.__cause__ or error.__context__
+    return False

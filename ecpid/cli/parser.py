@@ -17,7 +17,7 @@ import threading
 from collections.abc import Sequence
 from types import ModuleType
 
-from ecpid.errors import ConfigError
+from ecpid.errors import ConfigError, from_ctrl_c
 from ecpid.resources import __version__
 
 
@@ -65,6 +65,11 @@ def _run(commands: Sequence[ModuleType], argv: list[str] | None) -> int:
         print(f"ecpid: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
+        print("ecpid: interrupted", file=sys.stderr)
+        return 130
+    except ImportError as error:
+        if not from_ctrl_c(error):
+            raise
         print("ecpid: interrupted", file=sys.stderr)
         return 130
     finally:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sys
 import threading
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
@@ -98,16 +99,44 @@ def start_worker_server(*, ignoring_ctrl_c: bool = False) -> None:
 
     previous = signal.getsignal(signal.SIGINT)
     if not ignoring_ctrl_c or previous is None or threading.current_thread() is not threading.main_thread():
-        forkserver.ensure_running()
+        _spawn_server(forkserver)
         return
     resource_tracker.ensure_running()  # first: it sets and clears its own signal mask
     # An ignored signal stays ignored across exec, and Python then leaves it so. A Ctrl-C
     # in the milliseconds the server takes to spawn is ignored here too.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        forkserver.ensure_running()
+        _spawn_server(forkserver)
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+#: The environment variable that tells a starting worker server its parent's pid.
+_PARENT = "ECPID_WORKER_SERVER_PARENT"
+
+
+def _spawn_server(forkserver) -> None:
+    """``forkserver.ensure_running()``, the server told this process's pid (``end_with_parent``)."""
+    os.environ[_PARENT] = str(os.getpid())
+    try:
+        forkserver.ensure_running()
+    finally:
+        os.environ.pop(_PARENT, None)
+
+
+def end_with_parent() -> None:
+    """Have the kernel end this process when its parent ends (Linux's PR_SET_PDEATHSIG;
+    elsewhere nothing). For the worker server: a command that stops early (bad input, an
+    early Ctrl-C) would otherwise leave it finishing its imports for 1-2 s, holding the
+    command's output pipes open; the workers it forks do not inherit the setting."""
+    if sys.platform != "linux":
+        return
+    import ctypes
+
+    ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # 1: PR_SET_PDEATHSIG
+    parent = os.environ.get(_PARENT)
+    if parent is not None and os.getppid() != int(parent):  # it ended before the call
+        os._exit(0)
 
 
 class ProcessPool(Backend):

@@ -170,6 +170,8 @@ import sys
 class CtrlC:
     def find_spec(self, name, path=None, target=None):
         if name == {module!r}:
+            if {extension!r}:  # an extension module's initialisation, interrupted (pybind11)
+                raise ImportError("initialization failed") from KeyboardInterrupt()
             raise KeyboardInterrupt
 
 sys.meta_path.insert(0, CtrlC())
@@ -179,10 +181,11 @@ sys.exit(main())
 """
 
 
-@pytest.mark.parametrize("module", ["ecpid.cli.run", "mujoco"])  # loading the commands, the library
-def test_ctrl_c_while_loading_is_a_clean_exit(tmp_path, module):
+@pytest.mark.parametrize("module, extension", [("ecpid.cli.run", False), ("mujoco", False),  # the commands, the library
+                                               ("mujoco._specs", True), ("ecpid.cli.parser", True)])
+def test_ctrl_c_while_loading_is_a_clean_exit(tmp_path, module, extension):
     argv = ["run", "pan_tilt_step", "--duration", "0.1", "--no-record", "--out", str(tmp_path)]
-    done = subprocess.run([sys.executable, "-c", _START.format(module=module, argv=argv)],
+    done = subprocess.run([sys.executable, "-c", _START.format(module=module, extension=extension, argv=argv)],
                           capture_output=True, text=True, timeout=120)
     assert (done.returncode, done.stderr) == (130, "ecpid: interrupted\n")
 

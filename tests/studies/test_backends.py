@@ -3,6 +3,10 @@
 import signal
 import subprocess
 import sys
+import time
+from pathlib import Path
+
+import pytest
 
 from ecpid.compiled import compiling
 from ecpid.studies.backends import ProcessPool, start_worker_server
@@ -64,3 +68,35 @@ def test_starting_the_server_ignoring_ctrl_c_keeps_this_process_handler():
     previous = signal.getsignal(signal.SIGINT)
     start_worker_server(ignoring_ctrl_c=True)
     assert signal.getsignal(signal.SIGINT) is previous
+
+
+SERVER_PID = """
+from pathlib import Path
+import os, sys
+from ecpid.studies.backends import start_worker_server
+start_worker_server(ignoring_ctrl_c=True)
+for entry in Path("/proc").iterdir():  # the server: this process's child running forkserver's main
+    if entry.name.isdigit() and b"forkserver" in (entry / "cmdline").read_bytes():
+        if int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1]) == os.getpid():
+            Path(sys.argv[1]).write_text(entry.name)
+"""
+
+
+def _gone(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
+    except OSError:
+        return True
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="PR_SET_PDEATHSIG is Linux's")
+def test_the_worker_server_ends_with_a_command_that_stops_early(tmp_path):
+    """A command that ends at once (bad input, Ctrl-C) takes its server with it, though the
+    server is still importing (1-2 s): it held the command's output pipes open."""
+    found = tmp_path / "server.pid"
+    subprocess.run([sys.executable, "-c", SERVER_PID, str(found)], check=True, timeout=120)  # no pipes
+    pid = int(found.read_text())
+    deadline = time.monotonic() + 0.5
+    while not _gone(pid) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert _gone(pid)
