@@ -64,10 +64,7 @@ def _run(commands: Sequence[ModuleType], argv: list[str] | None) -> int:
             error.argument = flag(error.argument)
         print(f"ecpid: error: {error}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("ecpid: interrupted", file=sys.stderr)
-        return 130
-    except ImportError as error:
+    except (KeyboardInterrupt, ImportError) as error:  # an extension's import a Ctrl-C stopped
         if not from_ctrl_c(error):
             raise
         print("ecpid: interrupted", file=sys.stderr)

@@ -96,6 +96,8 @@ def test_the_worker_server_ends_with_a_command_that_stops_early(tmp_path):
     found = tmp_path / "server.pid"
     subprocess.run([sys.executable, "-c", SERVER_PID, str(found)], check=True, timeout=120)  # no pipes
     pid = int(found.read_text())
+    # Ended, it is gone within milliseconds; left, it imports for 1-2 s more (measured):
+    # 0.5 s lies between, with room for a loaded machine.
     deadline = time.monotonic() + 0.5
     while not _gone(pid) and time.monotonic() < deadline:
         time.sleep(0.01)
