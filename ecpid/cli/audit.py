@@ -7,7 +7,7 @@ import sys
 
 from ecpid.cli import common
 # Constants only (no simulation code): the choices and defaults shown in --help.
-from ecpid.studies.audit.schema import DEFAULT_OUT
+from ecpid.studies.audit.defaults import DEFAULT_OUT
 from ecpid.studies.backends import BACKENDS
 
 

@@ -37,6 +37,18 @@ def test_help_and_version(ecpid):
     assert ecpid().returncode == 0  # no command: the help
 
 
+def test_the_command_line_is_built_without_the_heavy_libraries():
+    """Every command's parser comes from its module's plain defaults: a command starts
+    (and ``tune``, ``sweep``, ``reproduce`` and ``audit`` start their workers' server)
+    before pydantic, numpy or MuJoCo load (the claims' schema alone cost 0.14 s)."""
+    code = ("import sys; from ecpid.__main__ import commands; commands(); "
+            "print(sorted(m for m in ('pydantic', 'numpy', 'mujoco', 'numba', 'optuna', 'scipy', 'rerun') "
+            "if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"
+
+
 def test_list_shows_shipped_scenarios_with_descriptions(ecpid):
     out = ecpid("list")
     assert out.returncode == 0

@@ -21,7 +21,7 @@ from ecpid.studies.audit.report import write_outputs
 from ecpid.studies.audit.result import AuditResult, Verdict
 from ecpid.studies.audit.rules import PlantResult, combine, judge_plant
 from ecpid.studies.audit.samples import Sample, loop_key, sample
-from ecpid.studies.audit.schema import DEFAULT_OUT
+from ecpid.studies.audit.defaults import DEFAULT_OUT
 from ecpid.studies.audit.why import analysis_entries, why
 from ecpid.studies.backends import BACKENDS, import_ray
 from ecpid.studies.sweep import SweepResult, sweep

@@ -19,8 +19,6 @@ Name = Annotated[StrictStr, Field(pattern=r"^[A-Za-z0-9_-]+$")]
 DEFAULT_PLANTS: dict[str, dict[str, Any]] = {"ideal": {"plant": "ideal"}, "mujoco": {"plant": "mujoco"}}
 DEFAULT_SEEDS = 20
 DEFAULT_ALPHA = 0.05
-#: Where `ecpid audit` writes (DIR of DIR/<name>/).
-DEFAULT_OUT = "runs/audit"
 
 #: The statistics a threshold takes over the seeds (``every``: each seed on its own).
 STATISTICS = ("median", "mean", "p95", "max", "every")
