@@ -16,12 +16,12 @@ from pathlib import Path
 from ecpid.checks import check_choice, check_positive_int
 from ecpid.errors import ConfigError, argument_error
 from ecpid.files import output_folder, write_json
+from ecpid.studies.audit.defaults import DEFAULT_OUT
 from ecpid.studies.audit.loading import ClaimSet, Target, load_claims
 from ecpid.studies.audit.report import write_outputs
 from ecpid.studies.audit.result import AuditResult, Verdict
 from ecpid.studies.audit.rules import PlantResult, combine, judge_plant
 from ecpid.studies.audit.samples import Sample, loop_key, sample
-from ecpid.studies.audit.defaults import DEFAULT_OUT
 from ecpid.studies.audit.why import analysis_entries, why
 from ecpid.studies.backends import BACKENDS, import_ray
 from ecpid.studies.sweep import SweepResult, sweep
