@@ -139,6 +139,15 @@ def end_with_parent() -> None:
         os._exit(0)
 
 
+#: Why a pool's first process fails, most often: it imports the calling script as
+#: multiprocessing does (``__mp_main__``), and the script's top level starts a pool again,
+#: which Python refuses in a process still starting; its workers would then die one by
+#: one, and the caller would see only a broken pool.
+WORKERS_FAILED = ("worker processes cannot start (the first exited with code {code}); from a script, "
+                  "call ecpid under 'if __name__ == \"__main__\":' (each worker imports the script), "
+                  "or run it in one process (jobs=1; for tune, workers=1)")
+
+
 class ProcessPool(Backend):
     """A local pool of ``jobs`` worker processes (forkserver, else spawn; never fork,
     which would copy the parent's threads and open files). ``initializer(*initargs)``
@@ -159,12 +168,16 @@ class ProcessPool(Backend):
         """Before the first work is sent, fork one trivial process from the server and wait
         for it. A worker the server forks only once its imports are done (1-2 s) outlives a
         Ctrl-C meanwhile: it then starts for a pool already closed, and prints a traceback.
-        Once the server has forked one, it forks the workers at once."""
+        Once the server has forked one, it forks the workers at once. RuntimeError, saying
+        why, if the probe fails: every worker would (see :data:`WORKERS_FAILED`)."""
         if not self._server_ready:
             probe = self._context.Process(target=int, daemon=True)
             probe.start()
             probe.join()
+            code = probe.exitcode
             probe.close()
+            if code != 0:
+                raise RuntimeError(WORKERS_FAILED.format(code=code))
             self._server_ready = True
 
     def map(self, fn: Callable, items: Iterable) -> Iterator:

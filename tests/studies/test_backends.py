@@ -102,3 +102,25 @@ def test_the_worker_server_ends_with_a_command_that_stops_early(tmp_path):
     while not _gone(pid) and time.monotonic() < deadline:
         time.sleep(0.01)
     assert _gone(pid)
+
+
+UNGUARDED_SCRIPT = """
+import ecpid
+ecpid.sweep("pan_tilt_step", seeds=[0, 1], controllers=["pid"], jobs=2, out={out!r},
+            overrides=["duration=0.2"])
+"""
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="the pool's probe runs where workers fork from a server")
+def test_a_script_that_starts_workers_unguarded_is_told_why_they_cannot_start(tmp_path):
+    """Each worker imports the calling script (multiprocessing's ``__mp_main__``), whose
+    top-level call then starts a pool again, which Python refuses: the caller learns why in
+    one line, not from a broken pool's traceback."""
+    script = tmp_path / "study.py"
+    script.write_text(UNGUARDED_SCRIPT.format(out=str(tmp_path / "runs")))
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert done.returncode != 0
+    last = done.stderr.strip().splitlines()[-1]
+    assert last.startswith("RuntimeError: worker processes cannot start"), done.stderr[-2000:]
+    assert "if __name__ == \"__main__\":" in last
+    assert "BrokenProcessPool" not in done.stderr
