@@ -45,7 +45,7 @@ listed, with its line and change: each is a test to write. ``report`` exits 1 wh
 is one, or when a listed equivalent no longer matches a surviving mutant (stale entry).
 
 Time: on this 2-core machine with ``--max-children 2`` (the default here), a full run of
-about 3,000 mutants takes about an hour the first time; a rerun after a change to one
+about 5,000 mutants (5,232 counted: docs/mutation.md) takes three hours or more the first time; a rerun after a change to one
 function, seconds to minutes.
 """
 

@@ -5,7 +5,7 @@
 Steps, in this order (all by default; ``--only`` is repeatable):
 
 - ``reproduce``: ``ecpid reproduce --out docs/reproduce``, the report and its figures
-  (about 10 minutes on 2 cores; stored sweep runs under ``docs/reproduce/sweeps`` are
+  (about 3 minutes on 2 cores; stored sweep runs under ``docs/reproduce/sweeps`` are
   reused);
 - ``validation``: ``benchmarks/validate_car.py --out docs/validation``, the car against
   CommonRoad (about a minute; the ``test`` extra), then the table in
