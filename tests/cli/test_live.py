@@ -27,6 +27,16 @@ def test_bad_live_options_stop_with_one_line(ecpid, args, flag, tmp_path):
     assert not (tmp_path / "pan_tilt_paper" / "results.json").exists()  # refused before running
 
 
+def test_connect_to_where_no_viewer_listens_stops_with_one_line(ecpid, tmp_path):
+    """Rerun's stream would wait for the viewer for ever (its final flush never returns)."""
+    url = f"rerun+http://127.0.0.1:{_free_port()}/proxy"  # closed again: nothing listens there
+    done = ecpid("run", "pan_tilt_paper", "--duration", "0.1", "--out", str(tmp_path), "--connect", url)
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and len(lines) == 1, done.stderr
+    assert "--connect" in lines[0] and url in lines[0] and "no Rerun viewer answers" in lines[0]
+    assert not (tmp_path / "pan_tilt_paper" / "results.json").exists()  # refused before running
+
+
 def test_view_without_a_display_says_what_to_do(ecpid, monkeypatch, tmp_path):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
