@@ -2,21 +2,45 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 from ecpid.errors import ConfigError
 
 
+class WriteError(ConfigError):
+    """An output file that cannot be written (the path is a folder, its folder is not
+    writable, the disk is full): one line naming the file and the reason."""
+
+
 def write_atomic(path: str | Path, text: str) -> None:
     """Write ``text`` to ``path`` so that readers see the old file or the whole new one,
-    never half a file (a temporary file per process, then a rename)."""
+    never half a file (a temporary file per process, then a rename); WriteError if it
+    cannot be written."""
     path = Path(path)
     tmp = temporary_path(path)
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
+    with writing(path, tmp):
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+
+
+@contextlib.contextmanager
+def writing(path: Path, tmp: Path | None = None) -> Iterator[None]:
+    """Around the writing of ``path`` (through the temporary file ``tmp``): if it fails,
+    ``tmp`` is removed, and an OSError becomes a :class:`WriteError` naming ``path``."""
+    try:
+        yield
+    except BaseException as error:
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                tmp.unlink(missing_ok=True)
+        if isinstance(error, OSError):
+            raise WriteError(f"cannot write {path}: {error.strerror or error}") from None
+        raise
 
 
 def temporary_path(path: Path) -> Path:
@@ -48,13 +72,14 @@ def write_parquet(path: str | Path, table=None, *, schema=None, batches=()) -> N
 
     path = Path(path)
     tmp = temporary_path(path)
-    if table is not None:
-        pq.write_table(table, tmp)
-    else:
-        with pq.ParquetWriter(tmp, schema) as writer:
-            for batch in batches:
-                writer.write_batch(batch)
-    os.replace(tmp, path)
+    with writing(path, tmp):
+        if table is not None:
+            pq.write_table(table, tmp)
+        else:
+            with pq.ParquetWriter(tmp, schema) as writer:
+                for batch in batches:
+                    writer.write_batch(batch)
+        os.replace(tmp, path)
 
 
 def run_folder(out_dir: str | Path, name: str, *, overwrite: bool = False) -> Path:

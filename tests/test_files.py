@@ -3,10 +3,11 @@
 import json
 import math
 
+import pyarrow as pa
 import pytest
 
 from ecpid.errors import ConfigError
-from ecpid.files import json_safe, output_folder, write_atomic, write_json
+from ecpid.files import WriteError, json_safe, output_folder, write_atomic, write_json, write_parquet
 
 
 def test_write_atomic_replaces_the_whole_file(tmp_path):
@@ -14,6 +15,19 @@ def test_write_atomic_replaces_the_whole_file(tmp_path):
     write_atomic(path, "old")
     write_atomic(path, "new text")
     assert path.read_text() == "new text" and [p.name for p in tmp_path.iterdir()] == ["a.txt"]
+
+
+@pytest.mark.parametrize("write", [lambda path: write_atomic(path, "text"),
+                                   lambda path: write_parquet(path, pa.table({"x": [1.0]}))],
+                         ids=["text", "parquet"])
+def test_a_file_that_cannot_be_written_is_named_in_one_line_and_leaves_nothing(tmp_path, write):
+    path = tmp_path / "results.json"
+    path.mkdir()  # in the way: os.replace cannot put a file there
+    with pytest.raises(WriteError) as raised:
+        write(path)
+    assert isinstance(raised.value, ConfigError)  # the CLI's one line, exit 2
+    assert str(raised.value) == f"cannot write {path}: Is a directory"
+    assert [p.name for p in tmp_path.iterdir()] == ["results.json"]  # no temporary file left
 
 
 def test_json_has_null_for_nan_and_infinities(tmp_path):

@@ -20,7 +20,7 @@ from ecpid.analysis.linearize import SETTLE_S, Linearization, operating_point
 from ecpid.experiment.metrics import compute_metrics
 from ecpid.controllers import registry as _controllers
 from ecpid.errors import ConfigError, one_of, suggest
-from ecpid.files import run_folder, write_parquet
+from ecpid.files import WriteError, run_folder, write_parquet
 from ecpid.plants import registry as _plants
 from ecpid.recording.options import FRAME_RATE, check_view
 from ecpid.resources import memory_limit
@@ -161,8 +161,10 @@ def run_scenario(
                     say("recording: Ctrl-C; the controllers not yet recorded are saved without their images")
             if cut_short:
                 raise KeyboardInterrupt
-    except Exception:
-        if folder is not None:  # keep the controllers that finished; the failing one has no metrics
+    except Exception as error:
+        # Keep the controllers that finished (the failing one has no metrics), unless what
+        # failed is the writing itself, which says what it saved.
+        if folder is not None and not isinstance(error, WriteError):
             result.runs = {n: r for n, r in result.runs.items() if r.metrics}
             _write_outputs(result, folder, traces)
         raise
@@ -267,7 +269,8 @@ def check_memory(scenario: Scenario, controllers: Mapping[str, Sequence], plant,
 
 def _discard_if_empty(folder: Path | None, recording) -> None:
     """Remove the run's folder (and a recording file just opened) when nothing was run."""
-    if isinstance(recording, (str, Path)) and folder is not None and Path(recording).parent == folder:
+    if isinstance(recording, (str, Path)) and folder is not None and Path(recording).parent == folder \
+            and not Path(recording).is_dir():  # a folder there is not the file just opened
         Path(recording).unlink(missing_ok=True)
     if folder is not None:
         try:
@@ -277,10 +280,14 @@ def _discard_if_empty(folder: Path | None, recording) -> None:
 
 
 def _write_outputs(result: ScenarioResult, folder: Path, traces: bool) -> None:
-    """``results.json`` first (small, and what a person looks for), then the traces."""
+    """``results.json`` first (small, and what a person looks for), then the traces; a
+    WriteError of the traces says that the results are saved."""
     result.write(folder / "results.json")
     if traces:
-        write_parquet(folder / "traces.parquet", schema=result.trace_schema(), batches=result.trace_batches())
+        try:
+            write_parquet(folder / "traces.parquet", schema=result.trace_schema(), batches=result.trace_batches())
+        except WriteError as error:
+            raise WriteError(f"{error}; the results are saved: {folder / 'results.json'}") from None
 
 
 def with_seed(scenario: Scenario, seed: int) -> Scenario:

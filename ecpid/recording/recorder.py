@@ -22,6 +22,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from ecpid.errors import ConfigError
+from ecpid.files import WriteError
 from ecpid.recording import camera as _camera
 from ecpid.recording import scene as _scene
 from ecpid.recording import series as _series
@@ -133,16 +134,22 @@ class Recorder:
 
         self.stream = rr.RecordingStream("ecpid", recording_id=f"{scenario.name}-seed{scenario.seed}",
                                          send_properties=True)
-        if self.view is None:
-            # The layout (about 250 kB in a file) is written once, when the recording
-            # closes and the plot ranges are known.
-            self.stream.save(self.path)
-        else:
-            sinks = [rr.FileSink(str(self.path))] if self.path is not None else []
-            if self.view == SPAWN:
-                self.stream.spawn(connect=False)  # rerun's default port, 9876
-            sinks.append(rr.GrpcSink() if self.view == SPAWN else rr.GrpcSink(self.view))
-            self.stream.set_sinks(*sinks, default_blueprint=self._blueprint())
+        try:
+            if self.view is None:
+                # The layout (about 250 kB in a file) is written once, when the recording
+                # closes and the plot ranges are known.
+                self.stream.save(self.path)
+            else:
+                sinks = [rr.FileSink(str(self.path))] if self.path is not None else []
+                if self.view == SPAWN:
+                    self.stream.spawn(connect=False)  # rerun's default port, 9876
+                sinks.append(rr.GrpcSink() if self.view == SPAWN else rr.GrpcSink(self.view))
+                self.stream.set_sinks(*sinks, default_blueprint=self._blueprint())
+        except RuntimeError as error:  # Rerun's words for a file it cannot open
+            if not str(error).startswith("Failed to create file"):
+                raise
+            reason = str(error).removeprefix("Failed to create file: ").split(", path:")[0]
+            raise WriteError(f"cannot write {self.path}: {reason}") from None
         self.stream.send_recording_name(scenario.name)
         self.stream.send_property("scenario", rr.AnyValues(
             name=scenario.name, description=scenario.description, source=scenario.source,

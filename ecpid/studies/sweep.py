@@ -445,8 +445,7 @@ def sweep(
                       "controllers": None if controllers is None else list(controllers),
                       "overrides": override_texts(overrides), "overlays": [str(o) for o in overlays or []]}
         claim_folder(folder, definition, force=force)
-        runs_dir = folder / "runs"
-        runs_dir.mkdir(exist_ok=True)
+        runs_dir = output_folder(folder, "runs")
         if record:
             tasks = [replace(t, record_dir=str(runs_dir / t.key)) for t in tasks]
 

@@ -260,3 +260,17 @@ def test_analyze_bad_input_is_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--controllers" in err[0] and "pid_aw" in err[0]
     assert main(["analyze", "pan_tilt_paper", "--set", "metrics.error_sampling=1", "--out", str(tmp_path)]) == 2
+
+
+@pytest.mark.parametrize("blocked", ["results.json", "traces.parquet", "recording.rrd"])
+def test_an_output_file_that_cannot_be_written_stops_with_one_line_saying_what_is_saved(ecpid, tmp_path, blocked):
+    (tmp_path / "pan_tilt_step" / blocked).mkdir(parents=True)  # a folder where the file goes
+    done = ecpid("run", "pan_tilt_step", "--controllers", "pid", "--duration", "0.2", "--camera", "off",
+                 "--out", str(tmp_path), "--force")
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and len(lines) == 1, done.stderr
+    assert lines[0].startswith(f"ecpid: error: cannot write {tmp_path / 'pan_tilt_step' / blocked}: ")
+    results = tmp_path / "pan_tilt_step" / "results.json"
+    # The traces come after the results, which are then saved, and the line says so.
+    assert (blocked == "traces.parquet") == results.is_file() == lines[0].endswith(f"the results are saved: {results}")
+    assert not list(tmp_path.rglob("*.tmp"))
