@@ -28,6 +28,16 @@ class ConfigError(Exception):
         return ": ".join([*parts, self.message])
 
 
+class Interrupted(KeyboardInterrupt):
+    """A Ctrl-C that stopped a study (a sweep, a tuning), saying what it had stored:
+    ``saved``, one line such as ``12 of 20 runs are stored in runs/x-sweep/runs``. Still a
+    KeyboardInterrupt, for callers that only stop."""
+
+    def __init__(self, saved: str):
+        super().__init__(saved)
+        self.saved = saved
+
+
 def suggest(name: str, choices: Iterable[str]) -> str:
     """Return ``" (did you mean 'x'?)"`` for a close spelling, else ``""``."""
     by_lower = {str(c).lower(): str(c) for c in choices}  # "Kp" still finds "kp"

@@ -21,10 +21,8 @@ def cmd_audit(args) -> int:
     try:
         result = audit(args.claims, seeds=args.seeds, jobs=args.jobs, backend=args.backend, out=args.out,
                        force=args.force, progress=not args.quiet)
-    except KeyboardInterrupt:
-        print("ecpid: audit interrupted; finished runs are stored, run the same command again to "
-              "complete it", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as stop:
+        return common.interrupted("audit", stop, "finished runs are stored")
     print(f"{result.claims.name}: {len(result.verdicts)} verdicts over {result.claims.seeds} seeds "
           f"({result.computed} runs computed, {result.cached} stored before"
           + (f", {result.failed} failed" if result.failed else "") + f") in {result.wall_time_s:.0f} s")

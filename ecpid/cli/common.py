@@ -4,6 +4,7 @@ the early start of their workers."""
 from __future__ import annotations
 
 import argparse
+import sys
 
 from ecpid.studies.backends import default_jobs, start_worker_server
 
@@ -58,6 +59,14 @@ def print_verdicts(verdicts) -> None:
     width = max((len(f"{v.id} ({v.target.controller})") for v in verdicts), default=0)
     for v in verdicts:
         print(f"  {f'{v.id} ({v.target.controller})':<{width}}  {v.verdict}")
+
+
+def interrupted(command: str, stop: KeyboardInterrupt, stored: str) -> int:
+    """Say that ``command`` was interrupted and what it had stored (the study's own words
+    where it says, :class:`ecpid.errors.Interrupted`, else ``stored``); exit status 130."""
+    print(f"ecpid: {command} interrupted; {getattr(stop, 'saved', None) or stored}; run the same command "
+          "again to continue", file=sys.stderr)
+    return 130
 
 
 def start_workers_early(jobs: int | None, backend: str = "local") -> None:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 from ecpid.cli import common
 # Constants only (no simulation code): the choices and defaults shown in --help.
@@ -23,10 +22,8 @@ def cmd_reproduce(args) -> int:
     prepare_output(settings)  # before any computing
     try:
         rep = reproduce(settings, progress=not args.quiet)
-    except KeyboardInterrupt:
-        print("ecpid: reproduce interrupted; finished sweep runs are stored, run the same command "
-              "again to complete it", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as stop:
+        return common.interrupted("reproduce", stop, "finished sweep runs are stored")
     path = write_report(rep)
     print(f"report: {path} ({rep.wall_time_s:.0f} s)")
     common.print_verdicts(rep.verdicts)

@@ -97,10 +97,8 @@ def cmd_sweep(args) -> int:
                        overrides=common.overrides(args), overlays=args.overlay, jobs=args.jobs,
                        backend=args.backend, out=args.out, name=args.name, record=args.record,
                        progress=not args.quiet, force=args.force)
-    except KeyboardInterrupt:
-        print("ecpid: sweep interrupted; finished runs are stored, run the same command again "
-              "to complete it", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as stop:
+        return common.interrupted("sweep", stop, "finished runs are stored")
     runs = len({row["hash"] for row in result.rows})
     print(f"{len(result.rows)} rows ({runs} runs): {result.computed} computed, {result.cached} stored before"
           + (f", {result.failed} failed" if result.failed else "")

@@ -22,9 +22,8 @@ def cmd_tune(args) -> int:
                       jobs=args.jobs, workers=args.workers, out=args.out, sampler_seed=args.sampler_seed,
                       overrides=common.overrides(args), overlays=args.overlay or [], params=args.param,
                       progress=not args.quiet)
-    except KeyboardInterrupt:
-        print("ecpid: interrupted; the study is saved, run the same command to continue", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as stop:
+        return common.interrupted("tune", stop, "the study is saved")
     print(f"\n{result.scenario}: {result.trials_finished} trials finished in study '{result.study_name}'; "
           f"best #{result.best_number}, {result.objective} = {result.best_value:.6g}")
     print(f"median over seeds {result.seeds[0]}..{result.seeds[-1]}:")

@@ -24,7 +24,7 @@ from ecpid.analysis.metrics import METRICS
 from ecpid.analysis.summary import format_summary, summarize_points
 from ecpid.checks import check_positive_int
 from ecpid.controllers.registry import kind_source, option_sources
-from ecpid.errors import ConfigError, argument_error, one_of
+from ecpid.errors import ConfigError, Interrupted, argument_error, one_of
 from ecpid.files import output_folder, write_json, write_parquet
 from ecpid.resources import __version__, mujoco_version, source_digest
 from ecpid.sim.loading import override_texts, toml_value
@@ -488,6 +488,8 @@ def sweep(
                     for same in sharing[task.key]:
                         documents[same.index] = document
                     bar.update(len(sharing[task.key]))
+        except KeyboardInterrupt:
+            raise Interrupted(f"{cached + computed} of {len(unique) + cached} runs are stored in {runs_dir}") from None
         finally:
             bar.close()
 

@@ -144,6 +144,8 @@ def test_killed_sweep_resumes_to_the_uninterrupted_table(write_scenario, tmp_pat
     assert 2 <= stored < 30
     if sig == signal.SIGINT:
         assert proc.returncode == 130 and "run the same command again" in stderr
+        # What it stored, counted and where (the runs of its batch in flight are not results).
+        assert f"; {stored} of 30 runs are stored in {runs};" in stderr
     whole = pq.read_table(sweep(path, out=tmp_path / "whole", **options).table)
     resumed = sweep(path, out=tmp_path / "cli", **options)
     assert resumed.computed == 30 - stored

@@ -380,9 +380,11 @@ def test_cli_interrupt_then_resume(tmp_path):
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
-    assert "run the same command to continue" in err
     done = sum(t.state.name == "COMPLETE" for t in _trials(tmp_path, "pan_tilt_step-pid_aw_tuned-step"))
     assert 3 <= done < 200
+    folder = tmp_path / "pan_tilt_step-pid_aw_tuned-step"
+    assert (f"tune interrupted; {done} of 200 trials are stored in {folder / 'study.journal'}, and listed in "
+            f"{folder / 'trials.csv'}; run the same command again to continue") in err
 
     finished = subprocess.run([*args, "--trials", str(done + 2)], capture_output=True, text=True, timeout=120)
     assert finished.returncode == 0, finished.stderr

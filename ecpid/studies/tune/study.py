@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from ecpid.checks import check_positive_int
-from ecpid.errors import ConfigError, argument_error
+from ecpid.errors import ConfigError, Interrupted, argument_error
 from ecpid.files import output_folder, write_atomic, write_json
 from ecpid.resources import __version__, mujoco_version
 from ecpid.sim.loading import override_texts
@@ -212,8 +212,13 @@ def tune(
     runner = TrialRunner(base, name, objective)
     history_path = folder / "trials.csv"
     with Workers(workers or default_jobs(), runner, seed_list) as pool:
-        optimize(optuna_study, opened, space, pool.map, trials=trials, jobs=jobs, sampler_seed=sampler_seed,
-                 seeds=seed_list, history_path=history_path, progress=progress)
+        try:
+            optimize(optuna_study, opened, space, pool.map, trials=trials, jobs=jobs, sampler_seed=sampler_seed,
+                     seeds=seed_list, history_path=history_path, progress=progress)
+        except KeyboardInterrupt:
+            stored = len(optuna_study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)))
+            raise Interrupted(f"{stored} of {trials} trials are stored in {storage}, and listed in "
+                              f"{history_path}") from None
         # The default and the tuned controller are evaluated on the study's workers too.
         best = optuna_study.best_trial
         entry = space.entry(best.params)
