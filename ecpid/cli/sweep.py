@@ -70,6 +70,9 @@ def parse_seed_list(text: str) -> list[int]:
         raise ConfigError(f"expects comma-separated integers, got '{text}'", argument="seed_list") from None
     if len(set(seeds)) != len(seeds):
         raise ConfigError(f"repeats a seed: '{text}'", argument="seed_list")
+    outside = [s for s in seeds if not 0 <= s < 2**63]
+    if outside:  # checked here: the run would name --seed
+        raise ConfigError(f"seeds must be integers in [0, 2**63) (got {outside[0]})", argument="seed_list")
     return seeds
 
 

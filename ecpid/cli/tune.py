@@ -7,6 +7,7 @@ import argparse
 import sys
 
 from ecpid.cli import common
+from ecpid.errors import ConfigError
 from ecpid.studies.tune.defaults import (DEFAULT_OBJECTIVE, DEFAULT_OUT, DEFAULT_SEEDS, DEFAULT_TRIALS,
                                          OBJECTIVES, OVERSHOOT_WEIGHT)
 
@@ -24,6 +25,10 @@ def cmd_tune(args) -> int:
                       progress=not args.quiet)
     except KeyboardInterrupt as stop:
         return common.interrupted("tune", stop, "the study is saved")
+    except ConfigError as error:
+        if error.argument == "params":  # the library's list, given one --param at a time
+            error.argument = "--param"
+        raise
     print(f"\n{result.scenario}: {result.trials_finished} trials finished in study '{result.study_name}'; "
           f"best #{result.best_number}, {result.objective} = {result.best_value:.6g}")
     print(f"median over seeds {result.seeds[0]}..{result.seeds[-1]}:")

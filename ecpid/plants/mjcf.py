@@ -102,9 +102,9 @@ def _digest(path: Path) -> str:
 def _load(path: str, digest: str) -> mujoco.MjModel:
     try:
         return mujoco.MjModel.from_xml_path(path)
-    except ValueError as error:  # MuJoCo's own message: the element and line at fault
-        first = str(error).strip().splitlines()[0] if str(error).strip() else "cannot compile"
-        raise ValueError(f"MuJoCo cannot load {path}: {first}") from None
+    except ValueError as error:  # MuJoCo's own message: the element and line at fault, on several lines
+        said = "; ".join(line.strip() for line in str(error).splitlines() if line.strip()) or "cannot compile"
+        raise ValueError(f"MuJoCo cannot load {path}: {said.replace(':;', ':')}") from None
 
 
 def _names(model: mujoco.MjModel, count: int, get) -> list[str]:

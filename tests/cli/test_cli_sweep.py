@@ -79,8 +79,13 @@ def test_bad_sweep_input_exits_2_naming_the_flag(ecpid, scenario_file, tmp_path)
     assert "--seed: use one of --seed, --seeds" in line
     line = _one_clear_line(ecpid("sweep", str(scenario_file), "--seed-list", "1,1", "--out", str(out)))
     assert line.startswith("ecpid: error: --seed-list: repeats a seed")
+    line = _one_clear_line(ecpid("sweep", str(scenario_file), "--seed-list", "2,-1", "--out", str(out)))
+    assert line == "ecpid: error: --seed-list: seeds must be integers in [0, 2**63) (got -1)"  # not --seed
     line = _one_clear_line(ecpid("sweep", str(scenario_file), "--seeds", "0", "--out", str(out)))
     assert "--seeds: must be at least 1" in line
+    line = _one_clear_line(ecpid("tune", str(scenario_file), "--controller", "pid", "--param", "nosuch",
+                                 "--trials", "1", "--out", str(out)))
+    assert line.startswith("ecpid: error: --param: 'nosuch' is not a tunable value of 'pid'")  # not --params
     line = _one_clear_line(ecpid("sweep", str(scenario_file), "--seed-list", "1", "--grid", "seed=1,2",
                                  "--out", str(out)))
     assert "--grid: 'seed' is swept by --grid and set by --seed-list" in line

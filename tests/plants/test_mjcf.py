@@ -136,6 +136,22 @@ def test_missing_model_file_and_ideal_twin_are_refused(pendulum_xml):
         ecpid.load_scenario(path, overrides={"plant": "ideal"})
 
 
+@pytest.mark.parametrize("xml, said", [
+    ('<mujoco model="x"><worldbody><body></worldbody>', "Error=XML_ERROR_MISMATCHED_ELEMENT ErrorID=14 (0xe) "
+                                                       "Line number=1: XMLElement name=body"),
+    ('<mujoco model="x"><worldbody><body><geom type="sphere" size="a"/></body></worldbody></mujoco>',
+     "bad format in attribute 'size'; Element 'geom', line 1"),
+], ids=["mismatched-element", "bad-attribute"])
+def test_a_model_mujoco_cannot_load_is_refused_in_one_line_with_mujocos_whole_reason(pendulum_xml, xml, said):
+    (pendulum_xml.parent / "broken.xml").write_text(xml)
+    path = pendulum_xml.parent / "s.toml"
+    path.write_text(scenario_text("broken.xml"))
+    with pytest.raises(ConfigError) as raised:
+        ecpid.load_scenario(path)
+    assert "\n" not in str(raised.value) and "model: MuJoCo cannot load " in str(raised.value)
+    assert str(raised.value).endswith(said)  # MuJoCo says the element and line on its later lines
+
+
 def test_disturbances_and_randomisation_act_on_a_user_model(pendulum_xml, tmp_path):
     path = pendulum_xml.parent / "s.toml"
     path.write_text(scenario_text("pendulum.xml", extra="""
