@@ -198,7 +198,7 @@ def _check_references(s: Scenario) -> None:
                 try:
                     Bound.model_validate(bound)
                 except ValidationError as error:
-                    inner = config_error(error, s.source)
+                    inner = config_error(error, s.source, Bound)  # its keys are the allowed ones
                     fail(f"expect.{cname}.{loop_name}.{metric}" + (f".{inner.key}" if inner.key else ""),
                          inner.message)
 

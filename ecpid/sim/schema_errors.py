@@ -35,6 +35,11 @@ def config_error(error: ValidationError, source: str, root: type[BaseModel] = Sc
             f"unknown type '{tag}'{suggest(tag, expected)}; allowed: {one_of(expected)}",
             source=source, key=".".join(_strip_tags(loc + ["type"])),
         )
+    if kind == "union_tag_not_found":  # a table of a union without its ``type``
+        tags = _tags(loc, root)
+        listing = f"; allowed: {one_of(tags)}" if tags else ""
+        return ConfigError(f"missing required key{listing}", source=source,
+                           key=".".join(_strip_tags(loc + ["type"])))
     if kind == "missing":
         return ConfigError("missing required key", source=source, key=".".join(_strip_tags(loc)))
     message = first["msg"]
@@ -75,14 +80,36 @@ def _allowed_keys(loc: list[str], root: type[BaseModel]) -> set[str]:
     return set()
 
 
+def _tags(loc: list[str], root: type[BaseModel]) -> list[str]:
+    """The ``type`` tags of the discriminated union at ``loc`` in the ``root`` schema."""
+    node: Any = root
+    for part in loc:
+        node = _child(node, part)
+        if node is None:
+            return []
+    node = _unwrap(node)
+    tags = []
+    for member in node if isinstance(node, list) else []:
+        field = getattr(member, "model_fields", {}).get("type")
+        if field is not None:
+            tags += typing.get_args(field.annotation)
+    return sorted(tags)
+
+
 def _unwrap(annotation):
+    """The model or container type under ``Annotated`` and ``Optional``; a union's members
+    as a flat list (a union of unions, as a setpoint's signals and target, flattened)."""
     while typing.get_origin(annotation) is Annotated:
         annotation = typing.get_args(annotation)[0]
     if typing.get_origin(annotation) in (Union, types.UnionType):
         options = [a for a in typing.get_args(annotation) if a is not type(None)]
         if len(options) == 1:
             return _unwrap(options[0])
-        return options
+        flat = []
+        for option in options:
+            unwrapped = _unwrap(option)
+            flat += unwrapped if isinstance(unwrapped, list) else [option]
+        return flat
     return annotation
 
 

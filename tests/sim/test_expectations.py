@@ -72,6 +72,13 @@ def test_impossible_bounds_are_refused(short_scenario, where, bound):
         short_scenario(extra=extra, overrides=[f"expect.pid.pan.{bound}"] if where == "set" else None)
 
 
+def test_an_unknown_key_of_a_bound_lists_the_bound_keys(short_scenario):
+    with pytest.raises(ConfigError) as raised:
+        short_scenario(extra="[expect.pid.pan]\novershoot_pct = { max = 40.0, mx = 3.0 }")
+    assert str(raised.value).endswith("expect.pid.pan.overshoot_pct.mx: unknown key 'mx' (did you mean 'max'?); "
+                                      "allowed keys: max, min, nan")  # not the scenario's top-level keys
+
+
 def test_each_kind_of_unmet_expectation_reads_as_one_line(short_scenario):
     s = short_scenario(extra="[expect.pid.pan]\nsettling_time = { min = 0.5, max = 2.0 }\nrise_time = { nan = true }\n"
                              "[expect.pid.tilt]\nsettling_time = { max = 1.0 }\n")

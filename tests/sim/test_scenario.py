@@ -240,6 +240,23 @@ def test_env_table_bad_input_is_one_line(tmp_path, override, expected):
     assert re.search(expected, _error(tmp_path, MINIMAL, [override]))
 
 
+@pytest.mark.parametrize("override, expected", [
+    # A setpoint's kinds are a union of unions (signals, target): its keys are listed still.
+    ("loops.pan.setpoint.slope=1", "loops.pan.setpoint.slope: unknown key 'slope'; allowed keys: "
+                                   "initial, times, type, unit, values"),
+    ('disturbances=[{loop="pan", std=0.1}]', "disturbances.0.type: missing required key; allowed: "
+                                             "'actuator_delay', 'actuator_noise', 'actuator_offset', 'force', "
+                                             "'joint_torque', 'randomize', 'sensor_delay', 'sensor_noise', "
+                                             "'torque' or 'wind'"),
+    ("loops.pan.setpoint={initial=0.0}", "loops.pan.setpoint.type: missing required key; allowed: 'constant', "
+                                         "'gaussian', 'impulse', 'piecewise', 'sinusoid', 'steps' or 'target'"),
+])
+def test_a_table_of_a_union_says_its_allowed_keys_and_types(override, expected):
+    with pytest.raises(ConfigError) as raised:
+        load_scenario("pan_tilt_step", overrides=[override])
+    assert str(raised.value).endswith(expected)
+
+
 def test_env_controllers_leave_a_multi_loop_entry_all_its_loops(tmp_path):
     two = MINIMAL + """
     [loops.tilt]
