@@ -21,8 +21,16 @@ from ecpid.errors import ConfigError, from_ctrl_c
 from ecpid.resources import __version__
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse's parser whose usage errors are one line, as every other error is (argparse
+    puts the whole usage before it); the line says where the usage is."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (usage: {self.prog} --help)\n")
+
+
 def build_parser(commands: Sequence[ModuleType]) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="ecpid",
         description="Physics validation testbed for the EC-PIDUNN controller (MuJoCo + Rerun).",
     )

@@ -49,6 +49,18 @@ def test_the_command_line_is_built_without_the_heavy_libraries():
     assert done.stdout.strip() == "[]"
 
 
+@pytest.mark.parametrize("argv, said", [
+    (["sweep", "pan_tilt_step", "--seeds", "abc"], "ecpid sweep: error: argument --seeds: invalid int value: 'abc'"),
+    (["tune", "pan_tilt_step"], "ecpid tune: error: the following arguments are required: --controller"),
+    (["bogus"], "ecpid: error: argument COMMAND: invalid choice: 'bogus'"),
+])
+def test_a_usage_error_is_one_line_saying_where_the_usage_is(ecpid, argv, said):
+    done = ecpid(*argv)
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and len(lines) == 1, done.stderr  # argparse put its usage block first
+    assert lines[0].startswith(said) and lines[0].endswith(f"(usage: ecpid{' ' + argv[0] if argv[0] != 'bogus' else ''} --help)")
+
+
 def test_list_shows_shipped_scenarios_with_descriptions(ecpid):
     out = ecpid("list")
     assert out.returncode == 0
