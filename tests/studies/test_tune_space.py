@@ -39,3 +39,18 @@ def test_zero_and_negative_gains_and_pinned_seeds(short_scenario):
     assert error.value.argument == "controller"
     with pytest.raises(ConfigError, match="^controller: unknown controller 'pidaw'"):
         SearchSpace(s, "pidaw")
+
+
+def test_a_multi_loop_controller_is_tuned_with_the_loops_it_drives_and_observes():
+    """Its table keeps ``drives`` and ``observe`` (its trials failed without them) and
+    takes no per-loop tables; the tuned entry validates as a controller of the scenario."""
+    s = load_scenario("pan_tilt_step")
+    space = SearchSpace(s, "lqr")
+    entry = space.entry(space.start)
+    source = s.controllers["lqr"]
+    assert entry["kind"] == "lqr" and "loops" not in entry
+    assert (entry["drives"], entry["observe"]) == (list(source.drives), list(source.observe))
+    assert {k: entry[k] for k in source.options} == source.options  # and the searched options at their start
+    assert set(entry) - {"kind", "drives", "observe", *source.options} <= set(space.tuned_options)
+    tuned = load_scenario("pan_tilt_step", overrides={"controllers.lqr_tuned": entry})
+    assert tuned.controllers["lqr_tuned"].drives == source.drives

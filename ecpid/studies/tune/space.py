@@ -138,9 +138,13 @@ class SearchSpace:
         return {p.name: [p.low, p.high, "log" if p.log else "uniform", p.sign] for p in self.parameters}
 
     def entry(self, params: dict[str, float]) -> dict[str, Any]:
-        """The tuned controller's table: the source's kind and options, the params' values."""
+        """The tuned controller's table: the source's kind, what it drives, observes and
+        leaves to another entry (a multi-loop controller's), its options, the params' values."""
         values = self.values(params)
         entry: dict[str, Any] = {"kind": self.kind}
+        for key, default in (("drives", None), ("observe", []), ("rest", None)):
+            if getattr(self.source, key) != default:
+                entry[key] = list(getattr(self.source, key)) if key != "rest" else self.source.rest
         entry.update((k, v) for k, v in self.source.options.items() if k not in self.tuned_options)
         if "tau" in values:
             entry["tau"] = values["tau"]
@@ -154,6 +158,8 @@ class SearchSpace:
         for loop in self.loops:
             table = {k: v for k, v in self.source.loops.get(loop, {}).items() if k not in self.tuned_options}
             table.update((n.split(".", 1)[1], v) for n, v in values.items() if n.startswith(f"{loop}."))
-            loops[loop] = table
-        entry["loops"] = loops
+            if table:  # a multi-loop controller takes none (its options are its table's)
+                loops[loop] = table
+        if loops:
+            entry["loops"] = loops
         return entry
