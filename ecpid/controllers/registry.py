@@ -150,6 +150,17 @@ def controller_option_types(kind: str, search_path: str | Path | None = None) ->
     return {name: str(p.annotation) for name, p in _parameters(kind, search_path).items()}
 
 
+def _check_kind_of_value(name: str, value, default) -> None:
+    """ValueError unless ``value`` is of the kind its option's ``default`` is: a number (not
+    a bool or text, which a constructor's ``float`` would take as 1 or parse) for a gain or
+    a numeric default, a bool for a bool default. Other options are their class's to check."""
+    numeric = name in GAINS or (isinstance(default, (int, float)) and not isinstance(default, bool))
+    if numeric and (isinstance(value, bool) or not isinstance(value, (int, float))):
+        raise ValueError(f"{name}: must be a number (got {value!r})")
+    if isinstance(default, bool) and not isinstance(value, bool):
+        raise ValueError(f"{name}: must be true or false (got {value!r})")
+
+
 def make_controller(spec: Mapping, *, dt: float, search_path: str | Path | None = None):
     """Build the controller ``spec`` describes, with control period ``dt`` (s); the
     gains ``kp``/``ki``/``kd`` are passed only if the class takes them.
@@ -181,6 +192,8 @@ def make_controller(spec: Mapping, *, dt: float, search_path: str | Path | None 
     for name, p in parameters.items():
         if p.default is REQUIRED and name not in options:
             raise ValueError(f"{name}: missing, required for kind '{kind}'")
+    for name, value in options.items():
+        _check_kind_of_value(name, value, parameters[name].default)
     if kind in CONTROLLER_KINDS:
         return cls(**options, dt=dt)
     try:

@@ -1,7 +1,9 @@
 """The scenario schema: pydantic models of every table of a scenario file.
 
-Frozen and strict (unknown keys are errors); units are SI, angles in radians. Loading,
-cross-references against the model and error messages live in ``sim.scenario``.
+Frozen and strict: unknown keys are errors, and so is a value of the wrong type, which
+pydantic's strict mode never converts (an integer is a number, but "3" and true are not).
+Units are SI, angles in radians. Loading, cross-references against the model and error
+messages live in ``sim.scenario``.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ Vector3 = Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)]
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
 
 class Physics(_Strict):

@@ -257,6 +257,19 @@ def test_a_table_of_a_union_says_its_allowed_keys_and_types(override, expected):
     assert str(raised.value).endswith(expected)
 
 
+@pytest.mark.parametrize("override, key", [
+    ("seed=true", "seed"), ('seed="3"', "seed"), ('duration="1.0"', "duration"),
+    ('loops.pan.angle="yes"', "loops.pan.angle"), ('loops.pan.gains.kp="2.9"', "loops.pan.gains.kp"),
+    ("controllers.pid_aw.loops.pan.kp=true", "controllers.pid_aw"), ('controllers.ecpidunn.tau="1"', "controllers.ecpidunn"),
+])
+def test_a_value_of_the_wrong_type_is_refused_not_converted(override, key):
+    """``true`` would run as 1 and ``"3"`` as 3: strict, a file says what it means."""
+    with pytest.raises(ConfigError) as raised:
+        load_scenario("pan_tilt_step", overrides=[override])
+    assert raised.value.key == key and ("valid" in raised.value.message or "must be" in raised.value.message)
+    load_scenario("pan_tilt_step", overrides=["seed=3", "duration=2", "loops.pan.gains.kp=3"])  # integers are numbers
+
+
 def test_env_controllers_leave_a_multi_loop_entry_all_its_loops(tmp_path):
     two = MINIMAL + """
     [loops.tilt]
