@@ -27,7 +27,8 @@ def resolve_path(name_or_path: str) -> Path:
     path = Path(name_or_path)
     if path.suffix == ".toml" or path.exists():
         if not path.is_file():
-            raise ConfigError(f"no such scenario file", source=str(path))
+            raise ConfigError("a folder, not a scenario file" if path.is_dir() else "no such scenario file",
+                              source=str(path))
         return path
     raise ConfigError(
         f"unknown scenario '{name_or_path}'{suggest(name_or_path, shipped)}; "
@@ -128,7 +129,8 @@ def read_scenario(
     for overlay in overlays or []:
         overlay_path = Path(overlay)
         if not overlay_path.is_file():
-            raise ConfigError("no such overlay file", source=str(overlay_path))
+            raise ConfigError("a folder, not an overlay file" if overlay_path.is_dir() else "no such overlay file",
+                              source=str(overlay_path))
         extra, extra_text = read_toml(overlay_path)
         if "extends" in extra:
             raise ConfigError("an overlay cannot extend a scenario", source=str(overlay_path),
@@ -165,7 +167,9 @@ def read_toml(path: Path) -> tuple[dict, str]:
     """A TOML file's table and text; ConfigError naming the file if it cannot be read."""
     source = str(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        # utf-8-sig: the byte-order mark some editors put first is not TOML (tomllib
+        # refuses it as "Invalid statement" at 1:1), and says nothing.
+        text = path.read_text(encoding="utf-8-sig")
         return tomllib.loads(text), text
     except OSError as error:
         raise ConfigError(f"cannot read: {error.strerror}", source=source) from None

@@ -8,6 +8,7 @@ from ecpid.errors import ConfigError
 from ecpid.resources import scenarios_dir
 from ecpid.sim.loading import (apply_override, override_texts, parse_override, read_scenario, resolve_path,
                                shipped_scenarios, toml_value)
+from ecpid.sim.scenario import load_scenario
 
 
 def test_shipped_scenarios_are_the_files_not_starting_with_an_underscore():
@@ -26,6 +27,10 @@ def test_resolve_path_takes_names_and_paths(tmp_path):
         resolve_path(str(tmp_path / "missing.toml"))
     with pytest.raises(ConfigError, match="did you mean 'pan_tilt_step'.*shipped scenarios are"):
         resolve_path("pan_tilt_stp")
+    with pytest.raises(ConfigError, match="a folder, not a scenario file"):  # it exists: not "no such"
+        resolve_path(str(tmp_path))
+    with pytest.raises(ConfigError, match="a folder, not an overlay file"):
+        load_scenario("pan_tilt_step", overlays=[tmp_path])
 
 
 @pytest.mark.parametrize("text, path, value", [
@@ -133,3 +138,9 @@ def test_a_copied_scenario_finds_the_shipped_base_it_extends(tmp_path):
     assert text.startswith(f"{copy}: extends: no scenario file '_controlers.toml': not at "
                            f"{copy.parent / '_controlers.toml'}")
     assert "_controllers.toml" in text and str(scenarios_dir()) in text
+
+
+def test_a_file_that_starts_with_a_byte_order_mark_reads_as_without(tmp_path):
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + b'extends = "pan_tilt_step"\nduration = 2.0\n')  # as Notepad saves it
+    assert load_scenario(path).duration == 2.0
