@@ -38,8 +38,31 @@ def load_scenario(
     instance tuned gains from ``ecpid tune``).
     """
     read = read_scenario(name_or_path, overrides, overlays=overlays)
-    return validate(read.data, source=read.source, text=read.text, overrides=read.overrides,
-                    overlays=read.overlays)
+    try:
+        return validate(read.data, source=read.source, text=read.text, overrides=read.overrides,
+                        overlays=read.overlays)
+    except ConfigError as error:
+        if error.source != read.source or not (read.overlays or read.overrides):
+            raise
+        raise _blamed(name_or_path, read, error) from None
+
+
+def _blamed(name_or_path, read, error: ConfigError) -> ConfigError:
+    """``error`` said of what made the scenario invalid: the first overlay (its file) or
+    override (``<file>, override KEY=VALUE``: ``--set``, ``--seed``, ``--duration``) after
+    which it no longer validates, with that layer's own error; ``error`` itself where the
+    file alone does not validate."""
+    layers = [(read.overlays[:k], ()) for k in range(len(read.overlays) + 1)]
+    layers += [(read.overlays, read.overrides[:m]) for m in range(1, len(read.overrides) + 1)]
+    names = [read.source, *read.overlays, *(f"{read.source}, override {text}" for text in read.overrides)]
+    for name, (overlays, overrides) in zip(names, layers):
+        layer = read_scenario(name_or_path, list(overrides), overlays=list(overlays))
+        try:
+            validate(layer.data, source=layer.source, text=layer.text, overrides=layer.overrides,
+                     overlays=layer.overlays)
+        except ConfigError as first:
+            return error if name == read.source else ConfigError(first.message, source=name, key=first.key)
+    return error
 
 
 def validate(data: dict, *, source: str = "<memory>", text: str = "", overrides=(),

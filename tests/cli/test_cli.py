@@ -151,7 +151,8 @@ def test_check_exits_1_when_an_expectation_fails(ecpid, write_scenario):
 def test_check_refuses_an_impossible_bound_given_by_set(ecpid, write_scenario):
     met = write_scenario(name="met", extra="[expect.pid.pan]\nrms_error = { max = 1.0 }\n")
     line = _one_clear_line(ecpid("check", str(met), "--set", "expect.pid.pan.rms_error.min=2"))
-    assert line == (f"ecpid: error: {met}: expect.pid.pan.rms_error: impossible bound: min 2 is above "
+    assert line == (f"ecpid: error: {met}, override expect.pid.pan.rms_error.min=2: expect.pid.pan.rms_error: "
+                    "impossible bound: min 2 is above "
                     "max 1 (got {'max': 1.0, 'min': 2})")
 
 

@@ -270,6 +270,23 @@ def test_a_value_of_the_wrong_type_is_refused_not_converted(override, key):
     load_scenario("pan_tilt_step", overrides=["seed=3", "duration=2", "loops.pan.gains.kp=3"])  # integers are numbers
 
 
+def test_an_error_is_said_of_the_overlay_or_override_that_made_it(tmp_path):
+    """The first layer after which the scenario no longer validates is named, not the file."""
+    path = _write(tmp_path, MINIMAL)
+    overlay = tmp_path / "tuned.toml"
+    overlay.write_text("bogus = 1\n")
+    with pytest.raises(ConfigError) as raised:
+        load_scenario(path, overlays=[overlay])
+    assert str(raised.value).startswith(f"{overlay}: bogus: unknown key 'bogus'")
+    with pytest.raises(ConfigError) as raised:
+        load_scenario(path, ["seed=1", "physics.control_period=0"])
+    assert str(raised.value).startswith(f"{path}, override physics.control_period=0: physics.control_period: ")
+    broken = _write(tmp_path, "bogus = 2\n" + textwrap.dedent(MINIMAL), "broken.toml")  # the file's own: as before
+    with pytest.raises(ConfigError) as raised:
+        load_scenario(broken, ["seed=1"])
+    assert str(raised.value).startswith(f"{broken}: bogus: unknown key 'bogus'")
+
+
 def test_env_controllers_leave_a_multi_loop_entry_all_its_loops(tmp_path):
     two = MINIMAL + """
     [loops.tilt]
