@@ -8,6 +8,7 @@ until Ctrl-C.
 from __future__ import annotations
 
 import argparse
+import sys
 
 from ecpid.recording.viewer import (GRPC_PORT, WEB_PORT, has_display, rerun_command, resolve_recording, start,
                                     wait, web_command, web_url)
@@ -24,7 +25,7 @@ def cmd_view(args) -> int:
               f"                  over ssh forward both ports: ssh -L {args.port}:127.0.0.1:{args.port} "
               f"-L {args.grpc_port}:127.0.0.1:{args.grpc_port} HOST)\n"
               f"  elsewhere:      copy the file to a machine with a display and run "
-              f"`rerun {recording.name}` (pip install 'rerun-sdk==0.41.*')")
+              f"`rerun {recording.name}` (pip install 'rerun-sdk==0.41.*')", file=sys.stderr)
         return 1
     return wait(start(rerun_command(str(recording))))
 

@@ -32,8 +32,8 @@ def test_view_without_display_says_how(recording, monkeypatch, capsys):
     monkeypatch.setattr(sys, "platform", "linux")
     folder = os.path.dirname(recording)
     assert main(["view", folder]) == 1
-    out = capsys.readouterr().out
-    assert "ecpid view --web" in out and "http://127.0.0.1:9090" in out
+    said = capsys.readouterr()
+    assert "ecpid view --web" in said.err and "http://127.0.0.1:9090" in said.err and not said.out  # not output
     assert main(["view", os.path.join(folder, "missing.rrd")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "missing.rrd: no recording here" in err[0]

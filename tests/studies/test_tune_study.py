@@ -283,6 +283,8 @@ def test_a_study_whose_every_trial_diverged_says_so(tmp_path, capsys):
     (dict(name="a b"), "name", "must be letters, digits"),
     (dict(study="a/b"), "study", "must be a plain folder name"),
     (dict(storage="nosuchdb://x"), "storage", "cannot open storage"),
+    # SQLAlchemy's own line of links is left out: the error is one line.
+    (dict(storage="sqlite:////nonexistent-folder/x.db"), "storage", "unable to open database file$"),
 ])
 def test_bad_arguments_are_refused_by_name(tmp_path, kwargs, argument, message):
     kwargs = {"controller": "pid_aw", "out": tmp_path, **STUDY, **kwargs}

@@ -77,8 +77,9 @@ def _open_database(url: str):
         storage = optuna.storages.RDBStorage(url, engine_kwargs=engine_kwargs,
                                              heartbeat_interval=HEARTBEAT_INTERVAL_S,
                                              grace_period=GRACE_PERIOD_S)
-    except Exception as error:
-        raise ConfigError(f"cannot open storage '{url}': {type(error).__name__}: {error}",
+    except Exception as error:  # SQLAlchemy's text goes on to a line of links: its first line says it
+        said = (str(error).strip().splitlines() or [""])[0]
+        raise ConfigError(f"cannot open storage '{url}': {type(error).__name__}: {said}",
                           argument="storage") from None
     if sqlite:
         import sqlalchemy  # optuna's dependency, loaded with it
