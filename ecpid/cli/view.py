@@ -10,12 +10,19 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ecpid.errors import ConfigError
 from ecpid.recording.viewer import (GRPC_PORT, WEB_PORT, has_display, rerun_command, resolve_recording, start,
                                     wait, web_command, web_url)
 
 
 def cmd_view(args) -> int:
     recording = resolve_recording(args.path)  # a file that is no recording is refused here
+    for argument, port in (("port", args.port), ("grpc_port", args.grpc_port)):
+        if not 1 <= port <= 65535:  # checked here: Rerun's own refusal names its flags, in a usage block
+            raise ConfigError(f"must be a port number in 1..65535 (got {port})", argument=argument)
+    if args.web and args.port == args.grpc_port:
+        raise ConfigError(f"the web viewer and its data stream need two ports (both {args.port})",
+                          argument="grpc_port")
     if args.web:
         print(f"serving {recording} at {web_url(args.port, args.grpc_port)} (Ctrl-C to stop)", flush=True)
         return wait(start(web_command(recording, port=args.port, grpc_port=args.grpc_port)))

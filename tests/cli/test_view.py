@@ -52,6 +52,18 @@ def test_view_of_a_file_that_is_no_recording_is_one_line_and_exit_2(tmp_path, mo
                        "give a recording.rrd or a run folder holding one"]
 
 
+@pytest.mark.parametrize("ports, said", [
+    (["--port", "-1"], "--port: must be a port number in 1..65535 (got -1)"),
+    (["--grpc-port", "70000"], "--grpc-port: must be a port number in 1..65535 (got 70000)"),
+    (["--port", "9557", "--grpc-port", "9557"], "--grpc-port: the web viewer and its data stream need two ports"),
+])
+def test_bad_ports_are_one_line_before_any_viewer_starts(recording, monkeypatch, capsys, ports, said):
+    monkeypatch.setattr(subprocess, "Popen", lambda *a, **k: pytest.fail("started the viewer"))
+    assert main(["view", "--web", str(recording), *ports]) == 2  # Rerun's refusal was its usage block
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"ecpid: error: {said}")
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
