@@ -159,6 +159,11 @@ def run_scenario(
                     cut_short = True  # a Ctrl-C while a run's images rendered: the rest without them
                     recorder.interrupted_render_budget = 0.0
                     say("recording: Ctrl-C; the controllers not yet recorded are saved without their images")
+                except MemoryError:  # a long run's results are saved by now: say so, in one line
+                    saved = f"; the results are saved: {folder / 'results.json'}" if folder is not None else ""
+                    raise WriteError(f"out of memory while recording '{run.name}' into "
+                                     f"{recorder.path or 'the live view'}, which holds the controllers "
+                                     f"before it{saved}; --no-record runs without a recording") from None
             if cut_short:
                 raise KeyboardInterrupt
     except Exception as error:

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from ecpid.experiment.runner import run_scenario
+from ecpid.files import WriteError
 from ecpid.recording import camera, recorder
 from ecpid.recording.scene import quat_rows
 from ecpid.recording.summary import ordinal
@@ -119,6 +120,27 @@ def test_a_long_interrupted_run_keeps_a_thinned_3d_scene(tmp_path, monkeypatch):
            "interrupted)" in _events(rec)
     assert [ordinal(n) for n in (1, 2, 3, 4, 11, 12, 13, 21, 22, 111)] == [
         "1st", "2nd", "3rd", "4th", "11th", "12th", "13th", "21st", "22nd", "111th"]
+
+
+def test_running_out_of_memory_while_recording_says_what_is_saved_in_one_error(tmp_path, monkeypatch):
+    """An hour's run has its results by then: they are kept, and the error says so."""
+    logged = []
+
+    def log_run(self, run, short=None):
+        if logged:
+            raise MemoryError  # as numpy's replay of a long run's scene can
+        logged.append(run.name)
+
+    monkeypatch.setattr(recorder.Recorder, "log_run", log_run)
+    s = load_scenario("pan_tilt_step", {"duration": 0.2})
+    with pytest.raises(WriteError) as raised:
+        run_scenario(s, ["pid", "pid_aw"], out=tmp_path, recording=True, recording_options={"cameras": ()})
+    folder = tmp_path / "pan_tilt_step"
+    results = folder / "results.json"
+    assert str(raised.value) == (f"out of memory while recording 'pid_aw' into {folder / 'recording.rrd'}, "
+                                 f"which holds the controllers before it; the results are saved: {results}; "
+                                 "--no-record runs without a recording")
+    assert set(json.loads(results.read_text())["controllers"]) == {"pid", "pid_aw"}
 
 
 def test_quaternions_of_rotation_matrices_match_mujoco():
