@@ -56,8 +56,8 @@ def test_run_then_view_checks_the_recording(tmp_path, capsys, monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     monkeypatch.setattr(subprocess, "Popen", lambda *a, **k: pytest.fail("started a viewer"))
-    code, out, _ = ecpid(capsys, "view", folder)
-    assert code == 1 and f"To look at {folder / 'recording.rrd'}" in out
+    code, _, err = ecpid(capsys, "view", folder)
+    assert code == 1 and f"To look at {folder / 'recording.rrd'}" in err
     code, _, err = ecpid(capsys, "view", folder / "results.json")
     assert code == 2 and len(err.strip().splitlines()) == 1 and "not a Rerun recording" in err
 

@@ -308,7 +308,9 @@ def test_a_point_that_does_not_load_is_reported_as_plain_fields(scenario_file):
     loaded, names = load_point((str(scenario_file), ["duration=-1"], [], None))
     assert loaded is None
     message, source, key, argument = names
-    assert key == "duration" and source == str(scenario_file) and argument is None and "greater than 0" in message
+    # Said of the override that made it (the file alone loads).
+    assert key == "duration" and source == f"{scenario_file}, override duration=-1" and argument is None
+    assert "greater than 0" in message
 
 
 def test_seeds_share_the_run_of_a_controller_without_random_parts(write_scenario, tmp_path):
