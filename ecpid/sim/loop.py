@@ -33,6 +33,7 @@ import numpy as np
 
 from ecpid.compiled import kernel, kernel_with
 from ecpid.controllers.base import Each
+from ecpid.errors import ConfigError
 from ecpid.sim.physics import PhysicsBatch, batchable, batches
 from ecpid.sim.plan import Plan
 from ecpid.sim.results import ControllerRun, Frames, LoopTrace
@@ -283,13 +284,13 @@ class ClosedLoop:
                         continue
                     seen_multi.add(id(controller))
                     driven = [self.loop_names.index(d) for d in controller.drives]
-                    controller.set_actuator_limits([(self.low[j, b], self.high[j, b]) for j in driven])
+                    _prepare(controller, [(self.low[j, b], self.high[j, b]) for j in driven], setup, name)
                     readers = [self._reader(b, signal) for signal in controller.observe]
                     key = ("multi", type(controller), getattr(controller, "bank_group", None),
                            tuple(driven), len(readers))
                     groups.setdefault(key, []).append((controller, [j * B + b for j in driven], b, driven[0], readers))
                 else:
-                    controller.set_actuator_limits(low, high)
+                    _prepare(controller, (low, high), setup, name)
                     key = ("siso", type(controller), getattr(controller, "bank_group", None))
                     groups.setdefault(key, []).append((controller, l * B + b, b, l, None))
         lanes = []
@@ -563,6 +564,22 @@ class ClosedLoop:
             self._bind_batch_controls()
         else:
             self._own = [r for r in self._own if r != b]
+
+
+def _prepare(controller, limits, setup: RunSetup, loop: str) -> None:
+    """Tell ``controller`` its actuator limits (one pair, or a list of pairs for a multi-loop
+    one), then ``reset()`` it, as the controller protocol promises before every run: a
+    controller object can outlive a run (a module-level policy, a class's shared state),
+    and a run's numbers must not depend on what ran before it. A method that raises is a
+    ConfigError naming the controller, as its constructor's error is."""
+    for method, args in (("set_actuator_limits", limits if isinstance(limits, tuple) else (limits,)),
+                         ("reset", ())):
+        try:
+            getattr(controller, method)(*args)
+        except Exception as error:
+            raise ConfigError(f"loop '{loop}': {method}() raised {type(error).__name__}: {error}",
+                              source=setup.scenario.source,
+                              key=f"controllers.{setup.name}") from None
 
 
 class _StopRequest:

@@ -4,6 +4,7 @@ line and exit 2; outputs are written beside each other, never over each other.""
 import json
 import textwrap
 
+import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
@@ -30,6 +31,25 @@ class Broken:
 class NotAController:
     def __init__(self, *, dt):
         pass
+
+class Integrating:
+    """Keeps its state in the class, set up only by reset(): a run must reset it."""
+    total = None
+    def __init__(self, *, dt):
+        self.dt = dt
+    def update(self, setpoint, measurement):
+        Integrating.total += (setpoint - measurement) * self.dt
+        return 2.0 * (setpoint - measurement) + Integrating.total
+    def reset(self):
+        Integrating.total = 0.0
+
+class LimitsRaise(Gain):
+    def set_actuator_limits(self, low, high):
+        raise RuntimeError("limits boom")
+
+class ResetRaises(Gain):
+    def reset(self):
+        raise RuntimeError("reset boom")
 '''
 
 
@@ -57,6 +77,19 @@ def test_bad_user_controller_is_one_line_and_exit_2(ecpid, user_scenario, kind, 
     assert done.returncode == 2
     assert expected in done.stderr and len(done.stderr.strip().splitlines()) == 1
     assert "Traceback" not in done.stderr and not (path.parent / "cwd" / "out").exists()
+
+
+@pytest.mark.parametrize("kind, expected", [
+    ("mine:LimitsRaise", "controllers.mine: loop 'pan': set_actuator_limits() raised RuntimeError: limits boom"),
+    ("mine:ResetRaises", "controllers.mine: loop 'pan': reset() raised RuntimeError: reset boom"),
+])
+def test_a_controller_that_raises_as_the_run_starts_is_one_line_and_exit_2(ecpid, user_scenario, kind, expected):
+    """Told its limits and reset as the loop is built: its error was a bare traceback."""
+    path = user_scenario(kind, "")
+    done = ecpid("run", str(path), "--out", "out", "--no-record")
+    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
+    assert expected in done.stderr and "Traceback" not in done.stderr
+    assert not list((path.parent / "cwd").rglob("results.json"))  # nothing ran
 
 
 def test_user_controller_runs_and_a_raising_one_diverges_alone(ecpid, user_scenario, tmp_path):
@@ -98,3 +131,16 @@ def test_list_controllers_shows_kinds_and_options(ecpid):
     done = ecpid("list", "--controllers")
     assert done.returncode == 0
     assert "pid  built in" in done.stdout and "tau=1.0" in done.stdout and "module:Class" in done.stdout
+
+
+def test_a_controller_is_reset_before_each_run_so_runs_repeat(user_scenario):
+    """Its state outlives a run (here in the class): without reset() the second run of the
+    same scenario and seed started where the first ended, and the first had no state at all."""
+    import ecpid
+
+    path = user_scenario("mine:Integrating", "")
+    scenario = ecpid.load_scenario(path)
+    first = ecpid.run(scenario, ["mine"], seed=0).runs["mine"]
+    second = ecpid.run(scenario, ["mine"], seed=0).runs["mine"]
+    assert not first.diverged, first.reason
+    assert np.array_equal(first.loops["pan"].applied, second.loops["pan"].applied)
