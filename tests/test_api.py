@@ -80,3 +80,57 @@ def test_the_package_exports(example):
         ecpid.run(example[0], controllers=["pdi"])
     with pytest.raises(ecpid.ConfigError, match="unknown scenario"):
         ecpid.load_scenario("no_such_scenario")
+
+
+SHORT = {"duration": 0.2}
+
+
+@pytest.mark.parametrize("call, argument, said", [
+    (lambda: ecpid.run(None), "scenario", "must be a Scenario (ecpid.load_scenario), a shipped name"),
+    (lambda: ecpid.run(ecpid.load_scenario("pan_tilt_step", SHORT), "pid"), "controllers",
+     "must be a list of controller names (got 'pid'; give ['pid'])"),
+    (lambda: ecpid.sweep(ecpid.load_scenario("pan_tilt_step"), jobs=1), "scenario",
+     "must be a shipped scenario's name or a file path (got Scenario"),
+    (lambda: ecpid.sweep("pan_tilt_step", seeds=3, jobs=1), "seeds", "range(3) for seeds 0..2"),
+    (lambda: ecpid.sweep("pan_tilt_step", grid={"duration": 1.0}, jobs=1), "grid", "must be a list of values"),
+    (lambda: ecpid.sweep("pan_tilt_step", grid=["duration=1,2"], jobs=1), "grid", "must be a mapping"),
+    (lambda: ecpid.sweep("pan_tilt_step", controllers="pid", jobs=1), "controllers", "must be a list"),
+    (lambda: ecpid.sweep("pan_tilt_step", limit=-1, jobs=1), "limit", "must be a positive integer"),
+    (lambda: ecpid.tune("pan_tilt_step", "pid", params="pan.kp", trials=1), "params", "must be a list"),
+    (lambda: ecpid.load_scenario("pan_tilt_step", overlays="tuned.toml"), "overlays", "must be a list of files"),
+    (lambda: ecpid.make_dm_env("pan_tilt_step", seed=-1), "seed", "must be an integer in [0, 2**63)"),
+])
+def test_a_misused_argument_is_a_config_error_naming_it(tmp_path, monkeypatch, call, argument, said):
+    """Each was an AttributeError, TypeError or a string taken character by character."""
+    monkeypatch.chdir(tmp_path)  # anything written goes here (nothing should be)
+    with pytest.raises(ecpid.ConfigError) as raised:
+        call()
+    assert raised.value.argument == argument and said in raised.value.message, str(raised.value)
+
+
+def test_numpy_numbers_are_numbers_to_the_api(tmp_path):
+    """np.float64, np.int64 and arrays were written as repr() ('np.float64(1.0)') or refused."""
+    sc = ecpid.load_scenario("pan_tilt_step", {"duration": np.float64(0.2), "seed": np.int64(3)})
+    assert (sc.duration, sc.seed) == (0.2, 3)
+    assert ecpid.run(sc, ["pid"], seed=np.int64(1)).seed == 1
+    with pytest.raises(ecpid.ConfigError) as raised:  # not finite: said of its key
+        ecpid.load_scenario("pan_tilt_step", {"duration": float("nan")})
+    assert str(raised.value) == "duration: must be finite (got nan)"
+    result = ecpid.sweep("pan_tilt_step", grid={"loops.pan.gains.kp": np.linspace(1.0, 2.0, 2)}, seeds=[0],
+                         controllers=["pid"], overrides=SHORT, jobs=1, out=tmp_path)
+    assert [row["loops.pan.gains.kp"] for row in result.rows] == [1.0, 2.0]
+
+
+def test_a_command_that_is_no_number_ends_that_run_saying_so(tmp_path, monkeypatch):
+    """numpy took "1.0" and True as 1.0; an array was numpy's 'setting an array element'."""
+    (tmp_path / "odd.py").write_text(
+        "class Text:\n    def __init__(self, *, dt): pass\n    def update(self, s, m): return '1.0'\n"
+        "    def reset(self): pass\nclass Flag(Text):\n    def update(self, s, m): return True\n"
+        "class Numpy(Text):\n    def update(self, s, m):\n        import numpy\n        return numpy.float64(1.0)\n")
+    (tmp_path / "odd.toml").write_text('extends = "pan_tilt_step"\nduration = 0.2\n[controllers.text]\n'
+                                       'kind = "odd:Text"\n[controllers.flag]\nkind = "odd:Flag"\n'
+                                       '[controllers.numpy]\nkind = "odd:Numpy"\n')
+    runs = ecpid.run(ecpid.load_scenario(tmp_path / "odd.toml"), ["text", "flag", "numpy"]).runs
+    assert runs["text"].reason == "loop 'pan': controller update raised TypeError: returned str '1.0'; a command is a float"
+    assert runs["flag"].diverged and "returned bool True" in runs["flag"].reason
+    assert not runs["numpy"].diverged  # numpy's numbers are numbers

@@ -18,6 +18,7 @@ one, so a run's numbers never depend on what it is batched with. A class without
 from __future__ import annotations
 
 import math
+import numbers
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 
@@ -164,7 +165,11 @@ class Each(Bank):
                                          f"it drives ({', '.join(self.controllers[j].drives)})")
                     commands[j] = result
                 else:
-                    commands[j] = update(setpoints.item(j), measurements.item(j))
+                    command = update(setpoints.item(j), measurements.item(j))
+                    # A number (numpy's included); numpy would take "1.0" or True as 1.0.
+                    if isinstance(command, bool | str | bytes) or not isinstance(command, numbers.Real):
+                        raise TypeError(f"returned {type(command).__name__} {command!r:.40}; a command is a float")
+                    commands[j] = command
                 if self._signalled[j]:
                     signals[j] = self.controllers[j].signals
             except Exception as error:  # a controller's bug ends its own run, not the batch

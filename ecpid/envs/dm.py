@@ -20,6 +20,7 @@ import numpy as np
 from dm_env import specs
 
 from ecpid.envs.episode import SEEDS, make_episode
+from ecpid.experiment.runner import with_seed
 from ecpid.sim.results import ControllerRun
 from ecpid.sim.schema import Scenario
 
@@ -34,6 +35,8 @@ class ScenarioDmEnv(dm_env.Environment):
                  seed: int | None = None):
         self._episode = make_episode(scenario, overrides, controllers=controllers, observe=observe, reward=reward)
         self.scenario, self.layout = self._episode.scenario, self._episode.layout
+        if seed is not None:
+            seed = with_seed(self.scenario, seed).seed  # a seed's one check, as a run's: ConfigError
         self._rng = np.random.default_rng(seed)
         self._next_seed = seed
         layout = self.layout

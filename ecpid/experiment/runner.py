@@ -10,6 +10,7 @@ from the CLI, sweeps, tuning, tests and the Python API.
 from __future__ import annotations
 
 import functools
+import numbers
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -24,10 +25,12 @@ from ecpid.files import WriteError, run_folder, write_parquet
 from ecpid.plants import registry as _plants
 from ecpid.recording.options import FRAME_RATE, check_view
 from ecpid.resources import memory_limit
+from ecpid.sim.loading import check_list
 from ecpid.sim.loop import ClosedLoop, RunSetup
 from ecpid.sim.plan import Plan, random_streams
 from ecpid.sim.results import Frames, ScenarioResult
 from ecpid.sim.schema import Randomize, Scenario
+from ecpid.sim.scenario import load_scenario
 from ecpid.sim.seeds import derive_seed
 
 
@@ -74,6 +77,11 @@ def run_scenario(
     (:func:`estimate_memory`) exceeds ``memory_limit`` bytes (default
     :func:`ecpid.resources.memory_limit`) is refused before anything is allocated.
     """
+    if isinstance(scenario, str | Path):  # a name or file, as make_env and the studies take
+        scenario = load_scenario(scenario)
+    elif not isinstance(scenario, Scenario):
+        raise ConfigError(f"must be a Scenario (ecpid.load_scenario), a shipped name or a file path "
+                          f"(got {type(scenario).__name__})", argument="scenario")
     if seed is not None:
         scenario = with_seed(scenario, seed)
     names = select_controllers(scenario, controllers)
@@ -221,6 +229,7 @@ def select_controllers(scenario: Scenario, names: Sequence[str] | None) -> list[
     of them for None; an empty selection is an error."""
     if names is None:
         return list(scenario.controllers)
+    check_list("controllers", names, "controller names")
     names = [n.strip() for n in names]
     if not names or not all(names):
         raise ConfigError(f"no controller named; allowed: {one_of(scenario.controllers)}",
@@ -297,8 +306,9 @@ def _write_outputs(result: ScenarioResult, folder: Path, traces: bool) -> None:
 
 def with_seed(scenario: Scenario, seed: int) -> Scenario:
     """``scenario`` with another seed, recorded among its overrides like ``--seed``."""
-    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= seed < 2**63:
         raise ConfigError(f"must be an integer in [0, 2**63) (got {seed!r})", argument="seed")
+    seed = int(seed)  # numpy's integers too
     return scenario.model_copy(update={"seed": seed, "overrides": (*scenario.overrides, f"seed={seed}")})
 
 

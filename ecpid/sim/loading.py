@@ -52,14 +52,35 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     return path, value
 
 
+def scenario_name(scenario) -> str:
+    """``scenario``, a shipped name or a file path, as text; ConfigError on argument
+    ``scenario`` for anything else (a loaded Scenario: a study's workers load it
+    themselves, from its name or file, with the study's overrides)."""
+    if isinstance(scenario, str | Path):
+        return str(scenario)
+    raise ConfigError(f"must be a shipped scenario's name or a file path (got {type(scenario).__name__}"
+                      + ("; give its file, scenario.source, and the changes as overrides" if
+                         hasattr(scenario, "source") else "") + ")", argument="scenario")
+
+
+def check_list(argument: str, value, what: str) -> None:
+    """ConfigError on ``argument`` if ``value`` is one string or number where a list of
+    ``what`` is expected (a string would be taken character by character)."""
+    if isinstance(value, str | int | float):
+        raise ConfigError(f"must be a list of {what} (got {value!r}; give [{value!r}])", argument=argument)
+
+
 def toml_value(value: Any) -> str:
     """``value`` (numbers, strings, bools, lists, dicts) as an inline TOML value: what
-    ``parse_override`` reads back, for ``--set`` values, grids and overlays."""
+    ``parse_override`` reads back, for ``--set`` values, grids and overlays; numpy's
+    scalars and arrays as Python's numbers and lists."""
+    if type(value).__module__ == "numpy" and hasattr(value, "tolist"):  # np.float64(2.0), np.linspace(...),
+        value = value.tolist()  # known by name: the command line's parser is built without numpy
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, (int, float)):
         if not math.isfinite(value):
-            raise ValueError(f"value must be finite, got {value}")
+            raise ValueError(f"must be finite (got {value})")
         return repr(value)
     if isinstance(value, str):
         return json.dumps(value)  # a JSON string is a valid TOML basic string
@@ -108,7 +129,13 @@ def override_texts(overrides: Mapping[str, Any] | Sequence[str] | None) -> list[
     if overrides is None:
         return []
     if isinstance(overrides, Mapping):
-        return [f"{key}={toml_value(value)}" for key, value in overrides.items()]
+        texts = []
+        for key, value in overrides.items():
+            try:
+                texts.append(f"{key}={toml_value(value)}")
+            except ValueError as error:  # NaN, a value with no TOML form: said of its key
+                raise ConfigError(str(error), key=str(key)) from None
+        return texts
     if isinstance(overrides, str):
         raise ConfigError(f"overrides must be a list of key.path=value texts or a mapping, "
                           f"got the string {overrides!r}")
@@ -124,6 +151,7 @@ def read_scenario(
     """Read a scenario with its bases, then merge ``overlays`` (TOML files, in order, the
     overlay winning) and apply ``overrides`` (last); ConfigError with one line."""
     texts = override_texts(overrides)
+    check_list("overlays", str(overlays) if isinstance(overlays, Path) else overlays, "files")
     path = resolve_path(str(name_or_path))
     data, text = _read_with_bases(path, chain=())
     for overlay in overlays or []:

@@ -27,7 +27,7 @@ from ecpid.controllers.registry import kind_source, option_sources
 from ecpid.errors import ConfigError, Interrupted, argument_error, one_of
 from ecpid.files import output_folder, write_json, write_parquet
 from ecpid.resources import __version__, mujoco_version, source_digest
-from ecpid.sim.loading import override_texts, toml_value
+from ecpid.sim.loading import check_list, override_texts, scenario_name, toml_value
 from ecpid.sim.results import ControllerRun, ScenarioResult
 from ecpid.experiment.runner import random_parts, run_batch, run_scenario, select_controllers, with_seed
 from ecpid.sim.scenario import load_scenario
@@ -139,6 +139,17 @@ def plan_sweep(
     ``mapper(load_point, requests)`` does the loading (``map`` or a backend's parallel
     map). Raises ConfigError, naming the point, for the first point that does not validate.
     """
+    scenario = scenario_name(scenario)
+    if grid is not None and not isinstance(grid, Mapping):
+        raise ConfigError(f"must be a mapping of key paths to lists of values (got {type(grid).__name__})",
+                          argument="grid")
+    for key, values in (grid or {}).items():
+        check_list("grid", values, f"values of {key}")
+    if isinstance(seeds, int) and not isinstance(seeds, bool):  # a count, as tune and audit take
+        raise ConfigError(f"must be a list of seeds (got {seeds}: range({seeds}) for seeds 0..{seeds - 1}, "
+                          f"[{seeds}] for that seed)", argument="seeds")
+    if controllers is not None:
+        check_list("controllers", controllers, "controller names")
     grid = {k: list(v) for k, v in (grid or {}).items()}
     base = override_texts(overrides)
     if seeds is not None and "seed" in grid:
@@ -430,6 +441,11 @@ def sweep(
         raise argument_error("jobs", error) from None
     if backend not in BACKENDS:
         raise ConfigError(f"unknown backend '{backend}'; allowed: {one_of(BACKENDS)}", argument="backend")
+    if limit is not None:
+        try:
+            check_positive_int("limit", limit)
+        except ValueError as error:
+            raise argument_error("limit", error) from None
     if name is not None:
         output_folder(out, name)  # a bad name or folder is found before any work
     if backend == "ray":

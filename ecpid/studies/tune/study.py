@@ -27,7 +27,7 @@ from ecpid.checks import check_positive_int
 from ecpid.errors import ConfigError, Interrupted, argument_error
 from ecpid.files import output_folder, write_atomic, write_json
 from ecpid.resources import __version__, mujoco_version
-from ecpid.sim.loading import override_texts
+from ecpid.sim.loading import check_list, override_texts, scenario_name
 from ecpid.experiment.runner import random_parts, run_batch, with_seed
 from ecpid.studies.backends import default_jobs
 from ecpid.sim.scenario import load_scenario
@@ -190,6 +190,9 @@ def tune(
     if isinstance(sampler_seed, bool) or not isinstance(sampler_seed, int) or sampler_seed < 0:
         raise ConfigError(f"must be an integer >= 0 (got {sampler_seed!r})", argument="sampler_seed")
     texts = override_texts(overrides)
+    scenario = scenario_name(scenario)
+    if params is not None:
+        check_list("params", params, "tunable names")
     base = load_scenario(scenario, texts, overlays=list(overlays))
     check_objective(base, objective)
     space = SearchSpace(base, controller, params)
