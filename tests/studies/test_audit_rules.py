@@ -132,3 +132,4 @@ def test_samples_read_runs_and_combine_loops():
     later = sample([(0, run(pan=0.1, segments=steps))], ["pan"], "settling_time", segment=1)
     assert list(later.status) == [NEVER]  # never settled after the second step
     assert list(sample([(0, run(pan=0.1, segments=steps))], ["pan"], "settling_time", segment=5).status) == [NEVER]
+

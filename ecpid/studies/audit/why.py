@@ -87,8 +87,13 @@ def law_phrase(entry: dict) -> str | None:
     if not entry.get("lti"):
         gains = entry.get("gains") or {}
         loops = gains.get("loops") or {}
-        stop = (f"its output overflowed at {gains['diverged_at']:.3g} s" if gains.get("diverged")
-                else "it ran to the end")
+        reason = gains.get("reason") or ""
+        if not gains.get("diverged"):
+            stop = "it ran to the end"
+        elif "not finite" in reason:  # its arithmetic overflowed to inf or nan
+            stop = f"its output overflowed at {gains['diverged_at']:.3g} s"
+        else:  # it raised, or a plant check stopped it: its own words
+            stop = f"it stopped at {gains['diverged_at']:.3g} s ({reason})"
 
         def spread(item):
             kp = item[1].get("kp", {})
