@@ -99,6 +99,10 @@ SHORT = {"duration": 0.2}
     (lambda: ecpid.tune("pan_tilt_step", "pid", params="pan.kp", trials=1), "params", "must be a list"),
     (lambda: ecpid.load_scenario("pan_tilt_step", overlays="tuned.toml"), "overlays", "must be a list of files"),
     (lambda: ecpid.make_dm_env("pan_tilt_step", seed=-1), "seed", "must be an integer in [0, 2**63)"),
+    (lambda: ecpid.run(ecpid.load_scenario("pan_tilt_step", SHORT), ["pid"], frame_rate=-5.0), "frame_rate",
+     "must be > 0"),
+    (lambda: ecpid.run(ecpid.load_scenario("pan_tilt_step", SHORT), ["pid"], recording="r.rrd",
+                       recording_options={"bogus": 1}), "recording_options", "unknown option 'bogus'; allowed: "),
 ])
 def test_a_misused_argument_is_a_config_error_naming_it(tmp_path, monkeypatch, call, argument, said):
     """Each was an AttributeError, TypeError or a string taken character by character."""

@@ -10,6 +10,7 @@ from the CLI, sweeps, tuning, tests and the Python API.
 from __future__ import annotations
 
 import functools
+import inspect
 import numbers
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -20,7 +21,8 @@ import numpy as np
 from ecpid.analysis.linearize import SETTLE_S, Linearization, operating_point
 from ecpid.experiment.metrics import compute_metrics
 from ecpid.controllers import registry as _controllers
-from ecpid.errors import ConfigError, one_of, suggest
+from ecpid.checks import check_positive
+from ecpid.errors import ConfigError, argument_error, one_of, suggest
 from ecpid.files import WriteError, run_folder, write_parquet
 from ecpid.plants import registry as _plants
 from ecpid.recording.options import FRAME_RATE, check_view
@@ -86,6 +88,13 @@ def run_scenario(
         scenario = with_seed(scenario, seed)
     names = select_controllers(scenario, controllers)
     check_view(view)
+    for argument, rate in (("frame_rate", frame_rate), ("recording_options", (recording_options or {}).get(
+            "frame_rate"))):
+        if rate is not None:
+            try:
+                check_positive("frame_rate", rate)
+            except ValueError as error:
+                raise argument_error(argument, error) from None
     folder = run_folder(out, scenario.name, overwrite=overwrite) if out is not None else None
     say = notify or (lambda message: None)
     recorder = None
@@ -111,6 +120,12 @@ def run_scenario(
             # (a sweep's worker processes, ``ecpid check`` and a mistyped command do not).
             from ecpid.recording.recorder import Recorder
 
+            known = set(inspect.signature(Recorder).parameters) - {"path", "scenario", "plant", "scene_plant",
+                                                                   "controllers", "internals", "view"}
+            unknown = sorted(set(recording_options or {}) - known)
+            if unknown:
+                raise ConfigError(f"unknown option '{unknown[0]}'{suggest(unknown[0], known)}; allowed: "
+                                  f"{one_of(sorted(known))}", argument="recording_options")
             recorder = Recorder(recording or None, scenario, plant, _plants.scene_plant(plant),
                                 controllers=names,
                                 internals={loop: {name: built[name][i].signal_names for name in names}
