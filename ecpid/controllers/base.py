@@ -161,8 +161,9 @@ class Each(Bank):
                 if self.multi:
                     result = np.asarray(update(setpoints[j], measurements[j], observed[j]), dtype=float)
                     if result.shape != commands[j].shape:
-                        raise ValueError(f"returned {result.size} commands for the {commands.shape[1]} loops "
-                                         f"it drives ({', '.join(self.controllers[j].drives)})")
+                        raise ValueError(f"returned an array of shape {result.shape} for the {commands.shape[1]} "
+                                         f"loops it drives ({', '.join(self.controllers[j].drives)}); it "
+                                         f"returns one command per loop, shape ({commands.shape[1]},)")
                     commands[j] = result
                 else:
                     command = update(setpoints.item(j), measurements.item(j))

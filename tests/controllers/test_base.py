@@ -124,5 +124,5 @@ def test_each_multi_loop_passes_each_lanes_rows_and_checks_the_commands_it_gets(
     np.testing.assert_array_equal(out[0], [10.0, 10.0])
     np.testing.assert_array_equal(bank.signals[0], [2.5])
     assert np.isnan(out[1]).all() and np.isnan(bank.signals[1]).all()
-    assert bank.errors == {1: "controller update raised ValueError: returned 1 commands for the 2 loops "
-                              "it drives (a, b)"}
+    assert bank.errors == {1: "controller update raised ValueError: returned an array of shape (1,) for the 2 "
+                              "loops it drives (a, b); it returns one command per loop, shape (2,)"}

@@ -107,7 +107,8 @@ def test_rest_drives_the_other_loops(mimo):
 
 
 @pytest.mark.parametrize("options, reason", [
-    ("length = 3", "returned 3 commands for the 2 loops it drives (pan, tilt)"),
+    ("length = 3", "returned an array of shape (3,) for the 2 loops it drives (pan, tilt); it returns one "
+                   "command per loop, shape (2,)"),
     ("poison_after = 5", "controller output is not finite (nan)"),
 ])
 def test_a_bad_multi_loop_controller_diverges_alone_with_the_reason(mimo, options, reason):
