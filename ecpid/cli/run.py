@@ -11,11 +11,11 @@ from ecpid.errors import ConfigError
 
 def live_view(args) -> str | None:
     """Where ``--view`` / ``--connect`` stream the recording: ``"spawn"``, a URL, or None."""
-    from ecpid.recording.options import check_view
+    from ecpid.recording.options import check_live_view
     from ecpid.recording.viewer import has_display
 
     if getattr(args, "connect", None) is not None:
-        return check_view(args.connect, argument="connect")
+        return check_live_view(args.connect, argument="connect")
     if not getattr(args, "view", False):
         return None
     if not has_display():

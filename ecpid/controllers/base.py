@@ -167,8 +167,10 @@ class Each(Bank):
                     commands[j] = result
                 else:
                     command = update(setpoints.item(j), measurements.item(j))
-                    # A number (numpy's included); numpy would take "1.0" or True as 1.0.
-                    if isinstance(command, bool | str | bytes) or not isinstance(command, numbers.Real):
+                    # A number (numpy's included); numpy would take "1.0" or True as 1.0. A
+                    # float, the usual command, skips the abstract-class check.
+                    if type(command) is not float and (isinstance(command, bool | str | bytes)
+                                                       or not isinstance(command, numbers.Real)):
                         raise TypeError(f"returned {type(command).__name__} {command!r:.40}; a command is a float")
                     commands[j] = command
                 if self._signalled[j]:

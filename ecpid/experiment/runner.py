@@ -25,7 +25,7 @@ from ecpid.checks import check_positive
 from ecpid.errors import ConfigError, argument_error, one_of, suggest
 from ecpid.files import WriteError, run_folder, write_parquet
 from ecpid.plants import registry as _plants
-from ecpid.recording.options import FRAME_RATE, check_view
+from ecpid.recording.options import FRAME_RATE, check_live_view
 from ecpid.resources import memory_limit
 from ecpid.sim.loading import check_list
 from ecpid.sim.loop import ClosedLoop, RunSetup
@@ -87,7 +87,7 @@ def run_scenario(
     if seed is not None:
         scenario = with_seed(scenario, seed)
     names = select_controllers(scenario, controllers)
-    check_view(view)
+    check_live_view(view)
     for argument, rate in (("frame_rate", frame_rate), ("recording_options", (recording_options or {}).get(
             "frame_rate"))):
         if rate is not None:

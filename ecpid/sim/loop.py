@@ -284,7 +284,7 @@ class ClosedLoop:
                         continue
                     seen_multi.add(id(controller))
                     driven = [self.loop_names.index(d) for d in controller.drives]
-                    _prepare(controller, [(self.low[j, b], self.high[j, b]) for j in driven], setup, name)
+                    _prepare(controller, ([(self.low[j, b], self.high[j, b]) for j in driven],), setup, name)
                     readers = [self._reader(b, signal) for signal in controller.observe]
                     key = ("multi", type(controller), getattr(controller, "bank_group", None),
                            tuple(driven), len(readers))
@@ -566,14 +566,13 @@ class ClosedLoop:
             self._own = [r for r in self._own if r != b]
 
 
-def _prepare(controller, limits, setup: RunSetup, loop: str) -> None:
-    """Tell ``controller`` its actuator limits (one pair, or a list of pairs for a multi-loop
-    one), then ``reset()`` it, as the controller protocol promises before every run: a
+def _prepare(controller, limits: tuple, setup: RunSetup, loop: str) -> None:
+    """Tell ``controller`` its actuator limits (``set_actuator_limits(*limits)``: low and
+    high, or a multi-loop controller's list of pairs), then ``reset()`` it, as the controller protocol promises before every run: a
     controller object can outlive a run (a module-level policy, a class's shared state),
     and a run's numbers must not depend on what ran before it. A method that raises is a
     ConfigError naming the controller, as its constructor's error is."""
-    for method, args in (("set_actuator_limits", limits if isinstance(limits, tuple) else (limits,)),
-                         ("reset", ())):
+    for method, args in (("set_actuator_limits", limits), ("reset", ())):
         try:
             getattr(controller, method)(*args)
         except Exception as error:

@@ -148,6 +148,8 @@ def plan_sweep(
     if isinstance(seeds, int) and not isinstance(seeds, bool):  # a count, as tune and audit take
         raise ConfigError(f"must be a list of seeds (got {seeds}: range({seeds}) for seeds 0..{seeds - 1}, "
                           f"[{seeds}] for that seed)", argument="seeds")
+    if seeds is not None:
+        check_list("seeds", seeds, "seeds")  # a bool (an int too), a float
     if controllers is not None:
         check_list("controllers", controllers, "controller names")
     grid = {k: list(v) for k, v in (grid or {}).items()}

@@ -15,6 +15,8 @@ import warnings
 import pytest
 import rerun as rr
 
+import ecpid
+
 
 @pytest.mark.parametrize("args, flag", [
     (["--follow", "nobody"], "--follow"),
@@ -35,6 +37,15 @@ def test_connect_to_where_no_viewer_listens_stops_with_one_line(ecpid, tmp_path)
     assert done.returncode == 2 and len(lines) == 1, done.stderr
     assert "--connect" in lines[0] and url in lines[0] and "no Rerun viewer answers" in lines[0]
     assert not (tmp_path / "pan_tilt_paper" / "results.json").exists()  # refused before running
+
+
+def test_a_run_streamed_to_where_no_viewer_listens_is_refused_before_it_starts(tmp_path):
+    """The library's own check (the command line makes it first, naming --connect)."""
+    url = f"rerun+http://127.0.0.1:{_free_port()}/proxy"
+    with pytest.raises(ecpid.ConfigError) as raised:
+        ecpid.run(ecpid.load_scenario("pan_tilt_paper", {"duration": 0.1}), ["pid"], out=tmp_path, view=url)
+    assert raised.value.argument == "view" and "no Rerun viewer answers" in raised.value.message
+    assert not list(tmp_path.iterdir())  # refused before its folder was made
 
 
 def test_view_without_a_display_says_what_to_do(ecpid, monkeypatch, tmp_path):
