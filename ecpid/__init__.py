@@ -16,11 +16,23 @@ Gymnasium or dm_env environment, and the shipped ones are the Gymnasium ids
 from __future__ import annotations
 
 import importlib
+import os
 from typing import TYPE_CHECKING
 
 from ecpid.envs import registration as _registration
 from ecpid.errors import ConfigError
 from ecpid.resources import __version__
+
+#: Rerun and pyarrow allocate through mimalloc, whose arenas reserve 1 GiB of address
+#: space each by default: 2 GiB reserved before anything is recorded or written, so that
+#: under an address-space limit (``ulimit -v``, as on many clusters) a long run failed
+#: while recording. Set before either loads (they do only below this package), an arena
+#: reserves 64 MiB, mimalloc adding more as they fill, and pages freed go back to the
+#: system at once rather than 10 ms later (an hour's recording peaked 60 MiB lower; a
+#: short run's time unchanged). A value the user set wins;
+#: ``benchmarks/bench_long_run.py`` measures both.
+os.environ.setdefault("MIMALLOC_ARENA_RESERVE", "64MiB")
+os.environ.setdefault("MIMALLOC_PURGE_DELAY", "0")
 
 #: Where each name of the API lives: ``name: (module, attribute)``. They are imported on
 #: first use (PEP 562), because importing them loads MuJoCo, Rerun and Optuna (about

@@ -43,6 +43,7 @@ CAMERA_RATE = 10.0  # Hz, at least: rendered camera images
 INTERRUPTED_RENDER_BUDGET = 0.25   # s
 INTERRUPTED_SCENE_FRAMES = 50_000
 JPEG_QUALITY = 80   # a 640x480 frame of the pan-tilt scene is about 10 kB at 80
+FLUSH_BYTES = 32 * 2**20  # series sent to a file between waits for it to be written
 _SETPOINT_STYLE = rr.SeriesLines(names="setpoint", colors=(0, 0, 0), widths=2.5)
 _FOLLOW_EYE = (np.array([-22.0, -16.0, 12.0]), np.zeros(3))  # m, eye and target in the car's frame
 
@@ -121,6 +122,7 @@ class Recorder:
         self._notes: dict[str, str] = {}
         self._runs: dict[str, object] = {}
         self._setpoint_until = {loop: 0 for loop in scenario.loops}  # control steps logged
+        self._unflushed = 0  # bytes of series sent since the file was last flushed
         if scene:
             if cameras is None:
                 cameras = _camera.DEFAULT_CAMERAS.get(scenario.model, ())
@@ -214,6 +216,15 @@ class Recorder:
         if len(values):
             self.stream.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, duration=time)],
                                      columns=rr.Scalars.columns(scalars=np.ascontiguousarray(values)))
+            self._unflushed += time.nbytes + values.nbytes
+            if self._unflushed >= FLUSH_BYTES and self.view is None:
+                self._flush()
+
+    def _flush(self) -> None:
+        """Wait until what was sent is in the file. Rerun queues what is sent faster than
+        its file writer takes it: an hour of seven controllers queued 250 MiB a controller."""
+        self.stream.flush()
+        self._unflushed = 0
 
     def _log_series(self, run, note: str) -> list[tuple[str, float]]:
         """Send the run's plotted series; return ``(series, time)`` of those cut short."""
@@ -319,6 +330,8 @@ class Recorder:
             self._event(at, _summary.scene_cut_event(run.name, cut), rr.TextLogLevel.WARN)
         if self.view is not None:  # ranges and legends as they stand now
             self.stream.send_blueprint(self._blueprint(), make_active=True, make_default=True)
+        else:  # the scene too is written before the next controller's series
+            self._flush()
         if cut is not None and cut.cause == "ctrl-c" and not short:
             raise KeyboardInterrupt  # the Ctrl-C that stopped the rendering, for the runner
 

@@ -53,7 +53,9 @@ class PlotData:
         known = self._ranges.setdefault(diverged, [low, high])
         known[0], known[1] = min(known[0], low), max(known[1], high)
         step = max(1, len(values) // _KEEP)
-        self._samples.append((time[::step], values[::step]))
+        # Copies: a view would keep the whole series alive (an hour of a run's internal
+        # signals, copied out of its trace to be sent, is 3 MB a series).
+        self._samples.append((time[::step].copy(), values[::step].copy()))
 
     def axis_range(self) -> tuple[float, float] | None:
         """The y range to show (padded), or None for the viewer's own autoscale."""

@@ -1,6 +1,7 @@
 """ecpid.recording.series: what the plots leave out, their ranges and legend corners."""
 
 import math
+import weakref
 
 import numpy as np
 import pytest
@@ -45,3 +46,14 @@ def test_applied_differs_only_beyond_rounding():
     command = np.array([0.0, 5.0, 25.0, 1.0])
     applied = np.array([0.0, 5.0 + 1e-12, 20.0, 1.5])
     np.testing.assert_array_equal(differs(applied, command, (-20.0, 20.0)), [False, False, True, True])
+
+
+def test_a_plot_keeps_its_thinned_samples_not_the_series():
+    t = np.linspace(0.0, 100.0, 100_001)
+    values = np.sin(t)  # its own buffer, as the copy of an internal signal the recorder sends
+    kept = weakref.ref(values)
+    plot = PlotData()
+    plot.add(t[:50_000], values[:50_000], diverged=False)  # a view of it, as a series cut short is added
+    del values
+    assert kept() is None  # a view among the samples would keep 0.8 MB alive
+    assert plot.legend_corner() in ("RightBottom", "RightTop", "LeftTop", "LeftBottom")
