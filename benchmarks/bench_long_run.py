@@ -6,10 +6,10 @@ Runs ``ecpid run pan_tilt_step --duration D`` in a child process whose address s
 capped at ``--limit-gb`` (``ulimit -v``: RLIMIT_AS) and prints its peak resident memory,
 wall time, the sizes of what it wrote, and ecpid's own estimate of what grows with the
 duration (``experiment.runner.estimate_memory``). Targets: under 1 GB resident; the run survives
-a 4 GB address-space limit. 2026-12-18: 916-927 MiB resident, under the 4 GiB cap (before the
-mimalloc settings of ``ecpid/__init__.py``, the flushes of the recorder and the release of
-pyarrow's pool: 1119-1134 MiB, and under the cap the recording failed, Rerun and pyarrow
-reserving 1 GiB of address space each). The camera
+a 4 GB address-space limit. 2026-12-18: 958-963 MiB resident, under the 4 GiB cap (before the
+mimalloc setting of ``ecpid/__init__.py``, the recorder's flushes, the bounded trace batches
+and the release of pyarrow's pool: 1119-1134 MiB, and under the cap the recording failed,
+Rerun and pyarrow reserving 1 GiB of address space each). The camera
 is off by default: on software OpenGL an hour of 10 Hz images for seven controllers is about
 half an hour of rendering.
 """

@@ -27,12 +27,11 @@ from ecpid.resources import __version__
 #: space each by default: 2 GiB reserved before anything is recorded or written, so that
 #: under an address-space limit (``ulimit -v``, as on many clusters) a long run failed
 #: while recording. Set before either loads (they do only below this package), an arena
-#: reserves 64 MiB, mimalloc adding more as they fill, and pages freed go back to the
-#: system at once rather than 10 ms later (an hour's recording peaked 60 MiB lower; a
-#: short run's time unchanged). A value the user set wins;
-#: ``benchmarks/bench_long_run.py`` measures both.
+#: reserves 64 MiB, mimalloc adding more as they fill; a value the user set wins.
+#: (``MIMALLOC_PURGE_DELAY=0``, pages back to the system at once, lowered an hour's
+#: peak by 60 MiB more but made the exit after a Ctrl-C 0.6-1.2 s slower.)
+#: ``benchmarks/bench_long_run.py`` measures it.
 os.environ.setdefault("MIMALLOC_ARENA_RESERVE", "64MiB")
-os.environ.setdefault("MIMALLOC_PURGE_DELAY", "0")
 
 #: Where each name of the API lives: ``name: (module, attribute)``. They are imported on
 #: first use (PEP 562), because importing them loads MuJoCo, Rerun and Optuna (about

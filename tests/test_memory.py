@@ -9,9 +9,9 @@ import sys
 
 import pytest
 
-# Run in a fresh interpreter: the settings act only when mimalloc starts, at the first
-# import of Rerun or pyarrow. Prints the options as the process sees them and its
-# address space (MiB) with a recording open and an arrow array made.
+# Run in a fresh interpreter: the setting acts only when mimalloc starts, at the first
+# import of Rerun or pyarrow. Prints the option as the process sees it and its address
+# space (MiB) with a recording open and an arrow array made.
 _PROBE = """
 import os, re, sys
 import numpy as np
@@ -25,7 +25,7 @@ stream.send_columns("a", indexes=[rr.TimeColumn("t", duration=np.arange(1e5))],
 array = pa.array(np.arange(1e6))
 stream.flush()
 size = int(re.search(r"VmSize:\\s+(\\d+)", open("/proc/self/status").read()).group(1)) // 1024
-print(os.environ["MIMALLOC_ARENA_RESERVE"], os.environ["MIMALLOC_PURGE_DELAY"], size)
+print(os.environ["MIMALLOC_ARENA_RESERVE"], size)
 """
 
 
@@ -35,22 +35,21 @@ def _probe(tmp_path, name: str, **env: str) -> subprocess.Popen:
                             stdout=subprocess.PIPE, text=True)
 
 
-def _read(probe: subprocess.Popen) -> tuple[str, str, int]:
+def _read(probe: subprocess.Popen) -> tuple[str, int]:
     out, _ = probe.communicate(timeout=120)
     assert probe.returncode == 0
-    reserve, delay, size = out.split()
-    return reserve, delay, int(size)
+    reserve, size = out.split()
+    return reserve, int(size)
 
 
 def test_rerun_and_pyarrow_reserve_a_gibibyte_less_each_unless_the_user_says(tmp_path):
     if not os.path.exists("/proc/self/status"):
         pytest.skip("the address space is read from /proc (Linux)")
     # Both at once: each is a second of imports.
-    probes = _probe(tmp_path, "ours"), _probe(tmp_path, "theirs", MIMALLOC_ARENA_RESERVE="1GiB",
-                                                 MIMALLOC_PURGE_DELAY="10")
-    (reserve, delay, ours), (their_reserve, their_delay, theirs) = map(_read, probes)
-    assert (reserve, delay) == ("64MiB", "0")
-    assert (their_reserve, their_delay) == ("1GiB", "10")  # the user's values win
-    # Measured 2026-12-18 (2 cores, Rerun 0.41, pyarrow 26): 1018 against 2938 MiB, the two
+    probes = _probe(tmp_path, "ours"), _probe(tmp_path, "theirs", MIMALLOC_ARENA_RESERVE="1GiB")
+    (reserve, ours), (their_reserve, theirs) = map(_read, probes)
+    assert reserve == "64MiB"
+    assert their_reserve == "1GiB"  # the user's value wins
+    # Measured 2026-12-18 (2 cores, Rerun 0.41, pyarrow 26): 980 against 2900 MiB, the two
     # 1 GiB arenas less 2 x 64 MiB; the bound leaves 384 MiB of that 1920 as margin.
     assert theirs - ours >= 1536, f"address space {ours} MiB with ecpid's settings, {theirs} MiB without"

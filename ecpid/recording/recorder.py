@@ -43,7 +43,7 @@ CAMERA_RATE = 10.0  # Hz, at least: rendered camera images
 INTERRUPTED_RENDER_BUDGET = 0.25   # s
 INTERRUPTED_SCENE_FRAMES = 50_000
 JPEG_QUALITY = 80   # a 640x480 frame of the pan-tilt scene is about 10 kB at 80
-FLUSH_BYTES = 32 * 2**20  # series sent to a file between waits for it to be written
+FLUSH_BYTES = 8 * 2**20  # series sent to a file between waits for it to be written
 _SETPOINT_STYLE = rr.SeriesLines(names="setpoint", colors=(0, 0, 0), widths=2.5)
 _FOLLOW_EYE = (np.array([-22.0, -16.0, 12.0]), np.zeros(3))  # m, eye and target in the car's frame
 

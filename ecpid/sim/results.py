@@ -169,20 +169,25 @@ class ScenarioResult:
         return pa.schema(fields)
 
     def trace_batches(self):
-        """:meth:`traces` one record batch per controller and loop, so a writer can stream
-        them (``files.write_parquet``) without holding the whole table."""
+        """:meth:`traces` as record batches, each of one controller and loop and at most
+        ``TRACE_BATCH_ROWS`` rows, so a writer can stream them (``files.write_parquet``)
+        without holding the whole table, nor an hour of one controller's loop (60 MiB)."""
         columns = self._internal_columns()
+        schema = self.trace_schema()
         for name, run in self.runs.items():
             n = run.steps_done
             for loop in run.loops:
                 trace = run.trimmed(loop)
                 own = {signal: j for j, signal in enumerate(trace.internal_names)}
-                arrays = [pa.array([name] * n, pa.string()), pa.array([loop] * n, pa.string()),
-                          pa.array(run.time[:n], pa.float64())]
-                arrays += [pa.array(getattr(trace, series), pa.float64()) for series in TRACE_SERIES]
-                arrays += [pa.array(np.ascontiguousarray(trace.internals[:, own[signal]]), pa.float64())
-                           if signal in own else pa.nulls(n, pa.float64()) for signal in columns]
-                yield pa.RecordBatch.from_arrays(arrays, schema=self.trace_schema())
+                for start in range(0, n, TRACE_BATCH_ROWS):
+                    rows = slice(start, min(start + TRACE_BATCH_ROWS, n))
+                    m = rows.stop - rows.start
+                    arrays = [pa.array([name] * m, pa.string()), pa.array([loop] * m, pa.string()),
+                              pa.array(run.time[rows], pa.float64())]
+                    arrays += [pa.array(getattr(trace, series)[rows], pa.float64()) for series in TRACE_SERIES]
+                    arrays += [pa.array(np.ascontiguousarray(trace.internals[rows, own[signal]]), pa.float64())
+                               if signal in own else pa.nulls(m, pa.float64()) for signal in columns]
+                    yield pa.RecordBatch.from_arrays(arrays, schema=schema)
 
     def _internal_columns(self) -> dict[str, str]:
         """Internal signal name -> its column in :meth:`traces`, in order of appearance."""
@@ -247,5 +252,8 @@ def on_grid(time: float | None, period: float) -> float | None:
 
 #: The per-step series of every loop, in the order of ``traces()``'s columns.
 TRACE_SERIES = ("setpoint", "measured", "error", "command", "applied")
+#: The most rows of one record batch of ``trace_batches`` (and row group of
+#: ``traces.parquet``): about 40 MiB.
+TRACE_BATCH_ROWS = 2**18
 
 TABLE_METRICS = ("rise_time", "settling_time", "overshoot_pct", "rms_error", "control_rms")

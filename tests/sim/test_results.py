@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from ecpid.resources import __version__, mujoco_version
+from ecpid.sim import results as results_module
 from ecpid.sim.results import ScenarioResult
 from ecpid.experiment.runner import run_scenario
 from ecpid.sim.scenario import load_scenario
@@ -71,6 +72,19 @@ def test_trimmed_traces_stop_where_the_run_stopped(result):
         assert len(getattr(trace, field)) == run.steps_done
     assert trace.internals.shape == (run.steps_done, len(trace.internal_names))
     assert np.isnan(run.loops["pan"].measured[run.steps_done:]).all()  # never simulated
+
+
+def test_trace_batches_are_bounded_and_make_the_same_table(result, monkeypatch):
+    whole = result.traces()
+    assert whole.num_rows == sum(r.steps_done * len(r.loops) for r in result.runs.values())
+    monkeypatch.setattr(results_module, "TRACE_BATCH_ROWS", 7)
+    batches = list(result.trace_batches())
+    assert max(b.num_rows for b in batches) == 7
+    assert len(batches) == sum(-(-r.steps_done // 7) * len(r.loops) for r in result.runs.values())
+    sliced = result.traces()
+    assert sliced.schema == whole.schema
+    for name in whole.column_names:  # the same rows in the same order (NaN where pid diverged)
+        np.testing.assert_array_equal(sliced.column(name).to_numpy(), whole.column(name).to_numpy(), err_msg=name)
 
 
 def test_table_has_a_row_per_controller_and_loop_and_says_why_runs_diverged(result):
