@@ -19,19 +19,17 @@ import importlib
 import os
 from typing import TYPE_CHECKING
 
-from ecpid.envs import registration as _registration
-from ecpid.errors import ConfigError
-from ecpid.resources import __version__
-
 #: Rerun and pyarrow allocate through mimalloc, whose arenas reserve 1 GiB of address
 #: space each by default: 2 GiB reserved before anything is recorded or written, so that
 #: under an address-space limit (``ulimit -v``, as on many clusters) a long run failed
-#: while recording. Set before either loads (they do only below this package), an arena
+#: while recording. Set here, before anything of ecpid can load either, an arena
 #: reserves 64 MiB, mimalloc adding more as they fill; a value the user set wins.
-#: (``MIMALLOC_PURGE_DELAY=0``, pages back to the system at once, lowered an hour's
-#: peak by 60 MiB more but made the exit after a Ctrl-C 0.6-1.2 s slower.)
 #: ``benchmarks/bench_long_run.py`` measures it.
 os.environ.setdefault("MIMALLOC_ARENA_RESERVE", "64MiB")
+
+from ecpid.envs import registration as _registration  # noqa: E402
+from ecpid.errors import ConfigError  # noqa: E402
+from ecpid.resources import __version__  # noqa: E402
 
 #: Where each name of the API lives: ``name: (module, attribute)``. They are imported on
 #: first use (PEP 562), because importing them loads MuJoCo, Rerun and Optuna (about

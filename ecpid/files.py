@@ -68,7 +68,8 @@ def write_json(path: str | Path, document, *, indent: int | None = 2) -> None:
 def write_parquet(path: str | Path, table=None, *, schema=None, batches=()) -> None:
     """Write a pyarrow ``table``, or record ``batches`` of ``schema`` one at a time (so a
     long table is never held whole), as Parquet, atomically (never half a file)."""
-    import pyarrow as pa  # Parquet only where a table is written
+    # pyarrow only where a table is written
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
     path = Path(path)
@@ -81,8 +82,8 @@ def write_parquet(path: str | Path, table=None, *, schema=None, batches=()) -> N
                 for batch in batches:
                     writer.write_batch(batch)
         os.replace(tmp, path)
-    # pyarrow's pool keeps what the batches freed (150 MiB after an hour of seven
-    # controllers), which would otherwise add to what a recording then needs.
+    # pyarrow's pool keeps what the batches freed, which would otherwise add to what a
+    # recording then needs.
     pa.default_memory_pool().release_unused()
 
 

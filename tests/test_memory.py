@@ -31,12 +31,17 @@ print(os.environ["MIMALLOC_ARENA_RESERVE"], size)
 
 def _probe(tmp_path, name: str, **env: str) -> subprocess.Popen:
     clean = {k: v for k, v in os.environ.items() if not k.startswith("MIMALLOC_")}
-    return subprocess.Popen([sys.executable, "-c", _PROBE, str(tmp_path / f"{name}.rrd")], env={**clean, **env},
+    # One glibc arena: its reserves (64 MiB a thread) would otherwise vary with the threads.
+    env = {**clean, "MALLOC_ARENA_MAX": "1", **env}
+    return subprocess.Popen([sys.executable, "-c", _PROBE, str(tmp_path / f"{name}.rrd")], env=env,
                             stdout=subprocess.PIPE, text=True)
 
 
 def _read(probe: subprocess.Popen) -> tuple[str, int]:
-    out, _ = probe.communicate(timeout=120)
+    try:
+        out, _ = probe.communicate(timeout=120)
+    finally:
+        probe.kill()  # ended already, unless it timed out
     assert probe.returncode == 0
     reserve, size = out.split()
     return reserve, int(size)
@@ -50,6 +55,6 @@ def test_rerun_and_pyarrow_reserve_a_gibibyte_less_each_unless_the_user_says(tmp
     (reserve, ours), (their_reserve, theirs) = map(_read, probes)
     assert reserve == "64MiB"
     assert their_reserve == "1GiB"  # the user's value wins
-    # Measured 2026-12-18 (2 cores, Rerun 0.41, pyarrow 26): 980 against 2900 MiB, the two
+    # Measured 2026-12-18 (2 cores, Rerun 0.41, pyarrow 26): 596 against 2516 MiB, the two
     # 1 GiB arenas less 2 x 64 MiB; the bound leaves 384 MiB of that 1920 as margin.
     assert theirs - ours >= 1536, f"address space {ours} MiB with ecpid's settings, {theirs} MiB without"

@@ -23,6 +23,7 @@ import rerun.blueprint as rrb
 
 from ecpid.errors import ConfigError
 from ecpid.files import WriteError
+from ecpid.interrupts import InterruptShield
 from ecpid.recording import camera as _camera
 from ecpid.recording import scene as _scene
 from ecpid.recording import series as _series
@@ -293,7 +294,9 @@ class Recorder:
     def log_run(self, run, *, short: bool | None = None) -> None:
         """Send one controller's traces, its events, the results table so far and, if it has
         frames, its 3D scene, in bulk; live, the layout follows. ``short`` (default: the
-        run was interrupted) keeps its images within ``interrupted_render_budget``."""
+        run was interrupted) keeps its images within ``interrupted_render_budget``. A
+        Ctrl-C while the series are sent waits until they are, then acts as one while the
+        images render: the scene goes without them and KeyboardInterrupt follows."""
         n = run.steps_done
         if n == 0:
             return
@@ -301,7 +304,12 @@ class Recorder:
         if note:
             self._notes[run.name] = note
         self._log_styles(run, note)
-        cuts = self._log_series(run, note)
+        series_cut, cuts = False, []
+        try:
+            with InterruptShield():  # a Ctrl-C waits until the series are sent: none half-sent
+                cuts = self._log_series(run, note)
+        except KeyboardInterrupt:  # then acts as one while the run's images render
+            series_cut = True
         if run.diverged:
             self._event(run.diverged_at, _summary.divergence_event(run), rr.TextLogLevel.ERROR)
         elif run.interrupted:
@@ -318,9 +326,10 @@ class Recorder:
             qpos = self._plant.scene_qpos(run.frames.qpos, self._scene_plant)
             if qpos is not run.frames.qpos:
                 run = dataclasses.replace(run, frames=dataclasses.replace(run.frames, qpos=qpos))
-            short = run.interrupted if short is None else short
+            short = (run.interrupted if short is None else short) or series_cut
+            budget = 0.0 if series_cut else self.interrupted_render_budget
             cut = self.scene.log_run(self.stream, run, self._color(run.name), follow=run.name == self.follow,
-                                     render_budget=self.interrupted_render_budget if short else None,
+                                     render_budget=budget if short else None,
                                      max_frames=INTERRUPTED_SCENE_FRAMES if short else None)
         if cut is not None and short and not run.interrupted:  # short because of an earlier Ctrl-C
             cut = dataclasses.replace(cut, cause="ctrl-c")
@@ -332,7 +341,7 @@ class Recorder:
             self.stream.send_blueprint(self._blueprint(), make_active=True, make_default=True)
         else:  # the scene too is written before the next controller's series
             self._flush()
-        if cut is not None and cut.cause == "ctrl-c" and not short:
+        if series_cut or (cut is not None and cut.cause == "ctrl-c" and not short):
             raise KeyboardInterrupt  # the Ctrl-C that stopped the rendering, for the runner
 
     def camera_report(self) -> str | None:

@@ -171,7 +171,7 @@ class ScenarioResult:
     def trace_batches(self):
         """:meth:`traces` as record batches, each of one controller and loop and at most
         ``TRACE_BATCH_ROWS`` rows, so a writer can stream them (``files.write_parquet``)
-        without holding the whole table, nor an hour of one controller's loop (60 MiB)."""
+        without holding the whole table nor a long run's loop whole."""
         columns = self._internal_columns()
         schema = self.trace_schema()
         for name, run in self.runs.items():
@@ -253,7 +253,7 @@ def on_grid(time: float | None, period: float) -> float | None:
 #: The per-step series of every loop, in the order of ``traces()``'s columns.
 TRACE_SERIES = ("setpoint", "measured", "error", "command", "applied")
 #: The most rows of one record batch of ``trace_batches`` (and row group of
-#: ``traces.parquet``): about 40 MiB.
+#: ``traces.parquet``): 2 MiB a column (an hour at 100 Hz is two).
 TRACE_BATCH_ROWS = 2**18
 
 TABLE_METRICS = ("rise_time", "settling_time", "overshoot_pct", "rms_error", "control_rms")

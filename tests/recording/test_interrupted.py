@@ -8,6 +8,7 @@ interrupt is raised in-process, from the progress callback or from the renderer.
 from __future__ import annotations
 
 import json
+import signal
 
 import mujoco
 import numpy as np
@@ -16,6 +17,7 @@ import pytest
 from ecpid.experiment.runner import run_scenario
 from ecpid.files import WriteError
 from ecpid.recording import camera, recorder
+from ecpid.recording.recorder import Recorder
 from ecpid.recording.scene import quat_rows
 from ecpid.recording.summary import ordinal
 from ecpid.sim.scenario import load_scenario
@@ -155,3 +157,28 @@ def test_quaternions_of_rotation_matrices_match_mujoco():
     ours = quat_rows(matrices)  # xyzw
     same = np.abs(np.sum(ours * quats[:, [1, 2, 3, 0]], axis=1))  # |cos| of the half angle between them
     np.testing.assert_allclose(same, 1.0, atol=1e-12)
+
+
+def test_ctrl_c_while_the_series_are_sent_waits_for_them_then_stops_the_images(tmp_path, monkeypatch):
+    scenario = load_scenario("pan_tilt_paper", ["duration=1.0"])
+    real, sent = Recorder._send, [0]
+
+    def send(self, entity, time, values):
+        sent[0] += 1
+        if sent[0] == 3:  # the user presses Ctrl-C while pid's series go out
+            signal.raise_signal(signal.SIGINT)
+        real(self, entity, time, values)
+
+    monkeypatch.setattr(Recorder, "_send", send)
+    said = []
+    with pytest.raises(KeyboardInterrupt):
+        run_scenario(scenario, ["pid", "pid_aw"], out=tmp_path, recording=True, notify=said.append)
+    rec = Recording(tmp_path / "pan_tilt_paper" / "recording.rrd")
+    for name in ("pid", "pid_aw"):  # every series whole, the one cut by the Ctrl-C too
+        for loop in ("pan", "tilt"):
+            times, _ = rec.temporal(f"/loops/{loop}/{name}/measured", "Scalars:scalars")
+            assert len(times) == 100 and times[-1] == pytest.approx(0.99)
+        image_times, _ = rec.temporal(IMAGE.format(name), "EncodedImage:blob")
+        assert list(image_times) == [0.0]  # the dark frame only: no image was rendered
+    assert any("pid: " in e and "Ctrl-C stopped their rendering" in e for e in _events(rec))
+    assert "recording: Ctrl-C; the controllers not yet recorded are saved without their images" in said

@@ -21,8 +21,8 @@ import rerun as rr
 from ecpid.controllers.registry import CONTROLLER_KINDS
 from ecpid.plants.registry import build_model, make_plant, scene_plant
 from ecpid.recording import camera
-from ecpid.recording.paths import internal_entity, loop_entity
 from ecpid.recording import recorder as recorder_module
+from ecpid.recording.paths import internal_entity, loop_entity
 from ecpid.recording.recorder import Recorder
 from ecpid.recording.scene import PALETTE
 from ecpid.experiment.runner import resolved_model_params, run_scenario
@@ -422,16 +422,24 @@ def test_recorder_rejects_bad_rates(tmp_path):
 def test_a_file_is_written_after_each_controller_and_every_flush_bytes_of_series(tmp_path, monkeypatch):
     """Rerun queues what is sent faster than its file writer takes it: the recorder waits
     for the file after each controller, and whenever ``FLUSH_BYTES`` of series went out."""
-    flushes = []
-    original = rr.RecordingStream.flush
-    monkeypatch.setattr(rr.RecordingStream, "flush", lambda self, **kw: (flushes.append(1), original(self, **kw)))
+    flushes, sends = [0], [0]
+    flush, send = rr.RecordingStream.flush, Recorder._send
+
+    def counted_flush(self, **options):
+        flushes[0] += 1
+        flush(self, **options)
+
+    def counted_send(self, entity, time, values):
+        sends[0] += len(values) > 0  # an empty series sends nothing
+        send(self, entity, time, values)
+
+    monkeypatch.setattr(rr.RecordingStream, "flush", counted_flush)
+    monkeypatch.setattr(Recorder, "_send", counted_send)
     scenario = load_scenario("pan_tilt_paper", ["duration=0.2"])
     run_scenario(scenario, PAN_TILT_CONTROLLERS, out=tmp_path / "a", recording=True,
                  recording_options={"cameras": []})
-    assert len(flushes) == len(PAN_TILT_CONTROLLERS) + 1  # and the one that closes the file
-    flushes.clear()
-    monkeypatch.setattr(recorder_module, "FLUSH_BYTES", 1)  # every series
+    assert flushes[0] == len(PAN_TILT_CONTROLLERS) + 1  # and the one that closes the file
+    flushes[0] = sends[0] = 0
+    monkeypatch.setattr(recorder_module, "FLUSH_BYTES", 1)  # after every series
     run_scenario(scenario, ["pid"], out=tmp_path / "b", recording=True, recording_options={"cameras": []})
-    series = sum(1 for chunk in Recording(tmp_path / "b" / scenario.name / "recording.rrd").chunks
-                 if chunk.startswith("/loops/") and "/pid/" in chunk)
-    assert len(flushes) >= series + 2 > 2, (len(flushes), series)
+    assert sends[0] > 10 and flushes[0] == sends[0] + 2, (flushes[0], sends[0])

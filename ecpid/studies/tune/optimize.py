@@ -21,10 +21,11 @@ from collections.abc import Callable
 from pathlib import Path
 
 from ecpid.errors import ConfigError
+from ecpid.interrupts import InterruptShield
 from ecpid.sim.seeds import derive_seed
 from ecpid.studies.tune.evaluation import Evaluation
 from ecpid.studies.tune.outputs import history_rows, write_history
-from ecpid.studies.tune.storage import Heartbeat, InterruptShield
+from ecpid.studies.tune.storage import Heartbeat
 from ecpid.text import progress_bar
 
 #: TPE's random start-up trials (Optuna's default).

@@ -1,4 +1,4 @@
-"""Where a study lives: the Optuna storage, heartbeats of running trials, and a Ctrl-C shield.
+"""Where a study lives: the Optuna storage and heartbeats of running trials.
 
 The storage is a journal file (Optuna's ``JournalStorage``: JSON lines appended under
 a file lock), by default ``<folder>/study.journal``, or any SQLAlchemy URL Optuna's
@@ -12,7 +12,6 @@ killed process is failed once its heartbeat is older than ``GRACE_PERIOD_S``.
 from __future__ import annotations
 
 import contextlib
-import signal
 import threading
 import warnings
 from pathlib import Path
@@ -142,35 +141,3 @@ class Heartbeat:
         """Stop the heartbeat thread."""
         self._stop.set()
         self._thread.join(timeout=2 * HEARTBEAT_INTERVAL_S)  # a daemon: never hang on it
-
-
-class InterruptShield:
-    """Holds a Ctrl-C back while the study's database is written, then raises it.
-
-    A KeyboardInterrupt raised inside a SQLite transaction can leave the connection
-    locked, and the clean-up (failing the trials in flight) would then wait on it.
-    Outside the shield (while trials are simulated) Ctrl-C acts at once. Only the main
-    thread can hold signals; elsewhere the shield does nothing.
-    """
-
-    def __init__(self):
-        self.depth = 0
-        self.pending = False
-
-    def __enter__(self):
-        if self.depth == 0 and threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGINT, self._hold)
-        self.depth += 1
-        return self
-
-    def _hold(self, signum, frame):
-        self.pending = True
-
-    def __exit__(self, *exc):
-        self.depth -= 1
-        if self.depth == 0 and threading.current_thread() is threading.main_thread():
-            signal.signal(signal.SIGINT, self._previous)
-            if self.pending and exc[0] is None:
-                self.pending = False
-                raise KeyboardInterrupt
-        return False
