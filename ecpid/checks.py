@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Iterable
 
 
@@ -31,6 +32,14 @@ def check_positive_int(name: str, value) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise ValueError(f"{name} must be a positive integer (got {value!r})")
     return value
+
+
+def check_seed(name: str, value) -> int:
+    """``value`` as a seed: an integer in [0, 2**63) (bools refused; the scenario's own
+    bound), or ``ValueError`` naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not 0 <= value < 2**63:
+        raise ValueError(f"{name} must be an integer in [0, 2**63) (got {value!r})")
+    return int(value)
 
 
 def check_limits(name: str, limits) -> tuple[float, float] | None:

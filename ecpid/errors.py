@@ -60,6 +60,15 @@ def argument_error(name: str, error: ValueError) -> ConfigError:
     return ConfigError(str(error).removeprefix(f"{name} "), argument=name)
 
 
+def checked(name: str, check, *args, argument: str | None = None):
+    """``check(name, *args)`` (one of ``ecpid.checks``), its ValueError as a ConfigError on
+    ``argument`` (default ``name``)."""
+    try:
+        return check(name, *args)
+    except ValueError as error:
+        raise argument_error(argument or name, error) from None
+
+
 def from_ctrl_c(error: BaseException) -> bool:
     """Whether ``error`` is a Ctrl-C or was raised by one: an extension module whose
     initialisation a Ctrl-C interrupts (MuJoCo's, through pybind11) raises ImportError

@@ -4,7 +4,9 @@ import math
 
 import pytest
 
-from ecpid.checks import check_choice, check_finite, check_limits, check_positive, check_positive_int
+import numpy as np
+
+from ecpid.checks import check_choice, check_finite, check_limits, check_positive, check_positive_int, check_seed
 
 
 def test_numbers():
@@ -24,6 +26,14 @@ def test_positive_integers():
     for bad in (0, -1, 1.0, "2", True, None):
         with pytest.raises(ValueError, match=r"^jobs must be a positive integer \(got "):
             check_positive_int("jobs", bad)
+
+
+def test_seeds():
+    assert check_seed("seed", 0) == 0 and check_seed("seed", 2**63 - 1) == 2**63 - 1
+    assert type(check_seed("seed", np.int64(7))) is int  # numpy's integers, as an int
+    for bad in (-1, 2**63, 1.5, True, "3", None):
+        with pytest.raises(ValueError, match=r"^seed must be an integer in \[0, 2\*\*63\)"):
+            check_seed("seed", bad)
 
 
 def test_limits():

@@ -10,6 +10,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from ecpid.checks import check_seed
 from ecpid.cli import common
 from ecpid.errors import ConfigError
 from ecpid.sim.loading import parse_override
@@ -70,10 +71,10 @@ def parse_seed_list(text: str) -> list[int]:
         raise ConfigError(f"expects comma-separated integers, got '{text}'", argument="seed_list") from None
     if len(set(seeds)) != len(seeds):
         raise ConfigError(f"repeats a seed: '{text}'", argument="seed_list")
-    outside = [s for s in seeds if not 0 <= s < 2**63]
-    if outside:  # checked here: the run would name --seed
-        raise ConfigError(f"seeds must be integers in [0, 2**63) (got {outside[0]})", argument="seed_list")
-    return seeds
+    try:  # checked here: the run would name --seed
+        return [check_seed("seed", seed) for seed in seeds]
+    except ValueError as error:
+        raise ConfigError(f"{error}", argument="seed_list") from None
 
 
 def cmd_sweep(args) -> int:

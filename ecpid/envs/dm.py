@@ -19,8 +19,9 @@ import dm_env
 import numpy as np
 from dm_env import specs
 
+from ecpid.checks import check_seed
 from ecpid.envs.episode import SEEDS, make_episode
-from ecpid.experiment.runner import with_seed
+from ecpid.errors import checked
 from ecpid.sim.results import ControllerRun
 from ecpid.sim.schema import Scenario
 
@@ -36,7 +37,7 @@ class ScenarioDmEnv(dm_env.Environment):
         self._episode = make_episode(scenario, overrides, controllers=controllers, observe=observe, reward=reward)
         self.scenario, self.layout = self._episode.scenario, self._episode.layout
         if seed is not None:
-            seed = with_seed(self.scenario, seed).seed  # a seed's one check, as a run's: ConfigError
+            seed = checked("seed", check_seed, seed)
         self._rng = np.random.default_rng(seed)
         self._next_seed = seed
         layout = self.layout

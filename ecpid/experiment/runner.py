@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import functools
 import inspect
-import numbers
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -21,8 +20,8 @@ import numpy as np
 from ecpid.analysis.linearize import SETTLE_S, Linearization, operating_point
 from ecpid.experiment.metrics import compute_metrics
 from ecpid.controllers import registry as _controllers
-from ecpid.checks import check_positive
-from ecpid.errors import ConfigError, argument_error, one_of, suggest
+from ecpid.checks import check_positive, check_seed
+from ecpid.errors import ConfigError, checked, one_of, suggest
 from ecpid.files import WriteError, run_folder, write_parquet
 from ecpid.plants import registry as _plants
 from ecpid.recording.options import FRAME_RATE, check_live_view
@@ -91,10 +90,7 @@ def run_scenario(
     for argument, rate in (("frame_rate", frame_rate), ("recording_options", (recording_options or {}).get(
             "frame_rate"))):
         if rate is not None:
-            try:
-                check_positive("frame_rate", rate)
-            except ValueError as error:
-                raise argument_error(argument, error) from None
+            checked("frame_rate", check_positive, rate, argument=argument)
     folder = run_folder(out, scenario.name, overwrite=overwrite) if out is not None else None
     say = notify or (lambda message: None)
     recorder = None
@@ -321,9 +317,7 @@ def _write_outputs(result: ScenarioResult, folder: Path, traces: bool) -> None:
 
 def with_seed(scenario: Scenario, seed: int) -> Scenario:
     """``scenario`` with another seed, recorded among its overrides like ``--seed``."""
-    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= seed < 2**63:
-        raise ConfigError(f"must be an integer in [0, 2**63) (got {seed!r})", argument="seed")
-    seed = int(seed)  # numpy's integers too
+    seed = checked("seed", check_seed, seed)  # numpy's integers too, as an int
     return scenario.model_copy(update={"seed": seed, "overrides": (*scenario.overrides, f"seed={seed}")})
 
 

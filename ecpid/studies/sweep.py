@@ -24,7 +24,7 @@ from ecpid.analysis.metrics import METRICS
 from ecpid.analysis.summary import format_summary, summarize_points
 from ecpid.checks import check_positive_int
 from ecpid.controllers.registry import kind_source, option_sources
-from ecpid.errors import ConfigError, Interrupted, argument_error, one_of
+from ecpid.errors import ConfigError, Interrupted, checked, one_of
 from ecpid.files import output_folder, write_json, write_parquet
 from ecpid.resources import __version__, mujoco_version, source_digest
 from ecpid.sim.loading import check_list, override_texts, scenario_name, toml_value
@@ -437,17 +437,11 @@ def sweep(
     ``sweep.json``) is refused (ConfigError) unless ``force``, which replaces the table
     and reuses the stored runs; the same sweep again resumes.
     """
-    try:
-        jobs = default_jobs() if jobs is None else check_positive_int("jobs", jobs)
-    except ValueError as error:
-        raise argument_error("jobs", error) from None
+    jobs = default_jobs() if jobs is None else checked("jobs", check_positive_int, jobs)
     if backend not in BACKENDS:
         raise ConfigError(f"unknown backend '{backend}'; allowed: {one_of(BACKENDS)}", argument="backend")
     if limit is not None:
-        try:
-            check_positive_int("limit", limit)
-        except ValueError as error:
-            raise argument_error("limit", error) from None
+        checked("limit", check_positive_int, limit)
     if name is not None:
         output_folder(out, name)  # a bad name or folder is found before any work
     if backend == "ray":

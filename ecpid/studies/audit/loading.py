@@ -14,7 +14,7 @@ from pydantic import ValidationError
 
 from ecpid.analysis.metrics import METRICS, STEP_METRICS
 from ecpid.checks import check_positive_int
-from ecpid.errors import ConfigError, argument_error, one_of, suggest
+from ecpid.errors import ConfigError, checked, one_of, suggest
 from ecpid.experiment.metrics import segment_bounds
 from ecpid.resources import scenarios_dir
 from ecpid.sim.loading import read_toml, shipped_scenarios
@@ -128,10 +128,7 @@ def load_claims(name_or_path: str | Path, *, seeds: int | None = None) -> ClaimS
     """Read and validate a claims file (a path, or a shipped name) and resolve it against
     its scenarios; ``seeds`` replaces the file's. ConfigError (one line) on bad input."""
     if seeds is not None:
-        try:
-            seeds = check_positive_int("seeds", seeds)
-        except ValueError as error:
-            raise argument_error("seeds", error) from None
+        seeds = checked("seeds", check_positive_int, seeds)
     path = resolve_claims_path(name_or_path)
     data, _ = read_toml(path)
     return resolve(data, path, seeds=seeds)
@@ -169,10 +166,7 @@ def check_seeds(model: ClaimsFile, claim: Claim, seeds: int, source: str) -> Non
 
 def with_seeds(claims: ClaimSet, seeds: int) -> ClaimSet:
     """``claims`` over seeds 0..seeds-1 instead (checked like :func:`load_claims`'s)."""
-    try:
-        seeds = check_positive_int("seeds", seeds)
-    except ValueError as error:
-        raise argument_error("seeds", error) from None
+    seeds = checked("seeds", check_positive_int, seeds)
     for claim in claims.file.claims:
         check_seeds(claims.file, claim, seeds, str(claims.source))
     return replace(claims, seeds=seeds)

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from ecpid.checks import check_choice, check_positive_int
-from ecpid.errors import ConfigError, argument_error
+from ecpid.errors import ConfigError, checked
 from ecpid.files import output_folder, write_json
 from ecpid.studies.audit.defaults import DEFAULT_OUT
 from ecpid.studies.audit.loading import ClaimSet, Target, load_claims
@@ -33,12 +33,9 @@ DEFINITION_NAME = "audit.json"
 
 def check_options(jobs: int | None, backend: str) -> None:
     """ConfigError naming the argument, before any work (a missing Ray included)."""
-    for name, check in (("jobs", lambda: jobs is None or check_positive_int("jobs", jobs)),
-                        ("backend", lambda: check_choice("backend", backend, BACKENDS))):
-        try:
-            check()
-        except ValueError as error:
-            raise argument_error(name, error) from None
+    if jobs is not None:
+        checked("jobs", check_positive_int, jobs)
+    checked("backend", check_choice, backend, BACKENDS)
     if backend == "ray":
         import_ray()
 

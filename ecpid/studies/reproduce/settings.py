@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ecpid.checks import check_choice, check_positive_int
-from ecpid.errors import argument_error
+from ecpid.errors import checked
 from ecpid.files import output_folder
 from ecpid.studies.backends import BACKENDS, import_ray
 
@@ -51,21 +51,13 @@ def make_settings(*, out: str | Path = DEFAULT_OUT, seeds: int | None = None, jo
     included). ``seeds``: seeds 0..seeds-1 of every claim and study; ``jobs``: parallel
     runs (None: all cores)."""
     if seeds is not None:
-        _checked("seeds", check_positive_int, seeds)
+        checked("seeds", check_positive_int, seeds)
     if jobs is not None:
-        _checked("jobs", check_positive_int, jobs)
-    _checked("backend", check_choice, backend, BACKENDS)
+        checked("jobs", check_positive_int, jobs)
+    checked("backend", check_choice, backend, BACKENDS)
     if backend == "ray":
         import_ray()  # a missing extra is reported before any work
     return Settings(Path(out), seeds, jobs, backend, bool(quick), str(claims))
-
-
-def _checked(name: str, check, *args):
-    """``check(name, *args)``, its ValueError as a ConfigError on argument ``name``."""
-    try:
-        return check(name, *args)
-    except ValueError as error:
-        raise argument_error(name, error) from None
 
 
 def prepare_output(settings: Settings) -> Path:

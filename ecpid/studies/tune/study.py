@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from ecpid.checks import check_positive_int
-from ecpid.errors import ConfigError, Interrupted, argument_error
+from ecpid.errors import ConfigError, Interrupted, checked
 from ecpid.files import output_folder, write_atomic, write_json
 from ecpid.resources import __version__, mujoco_version
 from ecpid.sim.loading import check_list, override_texts, scenario_name
@@ -183,10 +183,7 @@ def tune(
 
     for argument, value in (("trials", trials), ("seeds", seeds), ("jobs", jobs),
                             *((("workers", workers),) if workers is not None else ())):
-        try:
-            check_positive_int(argument, value)
-        except ValueError as error:
-            raise argument_error(argument, error) from None
+        checked(argument, check_positive_int, value)
     if isinstance(sampler_seed, bool) or not isinstance(sampler_seed, int) or sampler_seed < 0:
         raise ConfigError(f"must be an integer >= 0 (got {sampler_seed!r})", argument="sampler_seed")
     texts = override_texts(overrides)
