@@ -6,7 +6,7 @@ Runs ``ecpid run pan_tilt_step --duration D`` in a child process whose address s
 capped at ``--limit-gb`` (``ulimit -v``: RLIMIT_AS) and prints its peak resident memory,
 wall time, the sizes of what it wrote, and ecpid's own estimate of what grows with the
 duration (``experiment.runner.estimate_memory``). Targets: under 1 GiB resident; the run survives
-a 4 GiB address-space limit. 2026-12-18: 958-963 MiB resident, under the 4 GiB cap (before the
+a 4 GiB address-space limit. 2026-12-18: 958-976 MiB resident, under the 4 GiB cap (before the
 mimalloc setting of ``ecpid/__init__.py``, the recorder's flushes, the bounded trace batches
 and the release of pyarrow's pool: 1119-1134 MiB, and under the cap the recording failed,
 Rerun and pyarrow reserving 1 GiB of address space each). The camera
