@@ -280,6 +280,7 @@ def test_a_study_whose_every_trial_diverged_says_so(tmp_path, capsys):
     (dict(objective="stpe"), "objective", "did you mean 'step'"),
     (dict(controller="pidaw"), "controller", "unknown controller 'pidaw'"),
     (dict(name="pid_aw"), "name", "needs a name other than 'pid_aw'"),
+    (dict(name="ecpidunn_ref"), "name", "'ecpidunn_ref' is the scenario's ecpidunn controller; the tuned pid"),
     (dict(name="a b"), "name", "must be letters, digits"),
     (dict(study="a/b"), "study", "must be a plain folder name"),
     (dict(storage="nosuchdb://x"), "storage", "cannot open storage"),

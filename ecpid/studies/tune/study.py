@@ -196,6 +196,11 @@ def tune(
     name = name or f"{controller}_tuned"
     if name == controller:
         raise ConfigError(f"the tuned controller needs a name other than '{controller}'", argument="name")
+    kind, taken = base.controllers[controller].kind, base.controllers.get(name)
+    if taken is not None and taken.kind != kind:  # the overlay would replace another kind's entry
+        raise ConfigError(f"'{name}' is the scenario's {taken.kind} controller; the tuned {kind} controller "
+                          f"needs a name of its own (or of a {kind} entry, which it then replaces)",
+                          argument="name")
     if not re.fullmatch(r"[A-Za-z0-9_-]+", name):
         raise ConfigError(f"must be letters, digits, '_' or '-', got '{name}'", argument="name")
     seed_list = list(range(seeds))
