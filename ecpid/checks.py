@@ -28,10 +28,11 @@ def check_positive(name: str, value: float) -> float:
 
 
 def check_positive_int(name: str, value) -> int:
-    """``value`` as an int >= 1 (bools refused), or ``ValueError`` naming ``name``."""
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+    """``value`` as an int >= 1 (numpy's integers too; bools refused), or ``ValueError``
+    naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
         raise ValueError(f"{name} must be a positive integer (got {value!r})")
-    return value
+    return int(value)
 
 
 def check_seed(name: str, value) -> int:
@@ -40,6 +41,21 @@ def check_seed(name: str, value) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not 0 <= value < 2**63:
         raise ValueError(f"{name} must be an integer in [0, 2**63) (got {value!r})")
     return int(value)
+
+
+def check_seeds(name: str, seeds) -> list[int]:
+    """``seeds`` (an iterable) as a list of distinct seeds, each as :func:`check_seed`
+    takes it, or ``ValueError`` naming ``name``."""
+    out = []
+    for value in seeds:
+        try:
+            seed = check_seed(name, value)
+        except ValueError:
+            raise ValueError(f"{name} must hold integers in [0, 2**63) (got {value!r})") from None
+        if seed in out:
+            raise ValueError(f"{name} repeats a seed ({seed})")
+        out.append(seed)
+    return out
 
 
 def check_limits(name: str, limits) -> tuple[float, float] | None:

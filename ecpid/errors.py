@@ -29,9 +29,9 @@ class ConfigError(Exception):
 
 
 class Interrupted(KeyboardInterrupt):
-    """A Ctrl-C that stopped a study (a sweep, a tuning), saying what it had stored:
-    ``saved``, one line such as ``12 of 20 runs are stored in runs/x-sweep/runs``. Still a
-    KeyboardInterrupt, for callers that only stop."""
+    """A Ctrl-C that stopped a study (a sweep, a tuning) or a finished run's recording,
+    saying what it had stored: ``saved``, one line such as ``12 of 20 runs are stored in
+    runs/x-sweep/runs``. Still a KeyboardInterrupt, for callers that only stop."""
 
     def __init__(self, saved: str):
         super().__init__(saved)

@@ -1,6 +1,7 @@
 """Shared test helpers: small scenarios written on the fly; pytest's ``pytester`` (the
-tests of ecpid's pytest plugin run pytest inside pytest)."""
+tests of ecpid's pytest plugin run pytest inside pytest); SIGINT's handler, set for a test."""
 
+import signal
 import textwrap
 
 import pytest
@@ -54,3 +55,13 @@ def short_scenario(write_scenario):
         return load_scenario(str(write_scenario(extra=extra, **kwargs)), overrides)
 
     return load
+
+
+@pytest.fixture
+def sigint_handler():
+    """Set SIGINT's handler for a test (main thread), and put back what was there: a test
+    of Ctrl-C sets Python's default, which a terminal gives, where the shell that started
+    pytest in the background left SIGINT ignored."""
+    before = signal.getsignal(signal.SIGINT)
+    yield lambda handler: signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGINT, before)

@@ -2,11 +2,11 @@
 
 import math
 
+import numpy as np
 import pytest
 
-import numpy as np
-
-from ecpid.checks import check_choice, check_finite, check_limits, check_positive, check_positive_int, check_seed
+from ecpid.checks import (check_choice, check_finite, check_limits, check_positive, check_positive_int, check_seed,
+                          check_seeds)
 
 
 def test_numbers():
@@ -23,7 +23,8 @@ def test_numbers():
 
 def test_positive_integers():
     assert check_positive_int("jobs", 4) == 4
-    for bad in (0, -1, 1.0, "2", True, None):
+    assert type(check_positive_int("jobs", np.int64(2))) is int  # numpy's integers, as an int
+    for bad in (0, -1, 1.0, "2", True, np.bool_(True), None):
         with pytest.raises(ValueError, match=r"^jobs must be a positive integer \(got "):
             check_positive_int("jobs", bad)
 
@@ -34,6 +35,15 @@ def test_seeds():
     for bad in (-1, 2**63, 1.5, True, "3", None):
         with pytest.raises(ValueError, match=r"^seed must be an integer in \[0, 2\*\*63\)"):
             check_seed("seed", bad)
+
+
+def test_seed_lists():
+    assert check_seeds("seeds", range(3)) == [0, 1, 2]
+    assert check_seeds("seeds", np.array([4, 7])) == [4, 7]  # numpy's, as ints
+    with pytest.raises(ValueError, match=r"^seeds must hold integers in \[0, 2\*\*63\) \(got -1\)$"):
+        check_seeds("seeds", [0, -1])
+    with pytest.raises(ValueError, match=r"^seeds repeats a seed \(3\)$"):
+        check_seeds("seeds", [3, 1, 3])
 
 
 def test_limits():

@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from ecpid.cli import common
-from ecpid.errors import ConfigError
+from ecpid.errors import ConfigError, Interrupted
 
 
 def live_view(args) -> str | None:
@@ -57,6 +57,10 @@ def run_all(args, *, record: bool):
                                   traces=not args.no_traces, recording=record and args.out is not None or None,
                                   recording_options=options, progress=bar.update, view=view,
                                   notify=lambda message, bar=bar: (bar.clear(), _say(message)))
+        except Interrupted as stop:  # in its recording, after the run had finished and was saved
+            bar.close()
+            print(f"ecpid: {s.name} interrupted: {stop.saved}", file=sys.stderr)
+            raise SystemExit(130) from None
         except KeyboardInterrupt:
             bar.close()
             done = f"; the {len(results)} scenarios before it are saved" if results else ""

@@ -10,9 +10,9 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from ecpid.checks import check_seed
+from ecpid.checks import check_seeds
 from ecpid.cli import common
-from ecpid.errors import ConfigError
+from ecpid.errors import ConfigError, checked
 from ecpid.sim.loading import parse_override
 
 
@@ -69,12 +69,7 @@ def parse_seed_list(text: str) -> list[int]:
         seeds = [int(s) for s in split_top_level(text)]
     except ValueError:
         raise ConfigError(f"expects comma-separated integers, got '{text}'", argument="seed_list") from None
-    if len(set(seeds)) != len(seeds):
-        raise ConfigError(f"repeats a seed: '{text}'", argument="seed_list")
-    try:  # checked here: the run would name --seed
-        return [check_seed("seed", seed) for seed in seeds]
-    except ValueError as error:
-        raise ConfigError(f"{error}", argument="seed_list") from None
+    return checked("seed_list", check_seeds, seeds)  # here: the sweep would name its seeds
 
 
 def cmd_sweep(args) -> int:

@@ -21,7 +21,7 @@ from ecpid.analysis.linearize import SETTLE_S, Linearization, operating_point
 from ecpid.experiment.metrics import compute_metrics
 from ecpid.controllers import registry as _controllers
 from ecpid.checks import check_positive, check_seed
-from ecpid.errors import ConfigError, checked, one_of, suggest
+from ecpid.errors import ConfigError, Interrupted, checked, one_of, suggest
 from ecpid.files import WriteError, run_folder, write_parquet
 from ecpid.plants import registry as _plants
 from ecpid.recording.options import FRAME_RATE, check_live_view
@@ -73,7 +73,8 @@ def run_scenario(
     ``interrupted_render_budget`` (shared by the interrupted controllers; an event says
     from when the rest are missing). A Ctrl-C while a finished run's recording renders
     its images stops that rendering, saves the other controllers without theirs and
-    raises KeyboardInterrupt (``notify`` is told each step, one line). A Ctrl-C before any simulation
+    raises :class:`~ecpid.errors.Interrupted` (a KeyboardInterrupt saying that the run
+    had finished and where its results are; ``notify`` is told each step, one line). A Ctrl-C before any simulation
     raises KeyboardInterrupt and leaves no folder. A run whose estimated memory
     (:func:`estimate_memory`) exceeds ``memory_limit`` bytes (default
     :func:`ecpid.resources.memory_limit`) is refused before anything is allocated.
@@ -166,6 +167,10 @@ def run_scenario(
                 recorder.interrupted_render_budget /= len(interrupted)
                 say("saving the recording of what ran...")
             cut_short = False
+            # What a Ctrl-C in a finished run's recording leaves: the run is whole and saved.
+            finished = Interrupted("the run had finished" + (f" and its results are saved to {folder / 'results.json'}"
+                                                             if folder is not None else "")
+                                   + "; its recording was cut short")
             for run in loop.runs:
                 try:
                     recorder.log_run(run, short=cut_short or run.interrupted)
@@ -174,7 +179,7 @@ def run_scenario(
                         say("recording: the rest was skipped; the file holds what was recorded before")
                         if result.interrupted:
                             break
-                        raise
+                        raise finished from None
                     cut_short = True  # a Ctrl-C while a run's images rendered: the rest without them
                     recorder.interrupted_render_budget = 0.0
                     say("recording: Ctrl-C; the controllers not yet recorded are saved without their images")
@@ -184,7 +189,7 @@ def run_scenario(
                                      f"{recorder.path or 'the live view'}, which holds the controllers "
                                      f"before it{saved}; --no-record runs without a recording") from None
             if cut_short:
-                raise KeyboardInterrupt
+                raise finished
     except Exception as error:
         # Keep the controllers that finished (the failing one has no metrics), unless what
         # failed is the writing itself, which says what it saved.

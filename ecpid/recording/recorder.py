@@ -295,39 +295,30 @@ class Recorder:
         """Send one controller's traces, its events, the results table so far and, if it has
         frames, its 3D scene, in bulk; live, the layout follows. ``short`` (default: the
         run was interrupted) keeps its images within ``interrupted_render_budget``. A
-        Ctrl-C while the series are sent waits until they are, then acts as one while the
-        images render: the scene goes without them and KeyboardInterrupt follows."""
+        Ctrl-C while the series, events and results are sent waits until they are, then
+        acts as one while the images render: the scene goes without them and
+        KeyboardInterrupt follows."""
         n = run.steps_done
         if n == 0:
             return
         note = f" (diverged at {_summary.time_text(run.diverged_at)})" if run.diverged else ""
         if note:
             self._notes[run.name] = note
-        self._log_styles(run, note)
-        series_cut, cuts = False, []
+        held_ctrl_c = False
         try:
-            with InterruptShield():  # a Ctrl-C waits until the series are sent: none half-sent
-                cuts = self._log_series(run, note)
+            # A Ctrl-C waits until the series, events and results are sent: none half-sent.
+            with InterruptShield():
+                self._log_styles(run, note)
+                self._log_events(run, self._log_series(run, note))
         except KeyboardInterrupt:  # then acts as one while the run's images render
-            series_cut = True
-        if run.diverged:
-            self._event(run.diverged_at, _summary.divergence_event(run), rr.TextLogLevel.ERROR)
-        elif run.interrupted:
-            self._event(float(run.time[n - 1]), f"{run.name} interrupted at "
-                        f"{_summary.time_text(float(run.time[n - 1]))}", rr.TextLogLevel.WARN)
-        if cuts:
-            self._event(min(t for _, t in cuts), _summary.cut_event(run.name, cuts, _series.ABSURD_FACTOR),
-                        rr.TextLogLevel.WARN)
-        self._runs[run.name] = run
-        self.stream.log(RESULTS, rr.TextDocument(_summary.results_markdown(self.scenario, self._runs, self.units),
-                                                 media_type=rr.MediaType.MARKDOWN), static=True)
+            held_ctrl_c = True
         cut = None
         if self.scene is not None and run.frames is not None and run.frames.count:
             qpos = self._plant.scene_qpos(run.frames.qpos, self._scene_plant)
             if qpos is not run.frames.qpos:
                 run = dataclasses.replace(run, frames=dataclasses.replace(run.frames, qpos=qpos))
-            short = (run.interrupted if short is None else short) or series_cut
-            budget = 0.0 if series_cut else self.interrupted_render_budget
+            short = (run.interrupted if short is None else short) or held_ctrl_c
+            budget = 0.0 if held_ctrl_c else self.interrupted_render_budget
             cut = self.scene.log_run(self.stream, run, self._color(run.name), follow=run.name == self.follow,
                                      render_budget=budget if short else None,
                                      max_frames=INTERRUPTED_SCENE_FRAMES if short else None)
@@ -341,8 +332,24 @@ class Recorder:
             self.stream.send_blueprint(self._blueprint(), make_active=True, make_default=True)
         else:  # the scene too is written before the next controller's series
             self._flush()
-        if series_cut or (cut is not None and cut.cause == "ctrl-c" and not short):
+        if held_ctrl_c or (cut is not None and cut.cause == "ctrl-c" and not short):
             raise KeyboardInterrupt  # the Ctrl-C that stopped the rendering, for the runner
+
+    def _log_events(self, run, cuts: list[tuple[str, float]]) -> None:
+        """The run's events (diverged or interrupted, series ``cuts``) and the results
+        table with it."""
+        n = run.steps_done
+        if run.diverged:
+            self._event(run.diverged_at, _summary.divergence_event(run), rr.TextLogLevel.ERROR)
+        elif run.interrupted:
+            self._event(float(run.time[n - 1]), f"{run.name} interrupted at "
+                        f"{_summary.time_text(float(run.time[n - 1]))}", rr.TextLogLevel.WARN)
+        if cuts:
+            self._event(min(t for _, t in cuts), _summary.cut_event(run.name, cuts, _series.ABSURD_FACTOR),
+                        rr.TextLogLevel.WARN)
+        self._runs[run.name] = run
+        self.stream.log(RESULTS, rr.TextDocument(_summary.results_markdown(self.scenario, self._runs, self.units),
+                                                 media_type=rr.MediaType.MARKDOWN), static=True)
 
     def camera_report(self) -> str | None:
         """One line on what the camera images cost (frames, seconds, the OpenGL renderer)

@@ -241,6 +241,18 @@ def _base_path(base_name: str, path: Path) -> Path:
                       source=str(path), key="extends")
 
 
+def kept_by_merge(base: dict, top: dict, prefix: str = "") -> list[str]:
+    """The dotted keys of ``base``'s leaves that merging ``top`` over it (as an overlay
+    merges) leaves in place."""
+    kept = []
+    for key, value in base.items():
+        if key not in top:
+            kept.append(f"{prefix}{key}")
+        elif isinstance(value, dict) and isinstance(top[key], dict):
+            kept += kept_by_merge(value, top[key], f"{prefix}{key}.")
+    return kept
+
+
 def _deep_merge(base: dict, top: dict) -> dict:
     out = dict(base)
     for key, value in top.items():

@@ -22,7 +22,7 @@ from typing import Any
 
 from ecpid.analysis.metrics import METRICS
 from ecpid.analysis.summary import format_summary, summarize_points
-from ecpid.checks import check_positive_int
+from ecpid.checks import check_positive_int, check_seeds
 from ecpid.controllers.registry import kind_source, option_sources
 from ecpid.errors import ConfigError, Interrupted, checked, one_of
 from ecpid.files import output_folder, write_json, write_parquet
@@ -149,7 +149,8 @@ def plan_sweep(
         raise ConfigError(f"must be a list of seeds (got {seeds}: range({seeds}) for seeds 0..{seeds - 1}, "
                           f"[{seeds}] for that seed)", argument="seeds")
     if seeds is not None:
-        check_list("seeds", seeds, "seeds")  # a bool (an int too), a float
+        check_list("seeds", seeds, "seeds")  # one string, a bool (an int too), a float
+        seeds = checked("seeds", check_seeds, seeds)
     if controllers is not None:
         check_list("controllers", controllers, "controller names")
     grid = {k: list(v) for k, v in (grid or {}).items()}
@@ -185,7 +186,7 @@ def plan_sweep(
                 raise ConfigError(f"{message} (sweep point {where})" if where else message,
                                   source=source, key=key, argument=argument)
             for seed in seed_list:
-                seeded = loaded if seed is None else with_seed(loaded, int(seed))
+                seeded = loaded if seed is None else with_seed(loaded, seed)
                 for name, config in run_configs(seeded, names).items():
                     tasks.append(Task(len(tasks), run_hash(config), values, seeded.seed, name, seeded, config))
             bar.update(1)

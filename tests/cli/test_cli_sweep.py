@@ -78,9 +78,9 @@ def test_bad_sweep_input_exits_2_naming_the_flag(ecpid, scenario_file, tmp_path)
     line = _one_clear_line(ecpid("sweep", str(scenario_file), "--seed", "3", "--seeds", "2", "--out", str(out)))
     assert "--seed: use one of --seed, --seeds" in line
     line = _one_clear_line(ecpid("sweep", str(scenario_file), "--seed-list", "1,1", "--out", str(out)))
-    assert line.startswith("ecpid: error: --seed-list: repeats a seed")
+    assert line == "ecpid: error: --seed-list: repeats a seed (1)"
     line = _one_clear_line(ecpid("sweep", str(scenario_file), "--seed-list", "2,-1", "--out", str(out)))
-    assert line == "ecpid: error: --seed-list: seed must be an integer in [0, 2**63) (got -1)"  # not --seed
+    assert line == "ecpid: error: --seed-list: must hold integers in [0, 2**63) (got -1)"  # not --seed
     line = _one_clear_line(ecpid("sweep", str(scenario_file), "--seeds", "0", "--out", str(out)))
     assert "--seeds: must be at least 1" in line
     line = _one_clear_line(ecpid("tune", str(scenario_file), "--controller", "pid", "--param", "nosuch",

@@ -14,6 +14,9 @@ import mujoco
 import numpy as np
 import pytest
 
+import ecpid.cli.run
+from ecpid.cli.parser import run_commands
+from ecpid.errors import Interrupted
 from ecpid.experiment.runner import run_scenario
 from ecpid.files import WriteError
 from ecpid.recording import camera, recorder
@@ -27,6 +30,22 @@ from tests.recording.test_recorder import Recording, camera_problem
 IMAGE = "/scene/{}/cameras/head_cam/image"
 
 needs_rendering = pytest.mark.skipif(camera_problem() is not None, reason=f"no rendering: {camera_problem()}")
+
+
+@pytest.fixture
+def ctrl_c_in_pids_series(monkeypatch, sigint_handler):
+    """The user presses Ctrl-C (Python's default handler) while pid's series go out: at the
+    recorder's third send."""
+    sigint_handler(signal.default_int_handler)
+    real, sent = Recorder._send, [0]
+
+    def send(self, entity, time, values):
+        sent[0] += 1
+        if sent[0] == 3:
+            signal.raise_signal(signal.SIGINT)
+        real(self, entity, time, values)
+
+    monkeypatch.setattr(Recorder, "_send", send)
 
 
 def _interrupt_after(steps: int):
@@ -159,20 +178,15 @@ def test_quaternions_of_rotation_matrices_match_mujoco():
     np.testing.assert_allclose(same, 1.0, atol=1e-12)
 
 
-def test_ctrl_c_while_the_series_are_sent_waits_for_them_then_stops_the_images(tmp_path, monkeypatch):
+def test_ctrl_c_while_the_series_are_sent_waits_for_them_then_stops_the_images(tmp_path, ctrl_c_in_pids_series):
     scenario = load_scenario("pan_tilt_paper", ["duration=1.0"])
-    real, sent = Recorder._send, [0]
-
-    def send(self, entity, time, values):
-        sent[0] += 1
-        if sent[0] == 3:  # the user presses Ctrl-C while pid's series go out
-            signal.raise_signal(signal.SIGINT)
-        real(self, entity, time, values)
-
-    monkeypatch.setattr(Recorder, "_send", send)
     said = []
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(Interrupted) as stop:  # a KeyboardInterrupt that says what is saved
         run_scenario(scenario, ["pid", "pid_aw"], out=tmp_path, recording=True, notify=said.append)
+    results = tmp_path / "pan_tilt_paper" / "results.json"
+    assert stop.value.saved == f"the run had finished and its results are saved to {results}; its recording " \
+                               "was cut short"
+    assert not json.loads(results.read_text())["interrupted"]
     rec = Recording(tmp_path / "pan_tilt_paper" / "recording.rrd")
     for name in ("pid", "pid_aw"):  # every series whole, the one cut by the Ctrl-C too
         for loop in ("pan", "tilt"):
@@ -182,3 +196,16 @@ def test_ctrl_c_while_the_series_are_sent_waits_for_them_then_stops_the_images(t
         assert list(image_times) == [0.0]  # the dark frame only: no image was rendered
     assert any("pid: " in e and "Ctrl-C stopped their rendering" in e for e in _events(rec))
     assert "recording: Ctrl-C; the controllers not yet recorded are saved without their images" in said
+
+
+def test_the_command_says_a_finished_run_is_saved_when_its_recording_is_interrupted(tmp_path, capsys,
+                                                                                    ctrl_c_in_pids_series):
+    """It said "interrupted while setting up pan_tilt_paper: nothing of it was run"."""
+    argv = ["run", "pan_tilt_paper", "--set", "duration=0.5", "--controllers", "pid,pid_aw", "--out", str(tmp_path),
+            "--quiet"]
+    with pytest.raises(SystemExit) as exit_:
+        run_commands([ecpid.cli.run], argv)
+    assert exit_.value.code == 130
+    err = capsys.readouterr().err.splitlines()
+    assert err[-1] == (f"ecpid: pan_tilt_paper interrupted: the run had finished and its results are saved to "
+                       f"{tmp_path / 'pan_tilt_paper' / 'results.json'}; its recording was cut short")

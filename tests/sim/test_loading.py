@@ -6,7 +6,7 @@ import pytest
 
 from ecpid.errors import ConfigError
 from ecpid.resources import scenarios_dir
-from ecpid.sim.loading import (apply_override, override_texts, parse_override, read_scenario, resolve_path,
+from ecpid.sim.loading import (apply_override, kept_by_merge, override_texts, parse_override, read_scenario, resolve_path,
                                shipped_scenarios, toml_value)
 from ecpid.sim.scenario import load_scenario
 
@@ -144,3 +144,11 @@ def test_a_file_that_starts_with_a_byte_order_mark_reads_as_without(tmp_path):
     path = tmp_path / "bom.toml"
     path.write_bytes(b"\xef\xbb\xbf" + b'extends = "pan_tilt_step"\nduration = 2.0\n')  # as Notepad saves it
     assert load_scenario(path).duration == 2.0
+
+
+def test_what_a_merge_keeps():
+    base = {"kind": "pid", "preset": "fair", "loops": {"pan": {"kp": 1.0, "ki": 2.0}, "tilt": {"kp": 3.0}}}
+    assert kept_by_merge(base, base) == []
+    assert kept_by_merge(base, {"kind": "pid", "loops": {"pan": {"kp": 5.0}}}) == [
+        "preset", "loops.pan.ki", "loops.tilt"]
+    assert kept_by_merge(base, {"kind": "pid", "preset": "x", "loops": 0}) == []  # a leaf replaces a table

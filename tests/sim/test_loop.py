@@ -423,9 +423,8 @@ def test_an_interrupted_batch_keeps_the_steps_each_run_completed(short_scenario)
     assert np.all(np.isnan(trace.internals[5:]))
 
 
-@pytest.mark.skipif(signal.getsignal(signal.SIGINT) is not signal.default_int_handler,
-                    reason="SIGINT has a handler other than Python's default here")
-def test_a_ctrl_c_stops_a_batch_at_the_end_of_its_step_and_a_second_at_once(short_scenario):
+def test_a_ctrl_c_stops_a_batch_at_the_end_of_its_step_and_a_second_at_once(short_scenario, sigint_handler):
+    sigint_handler(signal.default_int_handler)  # as a terminal's Ctrl-C finds it
     from ecpid.sim.loop import ClosedLoop, RunSetup
     from ecpid.sim.plan import Plan
 

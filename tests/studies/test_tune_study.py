@@ -281,6 +281,9 @@ def test_a_study_whose_every_trial_diverged_says_so(tmp_path, capsys):
     (dict(controller="pidaw"), "controller", "unknown controller 'pidaw'"),
     (dict(name="pid_aw"), "name", "needs a name other than 'pid_aw'"),
     (dict(name="ecpidunn_ref"), "name", "'ecpidunn_ref' is the scenario's ecpidunn controller; the tuned pid"),
+    # An entry of the same kind is replaced only if the tuned table sets all it sets.
+    (dict(name="pid_tuned", params=["pan.kp"]), "name",
+     r"^name: the scenario's 'pid_tuned' sets loops\.pan\.ki, loops\.pan\.kd, loops\.tilt, which the tuned table"),
     (dict(name="a b"), "name", "must be letters, digits"),
     (dict(study="a/b"), "study", "must be a plain folder name"),
     (dict(storage="nosuchdb://x"), "storage", "cannot open storage"),

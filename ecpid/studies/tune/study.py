@@ -27,7 +27,7 @@ from ecpid.checks import check_positive_int
 from ecpid.errors import ConfigError, Interrupted, checked
 from ecpid.files import output_folder, write_atomic, write_json
 from ecpid.resources import __version__, mujoco_version
-from ecpid.sim.loading import check_list, override_texts, scenario_name
+from ecpid.sim.loading import check_list, kept_by_merge, override_texts, scenario_name
 from ecpid.experiment.runner import random_parts, run_batch, with_seed
 from ecpid.studies.backends import default_jobs
 from ecpid.sim.scenario import load_scenario
@@ -196,11 +196,7 @@ def tune(
     name = name or f"{controller}_tuned"
     if name == controller:
         raise ConfigError(f"the tuned controller needs a name other than '{controller}'", argument="name")
-    kind, taken = base.controllers[controller].kind, base.controllers.get(name)
-    if taken is not None and taken.kind != kind:  # the overlay would replace another kind's entry
-        raise ConfigError(f"'{name}' is the scenario's {taken.kind} controller; the tuned {kind} controller "
-                          f"needs a name of its own (or of a {kind} entry, which it then replaces)",
-                          argument="name")
+    _check_name_free(base, controller, name, space)
     if not re.fullmatch(r"[A-Za-z0-9_-]+", name):
         raise ConfigError(f"must be letters, digits, '_' or '-', got '{name}'", argument="name")
     seed_list = list(range(seeds))
@@ -284,6 +280,25 @@ def tune_command(scenario: str | Path, controller: str, *, name: str, objective:
     for p in params or ():
         parts += ["--param", p]
     return shlex.join(parts)
+
+
+def _check_name_free(scenario: Scenario, controller: str, name: str, space: SearchSpace) -> None:
+    """ConfigError on argument ``name`` unless the overlay's ``[controllers.<name>]`` will
+    be the tuned table exactly: an entry of that name in ``scenario`` is merged with it, so
+    one of another kind, or one setting what the table leaves out, would not be replaced."""
+    taken = scenario.controllers.get(name)
+    if taken is None:
+        return
+    kind = scenario.controllers[controller].kind
+    if taken.kind != kind:
+        raise ConfigError(f"'{name}' is the scenario's {taken.kind} controller; the tuned {kind} controller "
+                          f"needs a name of its own (or of a {kind} entry, which it then replaces)",
+                          argument="name")
+    kept = kept_by_merge(taken.model_dump(mode="json"), space.entry(space.start))
+    if kept:
+        raise ConfigError(f"the scenario's '{name}' sets {', '.join(kept)}, which the tuned table leaves out "
+                          "and its overlay would keep; tune them too (--param) or give another name",
+                          argument="name")
 
 
 def _study_folder(out: str | Path, study: str) -> Path:
