@@ -58,6 +58,14 @@ def check_seeds(name: str, seeds) -> list[int]:
     return out
 
 
+def check_folder_name(name: str, value: str) -> str:
+    """``value`` as the name of one folder (not empty, ``.`` or ``..``; no ``/`` or
+    ``\\``), or ``ValueError`` naming ``name``."""
+    if not value or value in (".", "..") or any(c in value for c in "/\\"):
+        raise ValueError(f"{name} must be a plain folder name (got '{value}')")
+    return value
+
+
 def check_limits(name: str, limits) -> tuple[float, float] | None:
     """An optional ``(low, high)`` pair with low < high; ``None`` passes through."""
     if limits is None:

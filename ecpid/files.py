@@ -9,7 +9,8 @@ import os
 from collections.abc import Iterator
 from pathlib import Path
 
-from ecpid.errors import ConfigError
+from ecpid.checks import check_folder_name
+from ecpid.errors import ConfigError, checked
 
 
 class WriteError(ConfigError):
@@ -101,8 +102,7 @@ def run_folder(out_dir: str | Path, name: str, *, overwrite: bool = False) -> Pa
 
 def output_folder(out_dir: str | Path, name: str) -> Path:
     """Create ``out_dir/name`` and prove it writable, before any work; ConfigError if not."""
-    if not name or name in (".", "..") or any(c in name for c in "/\\"):
-        raise ConfigError(f"must be a plain folder name (got '{name}')", argument="name")
+    checked("name", check_folder_name, name)
     folder = Path(out_dir) / name
     try:
         folder.mkdir(parents=True, exist_ok=True)

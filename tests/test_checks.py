@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from ecpid.checks import (check_choice, check_finite, check_limits, check_positive, check_positive_int, check_seed,
+from ecpid.checks import (check_choice, check_finite, check_folder_name, check_limits, check_positive, check_positive_int, check_seed,
                           check_seeds)
 
 
@@ -44,6 +44,13 @@ def test_seed_lists():
         check_seeds("seeds", [0, -1])
     with pytest.raises(ValueError, match=r"^seeds repeats a seed \(3\)$"):
         check_seeds("seeds", [3, 1, 3])
+
+
+def test_folder_names():
+    assert check_folder_name("name", "pan_tilt-2") == "pan_tilt-2"
+    for bad in ("", ".", "..", "a/b", "a\\b"):
+        with pytest.raises(ValueError, match=r"^name must be a plain folder name \(got "):
+            check_folder_name("name", bad)
 
 
 def test_limits():

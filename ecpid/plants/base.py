@@ -133,8 +133,12 @@ class Plant:
             ) from None
 
     def actuator_range(self, name: str) -> tuple[float, float]:
-        """Control range ``(low, high)`` of actuator ``name``, in its control units."""
-        low, high = self.model.actuator_ctrlrange[self.actuator_index(name)]
+        """Control range ``(low, high)`` of actuator ``name``, in its control units;
+        ``(-inf, inf)`` for one the model leaves unlimited (``ctrllimited`` false)."""
+        i = self.actuator_index(name)
+        if not self.model.actuator_ctrllimited[i]:
+            return (-math.inf, math.inf)
+        low, high = self.model.actuator_ctrlrange[i]
         return (float(low), float(high))
 
     # -- state -----------------------------------------------------------------

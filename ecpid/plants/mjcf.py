@@ -14,6 +14,7 @@ import functools
 import hashlib
 from collections.abc import Callable, Mapping
 from pathlib import Path
+from xml.etree import ElementTree
 
 import mujoco
 
@@ -88,6 +89,36 @@ def _units(model: mujoco.MjModel) -> dict[str, str]:
         if actuator.name and joint_type in kinds:
             units[actuator.name] = kinds[joint_type][2]
     return units
+
+
+def model_files(path: str | Path) -> list[Path]:
+    """The files an MJCF model is built from: ``path``, the files it includes (and they
+    include), and the other files its elements name (meshes, height fields, textures),
+    each where it exists beside the file that names it, the model's folder or the
+    compiler's asset folders; what a cache of results must be keyed by."""
+    main = Path(path).resolve()
+    found, queue = [main], [main]
+    while queue:
+        current = queue.pop()
+        try:
+            root = ElementTree.parse(current).getroot()
+        except (OSError, ElementTree.ParseError):
+            continue  # loading the model says what is wrong with it
+        folders = [current.parent, main.parent]
+        for compiler in root.iter("compiler"):
+            folders += [main.parent / compiler.get(key) for key in ("assetdir", "meshdir", "texturedir")
+                        if compiler.get(key)]
+        for element in root.iter():
+            name = element.get("file")
+            if not name:
+                continue
+            for folder in folders:
+                candidate = (folder / name).resolve()
+                if candidate.is_file() and candidate not in found:
+                    found.append(candidate)
+                    if element.tag in ("include", "model"):
+                        queue.append(candidate)
+    return found
 
 
 def _digest(path: Path) -> str:

@@ -9,6 +9,7 @@ line: ``<file>: <key.path>: <what is allowed>``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -141,6 +142,10 @@ def _check_references(s: Scenario) -> None:
             fail(f"loops.{name}.actuator", f"actuator '{loop.actuator}' is already driven by loop "
                                            f"'{actuators_used[loop.actuator]}'")
         actuators_used[loop.actuator] = name
+        if loop.limits is None and not all(map(math.isfinite, plant.actuator_range(loop.actuator))):
+            fail(f"loops.{name}.limits", f"actuator '{loop.actuator}' has no control range in the model "
+                                         "(ctrllimited false): give it a ctrlrange, or give this loop "
+                                         "limits = [low, high]")
         if isinstance(loop.setpoint, TargetSetpoint) and s.target is None:
             fail(f"loops.{name}.setpoint", "a 'target' setpoint needs a [target] table")
     if s.target is not None and not hasattr(plant, "set_target"):

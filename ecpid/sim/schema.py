@@ -12,8 +12,9 @@ import math
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, StrictStr, model_serializer, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StrictStr, model_serializer, model_validator
 
+from ecpid.checks import check_folder_name
 from ecpid.sim.profiles import Signal
 
 #: Keys of a Scenario that say where it came from; never keys of a file.
@@ -294,10 +295,18 @@ class ControllerExpectation(BaseModel):
         return dict(self.model_extra or {})
 
 
+def _output_name(value: str) -> str:
+    """A scenario's name, which names its output folder."""
+    try:
+        return check_folder_name("name", value)
+    except ValueError:
+        raise ValueError("must be a plain folder name, as it names the run's output folder") from None
+
+
 class Scenario(_Strict):
     """A validated scenario. Build with :func:`load_scenario`."""
 
-    name: str
+    name: Annotated[str, AfterValidator(_output_name)]
     description: str
     model: str
     plant: Literal["mujoco", "ideal"] = "mujoco"  # MJCF physics, or the paper's equations

@@ -23,7 +23,9 @@ from typing import Any
 from ecpid.analysis.metrics import METRICS
 from ecpid.analysis.summary import format_summary, summarize_points
 from ecpid.checks import check_positive_int, check_seeds
+from ecpid.controllers.imports import modules_beside
 from ecpid.controllers.registry import kind_source, option_sources
+from ecpid.plants.mjcf import model_files
 from ecpid.errors import ConfigError, Interrupted, checked, one_of
 from ecpid.files import output_folder, write_json, write_parquet
 from ecpid.resources import __version__, mujoco_version, source_digest
@@ -88,14 +90,17 @@ def _run_config(scenario, dump: dict, controller: str) -> dict:
     # A user's model or controller file can change under the same scenario: its content
     # is part of the configuration, so an edited file is never served a stale result.
     files = {}
-    if scenario.model_ref != scenario.model:
-        files["model"] = Path(scenario.model_ref)
+    if scenario.model_ref != scenario.model:  # with what it includes and names (meshes, ...)
+        model, *parts = model_files(scenario.model_ref)
+        files["model"] = model
+        files.update((f"model:{part}", part) for part in parts)
     for name in used:
         entry = scenario.controllers[name]
         source = kind_source(entry.kind, scenario.folder)
         suffix = "" if name == controller else f":{name}"
-        if source is not None:
+        if source is not None:  # with the helpers it imported from its folder
             files["controller" + suffix] = source
+            files.update((f"controller{suffix}:{helper}", helper) for helper in modules_beside(source))
         files.update({key + suffix: path for key, path in  # a policy's file
                       option_sources(entry.kind, entry.options, scenario.folder).items()})
     if files:

@@ -127,14 +127,20 @@ class ScenarioItem(pytest.Item):
         if not failures:
             return
         bounds = sum(len(b) for b in expectation_bounds(self.scenario, self.controller).values())
-        checks = "the divergence rule" + (f" and {bounds} metric bound{'s' * (bounds != 1)}" if bounds else "")
+        # A divergence other than expected leaves the bounds unchecked (sim.expectations).
+        unchecked = bounds if failures[0].metric == "diverged" else 0
+        checked = bounds - unchecked
+        checks = "the divergence rule" + (f" and {checked} metric bound{'s' * (checked != 1)}" if checked else "")
         seed = result.seed if self.seed is None else self.seed
         lines = [f"{self.controller} on {self.scenario.name} (seed {seed}, plant {self.scenario.plant}): "
-                 f"{len(failures)} of {bounds + 1} check{'s' * bool(bounds)} failed ({checks})"]
+                 f"{len(failures)} of {checked + 1} check{'s' * bool(checked)} failed ({checks})"]
         if seed != result.seed:
             lines[0] += f"; no random parts: the same run at every seed, made at seed {result.seed}"
-        if bounds and result.runs[self.controller].diverged and failures[0].metric == "diverged":
-            lines[0] += "; a diverged run has no metrics, so its bounds were not checked"
+        if unchecked:
+            why = ("a diverged run has no metrics" if result.runs[self.controller].diverged
+                   else "it was expected to diverge")
+            counted = "its metric bound was" if unchecked == 1 else f"its {unchecked} metric bounds were"
+            lines[0] += f"; {why}, so {counted} not checked"
         lines += [f"  {describe_failure(result, f)}" for f in failures]
         record = self.config.getoption("ecpid_record")
         if record is not None:

@@ -222,3 +222,22 @@ def test_a_class_taking_any_keyword_takes_dt(tmp_path, fresh):
     name = fresh(CLASSES)
     assert controller_class(f"{name}:Options", tmp_path).__name__ == "Options"
 
+
+
+def test_a_second_module_of_a_loaded_name_is_refused_not_replaced(tmp_path, fresh):
+    """A process holds one module of a name: the second folder's ``ctl`` ran the first's."""
+    name = fresh("class C:\n    GAIN = 1.0\n", tmp_path / "a")
+    fresh("class C:\n    GAIN = 0.0\n", tmp_path / "b", name=name)
+    assert import_module_from(name, tmp_path / "a").C.GAIN == 1.0
+    assert import_module_from(name, tmp_path / "a").C.GAIN == 1.0  # the same file again: the same module
+    fresh("class C:\n    GAIN = 1.0\n", tmp_path / "copy", name=name)
+    assert import_module_from(name, tmp_path / "copy").C.GAIN == 1.0  # a copy, byte for byte: the same code
+    with pytest.raises(ValueError) as info:
+        import_module_from(name, tmp_path / "b")
+    assert str(info.value) == (f"cannot import module '{name}' from {tmp_path / 'b' / name}.py: another module of "
+                               f"that name is loaded already, from {tmp_path / 'a' / name}.py; rename one of them")
+    (tmp_path / "c").mkdir()
+    (tmp_path / "c" / "signal.py").write_text("class S:\n    pass\n")  # the standard library's is loaded
+    with pytest.raises(ValueError, match=r"^cannot import module 'signal' from .*: another module of that name is "
+                                         r"loaded already, from .*signal\.py; rename one of them$"):
+        import_module_from("signal", tmp_path / "c")

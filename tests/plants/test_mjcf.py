@@ -195,3 +195,26 @@ def test_units_come_from_the_model_where_it_says_them():
         "sensor:elbow_angle": "rad",  # a <jointpos> sensor on a hinge
         "shoulder_motor": "N m", "elbow_motor": "N m"}  # motors on hinges
     assert registry.units("ackermann_car")["speed"] == "m/s" and registry.units("pan_tilt")["pan_torque"] == "N m"
+
+
+def test_an_unlimited_actuator_takes_its_loops_limits_and_needs_them(tmp_path):
+    """Its range read as [0, 0]: no controller could be set up, with a message naming
+    neither the model nor the fix."""
+    example = Path(__file__).resolve().parents[2] / "examples" / "two_link_arm"
+    xml = (example / "arm.xml").read_text()
+    assert '<motor ctrllimited="true" ctrlrange="-30 30"/>' in xml
+    (tmp_path / "arm.xml").write_text(xml.replace('<motor ctrllimited="true" ctrlrange="-30 30"/>',
+                                                  '<motor ctrllimited="false"/>'))
+    for name in ("arm_step.toml", "my_controllers.py"):
+        (tmp_path / name).write_text((example / name).read_text())
+    with pytest.raises(ConfigError) as error:
+        ecpid.load_scenario(tmp_path / "arm_step.toml")
+    assert error.value.key == "loops.shoulder.limits"
+    assert error.value.message == ("actuator 'shoulder_motor' has no control range in the model (ctrllimited "
+                                   "false): give it a ctrlrange, or give this loop limits = [low, high]")
+    limited = ecpid.load_scenario(tmp_path / "arm_step.toml",
+                                  {"duration": 0.5, "loops.shoulder.limits": [-30.0, 30.0],
+                                   "loops.elbow.limits": [-1.0, 1.0]})
+    applied = ecpid.run(limited, ["pid"]).runs["pid"].loops
+    assert applied["shoulder"].limits == (-30.0, 30.0) and applied["elbow"].limits == (-1.0, 1.0)
+    assert np.nanmax(np.abs(applied["elbow"].applied)) == 1.0  # saturated at the loop's limit (2.96 without)

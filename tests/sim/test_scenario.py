@@ -302,3 +302,13 @@ def test_env_controllers_leave_a_multi_loop_entry_all_its_loops(tmp_path):
     """
     assert re.search(r"env\.controllers\.pan: 'lqr' drives 'pan', 'tilt' together: leave 'tilt' to it",
                      _error(tmp_path, two, ['env.controllers={ pan = "lqr" }']))
+
+
+def test_a_name_that_is_no_plain_folder_name_is_refused_as_the_files_name():
+    """It was accepted, then refused at output time as the command's '--name'."""
+    for bad in ("a/b", ".."):
+        with pytest.raises(ConfigError) as error:
+            load_scenario("pan_tilt_step", [f"name={bad}"])
+        assert error.value.key == "name"
+        assert error.value.message == ("must be a plain folder name, as it names the run's output folder "
+                                       f"(got '{bad}')")

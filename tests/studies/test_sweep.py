@@ -3,6 +3,9 @@ invalidation, failures in rows, the runs and the summary. (``ecpid sweep`` itsel
 grid parsing and interruption: tests/cli/test_cli_sweep.py.)"""
 
 import json
+import shutil
+import sys
+from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -332,3 +335,31 @@ def test_seeds_share_the_run_of_a_controller_without_random_parts(write_scenario
     noisy = run_sweep(write_scenario(name="noisy", duration=0.5, extra=NOISE), seeds=[0, 1, 2],
                       controllers=["pid"], jobs=1, out=tmp_path)
     assert noisy.computed == 3 and len({r.hash for r in noisy.runs}) == 3
+
+
+def test_the_store_key_covers_a_models_includes_and_a_controllers_helpers(tmp_path, monkeypatch):
+    """Editing a file the model includes, or a module the controller's module imports from
+    its folder, served the stale stored run."""
+    example = Path(__file__).resolve().parents[2] / "examples" / "two_link_arm"
+    for name in ("arm.xml", "arm_step.toml"):
+        shutil.copy(example / name, tmp_path / name)
+    model = tmp_path / "arm.xml"
+    text = model.read_text()
+    actuators = text[text.index("  <actuator>"):text.index("</actuator>") + len("</actuator>")]
+    model.write_text(text.replace(actuators, '  <include file="acts.xml"/>'))
+    (tmp_path / "acts.xml").write_text(f"<mujoco>\n{actuators}\n</mujoco>\n")
+    (tmp_path / "lead_gain.py").write_text("GAIN = 1.0\n")
+    (tmp_path / "my_controllers.py").write_text(
+        (example / "my_controllers.py").read_text() + "\nimport lead_gain  # noqa: E402,F401\n")
+    for name in ("my_controllers", "lead_gain"):
+        monkeypatch.delitem(sys.modules, name, raising=False)
+    scenario = load_scenario(tmp_path / "arm_step.toml")
+    key = {name: run_hash(run_config(scenario, name)) for name in ("pid", "leadlag")}
+    (tmp_path / "acts.xml").write_text((tmp_path / "acts.xml").read_text().replace(
+        'joint="elbow"/>', 'joint="elbow" gear="2"/>'))
+    included = {name: run_hash(run_config(scenario, name)) for name in ("pid", "leadlag")}
+    assert included["pid"] != key["pid"] and included["leadlag"] != key["leadlag"]
+    (tmp_path / "lead_gain.py").write_text("GAIN = 2.0\n")
+    helped = {name: run_hash(run_config(scenario, name)) for name in ("pid", "leadlag")}
+    assert helped["leadlag"] != included["leadlag"]
+    assert helped["pid"] == included["pid"]  # a built-in controller reads no module

@@ -102,6 +102,18 @@ def test_one_item_per_scenario_and_controller_each_failure_one_line_per_bound(py
     assert "Traceback" not in out and "rise_time" not in out  # a met bound is not listed
 
 
+def test_bounds_a_divergence_other_than_expected_leaves_unchecked_are_not_counted_as_checked(pytester):
+    """It said "1 of 4 checks failed (the divergence rule and 3 metric bounds)"."""
+    write(pytester.path, "unmet", UNMET.replace("[expect.pid.pan]", "[expect.pid]\ndiverged = true\n[expect.pid.pan]"))
+    result = pytester.runpytest(*QUIET, "--ecpid")
+    result.assert_outcomes(failed=2)  # and blowup, which diverges unexpected
+    result.stdout.fnmatch_lines([
+        "pid on unmet (seed 3, plant mujoco): 1 of 1 check failed (the divergence rule); it was expected to "
+        "diverge, so its 3 metric bounds were not checked",
+        "  did not diverge (* control steps), but [[]expect.pid[]] says diverged = true",
+    ])
+
+
 def test_bad_input_is_one_failing_item_and_the_others_still_run(pytester):
     write(pytester.path, "good", MET)
     write(pytester.path, "impossible", "[expect.pid.pan]\novershoot_pct = { min = 5.0, max = 1.0 }\n")
