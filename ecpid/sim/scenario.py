@@ -285,11 +285,14 @@ def _check_multi_loop(s: Scenario, cname: str, entry, options: dict, plant, fail
     if entry.loops:
         fail(f"{where}.loops", "per-loop options apply to single-loop controllers; a multi-loop "
                                "controller's options are its table's")
-    allowed = set(options) - set(_controllers.GAINS) - set(_controllers.RUNNER_OPTIONS)
+    # Its own keyword arguments: kp, ki and kd too, which reach it from its table (no loop's).
+    allowed = set(options) - set(_controllers.RUNNER_OPTIONS)
     for key in entry.options:
         if key not in allowed:
             fail(f"{where}.{key}", f"unknown option{suggest(key, allowed)} for kind '{entry.kind}'; "
                                    f"allowed: {one_of(allowed)}")
+    if options.get("linear_model") is _controllers.REQUIRED:
+        return  # built only with its linear model, by the runner, which reports a bad value
     try:  # build once (without its design), so a bad value is reported before any simulation
         _controllers.make_controller(s.multi_loop_spec(cname), dt=s.physics.control_period, search_path=s.folder)
     except (ValueError, TypeError) as error:

@@ -143,3 +143,48 @@ def test_bad_multi_loop_entries_name_the_key(short_scenario, extra, key, message
     with pytest.raises(ConfigError) as error:
         short_scenario(extra=extra)
     assert error.value.key == key and message in error.value.message
+
+
+KP_AND_LINEAR = '''
+import numpy as np
+
+
+class Gains:
+    """Options named like a loop's gains."""
+
+    def __init__(self, *, dt, drives, observe=(), kp=20.0, kd=3.0):
+        self.kp = kp
+
+    def update(self, setpoints, measurements, observed):
+        return self.kp * (setpoints - measurements)
+
+    def reset(self):
+        pass
+
+
+class NeedsModel(Gains):
+    """A linear model it cannot do without (no default)."""
+
+    def __init__(self, dt, drives, observe, linear_model):
+        super().__init__(dt=dt, drives=drives)
+        self.states = np.asarray(linear_model.A).shape[0]
+'''
+
+
+def test_a_classs_own_kp_and_a_required_linear_model_are_taken(tmp_path, short_scenario):
+    """kp was 'unknown option ... allowed: none', a required linear_model 'missing'."""
+    (tmp_path / "kp_linear.py").write_text(KP_AND_LINEAR)
+    s = short_scenario(extra='''
+        [controllers.gains]
+        kind = "kp_linear:Gains"
+        drives = ["pan", "tilt"]
+        kp = 30.0
+        [controllers.model]
+        kind = "kp_linear:NeedsModel"
+        drives = ["pan", "tilt"]
+        ''')
+    result = ecpid.run(s, ["gains", "model"])
+    gains, model = (result.runs[name].loops["pan"] for name in ("gains", "model"))
+    k = int(np.flatnonzero(gains.error)[0])  # the first command on an error: kp times it
+    assert gains.command[k] == pytest.approx(30.0 * gains.error[k])  # its kp, 30
+    assert model.command[k] == pytest.approx(20.0 * model.error[k]) and model.error[k] != 0.0  # the default
