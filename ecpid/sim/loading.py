@@ -241,23 +241,36 @@ def _base_path(base_name: str, path: Path) -> Path:
                       source=str(path), key="extends")
 
 
+#: The keys of a bound (``{ min = ..., max = ... }``, ``{ nan = true }``).
+_BOUND_KEYS = frozenset({"min", "max", "nan"})
+
+
+def _merged(base, top) -> bool:
+    """Whether ``top`` is merged into ``base`` key by key (both tables), rather than
+    replacing it: a table is merged, except a value of its own, which the file that
+    gives it means whole: a bound, or a setpoint or signal of another ``type``."""
+    if not (isinstance(base, dict) and isinstance(top, dict)):
+        return False
+    if "type" in top and top["type"] != base.get("type"):
+        return False
+    return not (top and set(top) <= _BOUND_KEYS and set(base) <= _BOUND_KEYS)
+
+
 def kept_by_merge(base: dict, top: dict, prefix: str = "") -> list[str]:
-    """The dotted keys of ``base``'s leaves that merging ``top`` over it (as an overlay
-    merges) leaves in place."""
+    """The dotted keys of ``base``'s leaves that merging ``top`` over it (as ``extends``
+    and overlays merge) leaves in place."""
     kept = []
     for key, value in base.items():
         if key not in top:
             kept.append(f"{prefix}{key}")
-        elif isinstance(value, dict) and isinstance(top[key], dict):
+        elif _merged(value, top[key]):
             kept += kept_by_merge(value, top[key], f"{prefix}{key}.")
     return kept
 
 
 def _deep_merge(base: dict, top: dict) -> dict:
+    """``top`` over ``base``: tables merged key by key (:func:`_merged`), ``top`` winning."""
     out = dict(base)
     for key, value in top.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = _deep_merge(out[key], value)
-        else:
-            out[key] = value
+        out[key] = _deep_merge(out[key], value) if _merged(out.get(key), value) else value
     return out

@@ -1,13 +1,14 @@
 """ecpid.sim.loading: shipped names, paths, ``key.path=value`` overrides and their TOML values."""
 
 import math
+import textwrap
 
 import pytest
 
 from ecpid.errors import ConfigError
 from ecpid.resources import scenarios_dir
-from ecpid.sim.loading import (apply_override, kept_by_merge, override_texts, parse_override, read_scenario, resolve_path,
-                               shipped_scenarios, toml_value)
+from ecpid.sim.loading import (apply_override, kept_by_merge, override_texts, parse_override, read_scenario,
+                               resolve_path, shipped_scenarios, toml_value)
 from ecpid.sim.scenario import load_scenario
 
 
@@ -152,3 +153,26 @@ def test_what_a_merge_keeps():
     assert kept_by_merge(base, {"kind": "pid", "loops": {"pan": {"kp": 5.0}}}) == [
         "preset", "loops.pan.ki", "loops.tilt"]
     assert kept_by_merge(base, {"kind": "pid", "preset": "x", "loops": 0}) == []  # a leaf replaces a table
+
+
+def test_a_file_gives_a_bound_or_a_setpoint_of_another_type_whole(tmp_path):
+    """They were merged with the base's: a constant setpoint got the steps' 'initial', and
+    a bound kept the base's min or its nan = true."""
+    (tmp_path / "mine.toml").write_text(textwrap.dedent('''
+        extends = "pan_tilt_step"
+        name = "mine"
+        [loops.pan]
+        setpoint = { type = "constant", value = 0.3 }
+        [loops.tilt.setpoint]
+        values = [0.2]
+        [expect.pid_aw.pan]
+        overshoot_pct = { max = 40 }
+        '''))
+    data = read_scenario(tmp_path / "mine.toml").data
+    base = read_scenario("pan_tilt_step").data
+    assert data["loops"]["pan"]["setpoint"] == {"type": "constant", "value": 0.3}
+    assert data["loops"]["tilt"]["setpoint"] == {**base["loops"]["tilt"]["setpoint"], "values": [0.2]}  # merged
+    assert data["expect"]["pid_aw"]["pan"]["overshoot_pct"] == {"max": 40}
+    assert data["expect"]["pid_aw"]["pan"]["rms_error"] == base["expect"]["pid_aw"]["pan"]["rms_error"]
+    assert kept_by_merge(base["loops"]["pan"], {"setpoint": {"type": "constant", "value": 0.3}}) == [
+        "measure", "actuator", "gains"]
