@@ -44,6 +44,8 @@ class Layout:
         """``action`` as float64 commands, one per loop of the action; ValueError naming
         the shape expected, or the loop whose command is not finite."""
         try:
+            if getattr(action, "dtype", None) is not None and action.dtype.kind == "c":
+                raise TypeError  # numpy would drop the imaginary parts, with a warning only
             commands = np.asarray(action, dtype=np.float64)
         except (TypeError, ValueError):
             raise ValueError(f"action must be {len(self.loops)} numbers (one command per loop: "

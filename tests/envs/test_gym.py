@@ -92,6 +92,8 @@ def test_an_action_of_the_wrong_shape_or_not_finite_is_a_value_error_naming_it()
         env.step(np.array([0.0, np.nan]))
     with pytest.raises(ValueError, match="action must be 2 numbers"):
         env.step("left")
+    with pytest.raises(ValueError, match="action must be 2 numbers"):  # its imaginary parts were dropped
+        env.step(np.array([1.0 + 1.0j, 0.0]))
     env.step(np.zeros(2))  # the episode goes on after a refused action
 
 
