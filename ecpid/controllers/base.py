@@ -174,7 +174,11 @@ class Each(Bank):
                         raise TypeError(f"returned {type(command).__name__} {command!r:.40}; a command is a float")
                     commands[j] = command
                 if self._signalled[j]:
-                    signals[j] = self.controllers[j].signals
+                    own = self.controllers[j].signals
+                    if len(own) != signals.shape[1]:  # numpy would broadcast one value to all
+                        raise ValueError(f"its signals hold {len(own)} values for its {signals.shape[1]} "
+                                         f"signal_names ({', '.join(self.signal_names)})")
+                    signals[j] = own
             except Exception as error:  # a controller's bug ends its own run, not the batch
                 errors[j] = f"controller update raised {type(error).__name__}: {error}"
                 commands[j] = math.nan

@@ -126,3 +126,26 @@ def test_each_multi_loop_passes_each_lanes_rows_and_checks_the_commands_it_gets(
     assert np.isnan(out[1]).all() and np.isnan(bank.signals[1]).all()
     assert bank.errors == {1: "controller update raised ValueError: returned an array of shape (1,) for the 2 "
                               "loops it drives (a, b); it returns one command per loop, shape (2,)"}
+
+
+def test_each_refuses_signals_of_another_length_than_their_names():
+    """A user's one value for two signal_names was broadcast into both columns unsaid."""
+
+    class Short:
+        signal_names = ("p", "i")
+
+        def __init__(self, width):
+            self.signals = np.arange(1.0, width + 1.0)
+
+        def update(self, setpoint, measurement):
+            return 1.0
+
+        def reset(self):
+            pass
+
+    bank = Each([Short(2), Short(1), Short(3)])
+    out = bank.update(np.zeros(3), np.zeros(3))
+    np.testing.assert_array_equal(bank.signals[0], [1.0, 2.0])
+    assert out[0] == 1.0 and np.isnan(out[1:]).all() and np.isnan(bank.signals[1:]).all()
+    said = "controller update raised ValueError: its signals hold {} values for its 2 signal_names (p, i)"
+    assert bank.errors == {1: said.format(1), 2: said.format(3)}
