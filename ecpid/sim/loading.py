@@ -169,7 +169,28 @@ def read_scenario(
         key, value = parse_override(override)
         _check_named_entry(data, key, str(path))
         apply_override(data, key, value)
+    _check_new_entries(data, str(path))
     return ScenarioSource(data, str(path), text, tuple(texts), tuple(str(o) for o in overlays or ()))
+
+
+#: What a new entry of a named table must say, and so what one lacking it is not.
+_ENTRY_KEY = {"loops": "measure", "controllers": "kind"}
+
+
+def _check_new_entries(data: dict, source: str) -> None:
+    """A loop or controller without its ``measure`` or ``kind`` whose name is close to
+    another's is a misspelt table header (``[controllers.pid_tunned.loops.pan]``), not a
+    new entry: say so, not that the key is missing."""
+    for table, required in _ENTRY_KEY.items():
+        entries = data.get(table)
+        if not isinstance(entries, dict):
+            continue
+        complete = [n for n, e in entries.items() if isinstance(e, dict) and required in e]
+        for name, entry in entries.items():
+            hint = suggest(name, complete) if isinstance(entry, dict) and required not in entry else ""
+            if hint:
+                raise ConfigError(f"no {NAMED_TABLES[table]} '{name}' in this scenario{hint}; a new one needs its "
+                                  f"{required}", source=source, key=f"{table}.{name}")
 
 
 #: Tables of named entries, and what one entry is called in messages.

@@ -176,3 +176,14 @@ def test_a_file_gives_a_bound_or_a_setpoint_of_another_type_whole(tmp_path):
     assert data["expect"]["pid_aw"]["pan"]["rms_error"] == base["expect"]["pid_aw"]["pan"]["rms_error"]
     assert kept_by_merge(base["loops"]["pan"], {"setpoint": {"type": "constant", "value": 0.3}}) == [
         "measure", "actuator", "gains"]
+
+
+def test_a_misspelt_entry_header_is_said_to_name_no_entry(tmp_path):
+    """It was 'controllers.pid_tunned.kind: missing required key'."""
+    (tmp_path / "typo.toml").write_text('extends = "pan_tilt_step"\nname = "typo"\n'
+                                        '[controllers.pid_tunned.loops.pan]\nkp = 3.0\n'
+                                        '[loops.tlt.gains]\nkp = 1.0\n')
+    with pytest.raises(ConfigError) as error:
+        read_scenario(tmp_path / "typo.toml")
+    assert (error.value.key, error.value.message) == (
+        "loops.tlt", "no loop 'tlt' in this scenario (did you mean 'tilt'?); a new one needs its measure")
