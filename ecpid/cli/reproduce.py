@@ -24,7 +24,11 @@ def cmd_reproduce(args) -> int:
         rep = reproduce(settings, progress=not args.quiet)
     except KeyboardInterrupt as stop:
         return common.interrupted("reproduce", stop, "finished sweep runs are stored")
-    path = write_report(rep)
+    try:
+        path = write_report(rep)
+    except KeyboardInterrupt as stop:  # the figures take seconds: the runs are all stored by now
+        return common.interrupted("reproduce", stop, f"every run is stored, and the report in {settings.out} "
+                                  "was cut short")
     print(f"report: {path} ({rep.wall_time_s:.0f} s)")
     common.print_verdicts(rep.verdicts)
     return 0

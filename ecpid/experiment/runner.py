@@ -23,6 +23,7 @@ from ecpid.controllers import registry as _controllers
 from ecpid.checks import check_positive, check_seed
 from ecpid.errors import ConfigError, Interrupted, checked, one_of, suggest
 from ecpid.files import WriteError, run_folder, write_parquet
+from ecpid.interrupts import InterruptShield
 from ecpid.plants import registry as _plants
 from ecpid.recording.options import FRAME_RATE, check_live_view
 from ecpid.resources import memory_limit
@@ -157,20 +158,32 @@ def run_scenario(
                 run.interrupted = True
                 if not run.metrics:
                     compute_metrics(scenario, run)
+        held = False  # a Ctrl-C while the files were written: they are whole, then it acts
         if folder is not None:
-            _write_outputs(result, folder, traces)
+            try:
+                with InterruptShield():
+                    _write_outputs(result, folder, traces)
+            except KeyboardInterrupt:
+                held = True
             if result.interrupted:
                 say(f"interrupted: results saved to {folder / 'results.json'}")
-        if recorder is not None:
+        # What a Ctrl-C after a finished run leaves: the run is whole and saved.
+        finished = Interrupted("the run had finished" + (f" and its results are saved to {folder / 'results.json'}"
+                                                         if folder is not None else "")
+                               + ("; its recording was cut short" if recorder is not None else ""))
+        if held and recorder is None and not result.interrupted:
+            raise finished
+        if recorder is not None and held and result.interrupted:  # a second Ctrl-C: no recording
+            say("recording: skipped (a second Ctrl-C); the file holds none of the run")
+        elif recorder is not None:
             interrupted = [run for run in loop.runs if run.interrupted]
             if interrupted:  # one budget for their images, shared: the program ends within 2 s
                 recorder.interrupted_render_budget /= len(interrupted)
                 say("saving the recording of what ran...")
-            cut_short = False
-            # What a Ctrl-C in a finished run's recording leaves: the run is whole and saved.
-            finished = Interrupted("the run had finished" + (f" and its results are saved to {folder / 'results.json'}"
-                                                             if folder is not None else "")
-                                   + "; its recording was cut short")
+            cut_short = held  # a Ctrl-C while the files of a finished run were written
+            if held:
+                recorder.interrupted_render_budget = 0.0
+                say("recording: Ctrl-C; the controllers are saved without their images")
             for run in loop.runs:
                 try:
                     recorder.log_run(run, short=cut_short or run.interrupted)

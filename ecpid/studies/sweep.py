@@ -11,11 +11,12 @@ files and the table). The configuration of a run with no random parts
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import itertools
 import json
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -106,6 +107,17 @@ def _run_config(scenario, dump: dict, controller: str) -> dict:
     if files:
         config["files"] = {k: hashlib.sha256(p.read_bytes()).hexdigest() for k, p in files.items()}
     return config
+
+
+@contextlib.contextmanager
+def counting_stored(folder: Path) -> Iterator[None]:
+    """Around sweeps made one after another into ``folder`` (an audit's, a reproduction's):
+    a Ctrl-C in one says how many runs all of them have stored, then what that one has."""
+    try:
+        yield
+    except Interrupted as stop:
+        stored = sum(1 for _ in Path(folder).glob("*/runs/*.json"))
+        raise Interrupted(f"{stored} runs are stored in {folder}; of the sweep in flight, {stop.saved}") from None
 
 
 def run_hash(config: dict) -> str:

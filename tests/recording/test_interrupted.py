@@ -12,9 +12,11 @@ import signal
 
 import mujoco
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 
 import ecpid.cli.run
+import ecpid.experiment.runner as runner
 from ecpid.cli.parser import run_commands
 from ecpid.errors import Interrupted
 from ecpid.experiment.runner import run_scenario
@@ -209,3 +211,31 @@ def test_the_command_says_a_finished_run_is_saved_when_its_recording_is_interrup
     err = capsys.readouterr().err.splitlines()
     assert err[-1] == (f"ecpid: pan_tilt_paper interrupted: the run had finished and its results are saved to "
                        f"{tmp_path / 'pan_tilt_paper' / 'results.json'}; its recording was cut short")
+
+
+def test_ctrl_c_while_the_files_are_written_waits_for_them_then_records_without_images(tmp_path, monkeypatch,
+                                                                                      sigint_handler):
+    """The traces and the recording were lost, and the command said nothing of it had run."""
+    sigint_handler(signal.default_int_handler)
+    real = runner.write_parquet
+
+    def write_parquet(*args, **kwargs):
+        signal.raise_signal(signal.SIGINT)  # the user presses Ctrl-C as the traces are written
+        real(*args, **kwargs)
+
+    monkeypatch.setattr(runner, "write_parquet", write_parquet)
+    scenario = load_scenario("pan_tilt_paper", ["duration=1.0"])
+    said = []
+    with pytest.raises(Interrupted) as stop:
+        run_scenario(scenario, ["pid", "pid_aw"], out=tmp_path, recording=True, notify=said.append)
+    folder = tmp_path / "pan_tilt_paper"
+    assert stop.value.saved == (f"the run had finished and its results are saved to {folder / 'results.json'}; "
+                                "its recording was cut short")
+    assert pq.read_table(folder / "traces.parquet").num_rows == 2 * 2 * 100  # whole: controllers x loops x steps
+    assert said[0] == "recording: Ctrl-C; the controllers are saved without their images"
+    rec = Recording(folder / "recording.rrd")
+    for name in ("pid", "pid_aw"):
+        times, _ = rec.temporal(f"/loops/pan/{name}/measured", "Scalars:scalars")
+        assert len(times) == 100
+        image_times, _ = rec.temporal(IMAGE.format(name), "EncodedImage:blob")
+        assert list(image_times) == [0.0]  # the dark frame only

@@ -35,3 +35,18 @@ def test_cli_checks_the_output_folder_before_running(tmp_path, capsys, monkeypat
     assert _reproduce("--out", str(out), "--quick") == 2
     err = capsys.readouterr().err
     assert "not writable" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_ctrl_c_while_the_report_is_written_says_the_runs_are_stored(tmp_path, capsys, monkeypatch):
+    """It was a bare 'ecpid: interrupted' after every run had been stored."""
+    from ecpid.studies.reproduce import plan, report
+
+    def stopped_in_the_figures(rep, folder=None):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(plan, "reproduce", lambda settings, progress: object())
+    monkeypatch.setattr(report, "write_report", stopped_in_the_figures)
+    assert _reproduce("--out", str(tmp_path / "out"), "--quick", "--jobs", "1") == 130
+    assert capsys.readouterr().err.splitlines() == [
+        f"ecpid: reproduce interrupted; every run is stored, and the report in {tmp_path / 'out'} was cut short; "
+        "run the same command again to continue"]

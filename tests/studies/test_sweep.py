@@ -12,10 +12,11 @@ import pyarrow.parquet as pq
 import pytest
 
 from ecpid.analysis.summary import SUMMARY_METRICS
-from ecpid.errors import ConfigError
+from ecpid.errors import ConfigError, Interrupted
 from ecpid.experiment.runner import run_scenario
 from ecpid.sim.scenario import load_scenario
-from ecpid.studies.sweep import SweepResult, SweepRun, load_point, plan_sweep, run_config, run_hash, table_rows
+from ecpid.studies.sweep import (SweepResult, SweepRun, counting_stored, load_point, plan_sweep, run_config,
+                                 run_hash, table_rows)
 from ecpid.studies.sweep import sweep as run_sweep
 
 # Sensor noise makes every seed give other numbers, so the seeds really are swept.
@@ -363,3 +364,16 @@ def test_the_store_key_covers_a_models_includes_and_a_controllers_helpers(tmp_pa
     helped = {name: run_hash(run_config(scenario, name)) for name in ("pid", "leadlag")}
     assert helped["leadlag"] != included["leadlag"]
     assert helped["pid"] == included["pid"]  # a built-in controller reads no module
+
+
+def test_a_ctrl_c_in_one_of_several_sweeps_says_what_all_have_stored(tmp_path):
+    """An audit said '0 of 11 runs are stored' of the sweep in flight, with 11 of another stored."""
+    for name, count in (("a-mujoco", 3), ("b-mujoco", 2)):
+        (tmp_path / name / "runs").mkdir(parents=True)
+        for i in range(count):
+            (tmp_path / name / "runs" / f"{i}.json").write_text("{}")
+    with pytest.raises(Interrupted) as stop:
+        with counting_stored(tmp_path):
+            raise Interrupted(f"0 of 4 runs are stored in {tmp_path / 'c-mujoco' / 'runs'}")
+    assert stop.value.saved == (f"5 runs are stored in {tmp_path}; of the sweep in flight, 0 of 4 runs are "
+                                f"stored in {tmp_path / 'c-mujoco' / 'runs'}")

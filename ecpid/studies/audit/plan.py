@@ -24,7 +24,7 @@ from ecpid.studies.audit.rules import PlantResult, combine, judge_plant
 from ecpid.studies.audit.samples import Sample, loop_key, sample
 from ecpid.studies.audit.why import analysis_entries, why
 from ecpid.studies.backends import BACKENDS, import_ray
-from ecpid.studies.sweep import SweepResult, sweep
+from ecpid.studies.sweep import SweepResult, counting_stored, sweep
 
 
 #: What an audit folder is of (another claims file's audit is refused there without force).
@@ -76,11 +76,12 @@ def run_sweeps(claims: ClaimSet, folder: Path, *, jobs: int | None = None, backe
     seeds = list(range(claims.seeds))
     names = sweep_names(claims)
     results = {}
-    for (scenario, plant), controllers in claims.runs().items():
-        results[scenario, plant] = sweep(scenario, seeds=seeds, controllers=controllers,
-                                         overrides=claims.overrides(plant), jobs=jobs, backend=backend,
-                                         out=folder / "sweeps", name=names[scenario, plant], progress=progress,
-                                         force=True)  # the audit's own folder: its sweeps follow the claims
+    with counting_stored(folder / "sweeps"):
+        for (scenario, plant), controllers in claims.runs().items():
+            results[scenario, plant] = sweep(scenario, seeds=seeds, controllers=controllers,
+                                             overrides=claims.overrides(plant), jobs=jobs, backend=backend,
+                                             out=folder / "sweeps", name=names[scenario, plant], progress=progress,
+                                             force=True)  # the audit's own folder: its sweeps follow the claims
     return results
 
 

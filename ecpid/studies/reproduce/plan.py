@@ -30,7 +30,7 @@ from ecpid.studies.backends import open_backend
 from ecpid.studies.reproduce.evidence import Record, Reproduction, Sweep
 from ecpid.studies.reproduce.settings import Settings, make_settings, prepare_output
 from ecpid.studies.reproduce.studies import Paper, studies_of
-from ecpid.studies.sweep import sweep
+from ecpid.studies.sweep import counting_stored, sweep
 from ecpid.text import progress_bar
 
 #: Frames per second kept by a direct run whose figure draws the car's path.
@@ -155,11 +155,12 @@ def sweep_plants(settings: Settings, paper: Paper, scenario: str, name: str, pla
     computed = cached = failed = 0
     folder = settings.out / "sweeps"
     for plant in plants:
-        result = sweep(paper.ref(scenario), grid=grid, seeds=seeds, controllers=controllers,
-                       overrides=paper.variant_overrides(plant) if variants else paper.overrides(plant),
-                       jobs=settings.jobs, backend=settings.backend,
-                       out=folder, name=f"{name}-{plant}", progress=progress,
-                       force=True)  # the report's own folder: its sweeps follow its settings
+        with counting_stored(folder):
+            result = sweep(paper.ref(scenario), grid=grid, seeds=seeds, controllers=controllers,
+                           overrides=paper.variant_overrides(plant) if variants else paper.overrides(plant),
+                           jobs=settings.jobs, backend=settings.backend,
+                           out=folder, name=f"{name}-{plant}", progress=progress,
+                           force=True)  # the report's own folder: its sweeps follow its settings
         computed, cached, failed = computed + result.computed, cached + result.cached, failed + result.failed
         records += records_of(result, scenario, plant)
     return Sweep(name, scenario, records, folder, computed, cached, failed)

@@ -147,11 +147,12 @@ def optimize(study, storage, space, evaluate: Callable[[list[dict]], list[Evalua
                     write_history(history_rows(study, space, seeds), history_path)
                     written = time.monotonic()
     finally:
-        for trial in in_flight:  # interrupted: these are not results
-            with contextlib.suppress(Exception):
-                study.tell(trial, state=TrialState.FAIL)
-        heartbeat.close()
-        bar.close()
-        if in_flight or complete < trials:  # interrupted or failed: what is stored so far
-            with contextlib.suppress(Exception):
-                write_history(history_rows(study, space, seeds), history_path)
+        with shield:  # a second Ctrl-C waits until what is stored is listed (trials.csv)
+            for trial in in_flight:  # interrupted: these are not results
+                with contextlib.suppress(Exception):
+                    study.tell(trial, state=TrialState.FAIL)
+            heartbeat.close()
+            bar.close()
+            if in_flight or complete < trials:  # interrupted or failed: what is stored so far
+                with contextlib.suppress(Exception):
+                    write_history(history_rows(study, space, seeds), history_path)
