@@ -2,6 +2,7 @@
 tests of ecpid's pytest plugin run pytest inside pytest); SIGINT's handler, set for a test."""
 
 import signal
+import sys
 import textwrap
 
 import pytest
@@ -65,3 +66,20 @@ def sigint_handler():
     before = signal.getsignal(signal.SIGINT)
     yield lambda handler: signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGINT, before)
+
+
+@pytest.fixture
+def own_modules():
+    """``own_modules(*names)``: those modules are this test's own: not loaded before it
+    and dropped after it (an edited copy left loaded would make another refused)."""
+    before = {}
+
+    def drop(*names):
+        for name in names:
+            before.setdefault(name, sys.modules.pop(name, None))
+
+    yield drop
+    for name, module in before.items():
+        sys.modules.pop(name, None)
+        if module is not None:
+            sys.modules[name] = module

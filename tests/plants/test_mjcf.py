@@ -197,7 +197,7 @@ def test_units_come_from_the_model_where_it_says_them():
     assert registry.units("ackermann_car")["speed"] == "m/s" and registry.units("pan_tilt")["pan_torque"] == "N m"
 
 
-def test_an_unlimited_actuator_takes_its_loops_limits_and_needs_them(tmp_path):
+def test_an_unlimited_actuator_takes_its_loops_limits_and_needs_them(tmp_path, own_modules):
     """Its range read as [0, 0]: no controller could be set up, with a message naming
     neither the model nor the fix."""
     example = Path(__file__).resolve().parents[2] / "examples" / "two_link_arm"
@@ -205,6 +205,7 @@ def test_an_unlimited_actuator_takes_its_loops_limits_and_needs_them(tmp_path):
     assert '<motor ctrllimited="true" ctrlrange="-30 30"/>' in xml
     (tmp_path / "arm.xml").write_text(xml.replace('<motor ctrllimited="true" ctrlrange="-30 30"/>',
                                                   '<motor ctrllimited="false"/>'))
+    own_modules("my_controllers")  # the copy here is loaded, then dropped
     for name in ("arm_step.toml", "my_controllers.py"):
         (tmp_path / name).write_text((example / name).read_text())
     with pytest.raises(ConfigError) as error:

@@ -4,7 +4,6 @@ grid parsing and interruption: tests/cli/test_cli_sweep.py.)"""
 
 import json
 import shutil
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -338,7 +337,7 @@ def test_seeds_share_the_run_of_a_controller_without_random_parts(write_scenario
     assert noisy.computed == 3 and len({r.hash for r in noisy.runs}) == 3
 
 
-def test_the_store_key_covers_a_models_includes_and_a_controllers_helpers(tmp_path, monkeypatch):
+def test_the_store_key_covers_a_models_includes_and_a_controllers_helpers(tmp_path, own_modules):
     """Editing a file the model includes, or a module the controller's module imports from
     its folder, served the stale stored run."""
     example = Path(__file__).resolve().parents[2] / "examples" / "two_link_arm"
@@ -352,8 +351,7 @@ def test_the_store_key_covers_a_models_includes_and_a_controllers_helpers(tmp_pa
     (tmp_path / "lead_gain.py").write_text("GAIN = 1.0\n")
     (tmp_path / "my_controllers.py").write_text(
         (example / "my_controllers.py").read_text() + "\nimport lead_gain  # noqa: E402,F401\n")
-    for name in ("my_controllers", "lead_gain"):
-        monkeypatch.delitem(sys.modules, name, raising=False)
+    own_modules("my_controllers", "lead_gain")
     scenario = load_scenario(tmp_path / "arm_step.toml")
     key = {name: run_hash(run_config(scenario, name)) for name in ("pid", "leadlag")}
     (tmp_path / "acts.xml").write_text((tmp_path / "acts.xml").read_text().replace(
