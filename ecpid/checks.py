@@ -46,7 +46,7 @@ def check_seed(name: str, value) -> int:
 def check_seeds(name: str, seeds) -> list[int]:
     """``seeds`` (an iterable) as a list of distinct seeds, each as :func:`check_seed`
     takes it, or ``ValueError`` naming ``name``."""
-    out = []
+    out: dict[int, None] = {}  # in order, and a repeat found at once
     for value in seeds:
         try:
             seed = check_seed(name, value)
@@ -54,8 +54,8 @@ def check_seeds(name: str, seeds) -> list[int]:
             raise ValueError(f"{name} must hold integers in [0, 2**63) (got {value!r})") from None
         if seed in out:
             raise ValueError(f"{name} repeats a seed ({seed})")
-        out.append(seed)
-    return out
+        out[seed] = None
+    return list(out)
 
 
 def check_folder_name(name: str, value: str) -> str:

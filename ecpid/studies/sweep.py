@@ -26,9 +26,9 @@ from ecpid.analysis.summary import format_summary, summarize_points
 from ecpid.checks import check_positive_int, check_seeds
 from ecpid.controllers.imports import modules_beside
 from ecpid.controllers.registry import kind_source, option_sources
-from ecpid.plants.mjcf import model_files
 from ecpid.errors import ConfigError, Interrupted, checked, one_of
 from ecpid.files import output_folder, write_json, write_parquet
+from ecpid.plants.mjcf import model_files
 from ecpid.resources import __version__, mujoco_version, source_digest
 from ecpid.sim.loading import check_list, override_texts, scenario_name, toml_value
 from ecpid.sim.results import ControllerRun, ScenarioResult
